@@ -1,0 +1,80 @@
+"""Task families and their registry (DESIGN §2).
+
+>>> from lpdt.envs import get_family, list_families
+>>> fam = get_family("point_robot")
+>>> env = fam.make_env(fam.test_tasks[0])
+
+Families are looked up lazily, so a family whose optional dependency (MuJoCo,
+Meta-World) is missing fails only when it is asked for, with the install
+command in the message.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+
+import gymnasium as gym
+
+from lpdt.envs.base import TaskFamily
+
+# name -> "module:factory"; factories take no arguments (``ml1/<task>`` is special-cased)
+_FAMILIES: dict[str, str] = {
+    "point_robot": "lpdt.envs.point_robot:PointRobotFamily",
+}
+# (gym id, entry point, max_episode_steps)
+_GYM_IDS: list[tuple[str, str, int]] = [
+    ("lpdt/PointRobot-v0", "lpdt.envs.point_robot:PointRobotEnv", 20),
+]
+_EXTRA_HINT: dict[str, str] = {}
+_CACHE: dict[str, TaskFamily] = {}
+
+
+def register_family(name: str, factory: str, gym_ids: list[tuple[str, str, int]] = (), hint: str = "") -> None:
+    """Add a family to the registry (used by our own modules and by plug-ins)."""
+    _FAMILIES[name] = factory
+    _GYM_IDS.extend(gym_ids)
+    if hint:
+        _EXTRA_HINT[name] = hint
+    _register_gym_ids()
+
+
+def _register_gym_ids() -> None:
+    for env_id, entry, steps in _GYM_IDS:
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=entry, max_episode_steps=steps, disable_env_checker=True)
+
+
+def list_families() -> list[str]:
+    """Names accepted by :func:`get_family` (``ml1/<task>`` accepts any Meta-World ML1 task)."""
+    return sorted(_FAMILIES)
+
+
+def _load(spec: str) -> Callable[..., TaskFamily]:
+    module, attr = spec.split(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def get_family(name: str) -> TaskFamily:
+    """The family called ``name``; an unknown name raises ``ValueError`` listing the known ones."""
+    if name in _CACHE:
+        return _CACHE[name]
+    _register_gym_ids()
+    if name.startswith("ml1/") and "ml1/*" in _FAMILIES:
+        factory, args = _FAMILIES["ml1/*"], (name.split("/", 1)[1],)
+    elif name in _FAMILIES:
+        factory, args = _FAMILIES[name], ()
+    else:
+        raise ValueError(f"unknown task family {name!r}; known families: {', '.join(list_families())}")
+    try:
+        fam = _load(factory)(*args)
+    except ImportError as e:  # optional dependency missing
+        hint = _EXTRA_HINT.get(name.split("/")[0] + ("/*" if name.startswith("ml1/") else ""), "")
+        raise ImportError(f"family {name!r} needs an optional dependency ({e.name}); {hint}".strip()) from e
+    _CACHE[name] = fam
+    return fam
+
+
+_register_gym_ids()
+
+__all__ = ["TaskFamily", "get_family", "list_families", "register_family"]

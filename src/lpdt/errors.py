@@ -1,0 +1,20 @@
+"""The one exception type that the CLI turns into a single clear error line."""
+
+from __future__ import annotations
+
+
+class LpdtError(Exception):
+    """A user-facing error: the message names the problem and the fix.
+
+    The CLI prints ``error: <message>`` and exits with status 2 instead of a
+    traceback. Library users can catch it like any exception; subclasses of
+    ``ValueError``/``FileNotFoundError`` below keep the usual ``except`` working.
+    """
+
+
+class ConfigError(LpdtError, ValueError):
+    """A configuration key or value is wrong."""
+
+
+class DataError(LpdtError, FileNotFoundError):
+    """A dataset or checkpoint is missing, incomplete or corrupt."""
