@@ -18,3 +18,7 @@ class ConfigError(LpdtError, ValueError):
 
 class DataError(LpdtError, FileNotFoundError):
     """A dataset or checkpoint is missing, incomplete or corrupt."""
+
+
+class MissingDependency(LpdtError, ImportError):
+    """An optional extra is not installed; the message gives the pip command."""

@@ -17,16 +17,33 @@ from collections.abc import Callable
 import gymnasium as gym
 
 from lpdt.envs.base import TaskFamily
+from lpdt.errors import ConfigError, MissingDependency
 
 # name -> "module:factory"; factories take no arguments (``ml1/<task>`` is special-cased)
 _FAMILIES: dict[str, str] = {
     "point_robot": "lpdt.envs.point_robot:PointRobotFamily",
+    "cheetah_vel": "lpdt.envs.cheetah:CheetahVelFamily",
+    "cheetah_dir": "lpdt.envs.cheetah:CheetahDirFamily",
+    "ant_dir": "lpdt.envs.ant:AntDirFamily",
+    "reach": "lpdt.envs.metaworld:ReachFamily",
+    "ml1/*": "lpdt.envs.metaworld:ML1Family",
 }
 # (gym id, entry point, max_episode_steps)
 _GYM_IDS: list[tuple[str, str, int]] = [
     ("lpdt/PointRobot-v0", "lpdt.envs.point_robot:PointRobotEnv", 20),
+    ("lpdt/CheetahVel-v0", "lpdt.envs.cheetah:CheetahVelEnv", 200),
+    ("lpdt/CheetahDir-v0", "lpdt.envs.cheetah:CheetahDirEnv", 200),
+    ("lpdt/AntDir-v0", "lpdt.envs.ant:AntDirEnv", 200),
+    ("lpdt/Reach-v0", "lpdt.envs.metaworld:MetaWorldML1Env", 500),
+    ("lpdt/ML1-v0", "lpdt.envs.metaworld:MetaWorldML1Env", 500),
 ]
-_EXTRA_HINT: dict[str, str] = {}
+_EXTRA_HINT: dict[str, str] = {
+    "cheetah_vel": "install it with: pip install -r requirements/envs.txt (or pip install 'lpdt[mujoco]')",
+    "cheetah_dir": "install it with: pip install -r requirements/envs.txt (or pip install 'lpdt[mujoco]')",
+    "ant_dir": "install it with: pip install -r requirements/envs.txt (or pip install 'lpdt[mujoco]')",
+    "reach": "install it with: pip install -r requirements/envs.txt (or pip install 'lpdt[metaworld]')",
+    "ml1/*": "install it with: pip install -r requirements/envs.txt (or pip install 'lpdt[metaworld]')",
+}
 _CACHE: dict[str, TaskFamily] = {}
 
 
@@ -56,7 +73,7 @@ def _load(spec: str) -> Callable[..., TaskFamily]:
 
 
 def get_family(name: str) -> TaskFamily:
-    """The family called ``name``; an unknown name raises ``ValueError`` listing the known ones."""
+    """The family called ``name``; an unknown name raises ``ConfigError`` (a ``ValueError``) listing the known ones."""
     if name in _CACHE:
         return _CACHE[name]
     _register_gym_ids()
@@ -65,12 +82,12 @@ def get_family(name: str) -> TaskFamily:
     elif name in _FAMILIES:
         factory, args = _FAMILIES[name], ()
     else:
-        raise ValueError(f"unknown task family {name!r}; known families: {', '.join(list_families())}")
+        raise ConfigError(f"unknown task family {name!r}; known families: {', '.join(list_families())}")
     try:
         fam = _load(factory)(*args)
     except ImportError as e:  # optional dependency missing
         hint = _EXTRA_HINT.get(name.split("/")[0] + ("/*" if name.startswith("ml1/") else ""), "")
-        raise ImportError(f"family {name!r} needs an optional dependency ({e.name}); {hint}".strip()) from e
+        raise MissingDependency(f"family {name!r} needs an optional dependency ({e.name}); {hint}".strip()) from e
     _CACHE[name] = fam
     return fam
 

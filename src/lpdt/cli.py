@@ -1,0 +1,186 @@
+"""The ``lpdt`` command: collect | train | eval | report | demo | families | config.
+
+Every command takes the same configuration: ``--config PRESET.yaml`` and then
+``section.key=value`` overrides, e.g.::
+
+    lpdt collect --config configs/cpu/point_robot.yaml collect.workers=2
+    lpdt train   --config configs/cpu/point_robot.yaml model.reg=infonce train.seed=1
+    lpdt eval    runs/point_robot_pdt_none_expert-r1.0_s0 eval.episodes=20
+    lpdt report
+    lpdt config --fields        # every key, its default and what it means
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from lpdt.errors import LpdtError
+
+EPILOG = """config keys are documented by `lpdt config --fields`; presets live in configs/cpu/ (runs on a
+laptop CPU) and configs/paper/ (the paper's settings, for a GPU)."""
+
+
+def _add_config_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", "-c", metavar="PRESET", help="YAML preset (e.g. configs/cpu/point_robot.yaml)")
+    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
+                   help="overrides of config keys, e.g. train.steps=200 model.reg=infonce family=point_robot")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="lpdt",
+        description="Few-shot offline meta-RL with prompt decision transformers initialised from pre-trained "
+        "language models (LPDT). Typical flow: collect -> train -> eval -> report.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="store_true", help="print the version and exit")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("collect", help="train SAC per task and write medium/expert/mixed datasets + prompts",
+                       description="Train one Soft Actor-Critic agent per task (collect.backend=ensemble: all "
+                       "tasks in one batched network; sb3: Stable-Baselines3 per task), roll out chosen "
+                       "checkpoints into Minari datasets under DATA_DIR/<family>/ with a manifest. Re-running "
+                       "skips finished tasks.", epilog=EPILOG)
+    _add_config_args(p)
+
+    p = sub.add_parser("train", help="train Prompt-DT / LPDT on the training tasks of a family",
+                       description="Train on the family's training tasks from collected data. The run folder "
+                       "runs/<name>/ holds the resolved config, metrics.jsonl and checkpoints.", epilog=EPILOG)
+    _add_config_args(p)
+    p.add_argument("--resume", metavar="RUN", help="continue the run folder RUN from its last checkpoint "
+                   "(overrides may extend train.steps)")
+    p.add_argument("--eval", action="store_true", help="evaluate on the test tasks when training ends")
+
+    p = sub.add_parser("eval", help="evaluate a trained run on the unseen test tasks",
+                       description="Batched rollouts of all test tasks x episodes, for each seed in eval.seeds; "
+                       "results go to RUN/eval/<checkpoint>.json.", epilog=EPILOG)
+    p.add_argument("run", help="run folder (runs/<name>)")
+    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="eval.* overrides, e.g. eval.episodes=5")
+
+    p = sub.add_parser("report", help="print a table of every evaluated run",
+                       description="Collect RUNS_DIR/*/eval/<checkpoint>.json into one table; runs that differ "
+                       "only by training seed form one row (mean ± std over seeds).")
+    p.add_argument("--runs-dir", default="runs", help="folder of runs (default: runs)")
+    p.add_argument("--checkpoint", default="last", help="which evaluation to report (default: last)")
+    p.add_argument("--format", choices=("markdown", "latex"), default="markdown")
+
+    p = sub.add_parser("demo", help="the whole pipeline on Point-robot, offline, in minutes",
+                       description="Collect Point-robot data, train Prompt-DT, evaluate on the 5 unseen tasks "
+                       "and print Prompt-DT beside a random policy and the behaviour data's own return.",
+                       epilog=EPILOG)
+    p.add_argument("--out", default="demo_out", help="folder for the demo's data and runs (default: demo_out)")
+    _add_config_args(p)
+
+    sub.add_parser("families", help="list the task families")
+    p = sub.add_parser("config", help="print the resolved config (or, with --fields, every key)")
+    _add_config_args(p)
+    p.add_argument("--fields", action="store_true", help="list every key with its default and meaning")
+    return parser
+
+
+def _cmd_config(args: argparse.Namespace) -> None:
+    import yaml
+
+    from lpdt.config import describe_fields, make_config, to_dict
+
+    if args.fields:
+        for key, default, doc in describe_fields():
+            print(f"{key} = {default}\n    {doc}")
+        return
+    print(yaml.safe_dump(to_dict(make_config(args.config, args.overrides)), sort_keys=False), end="")
+
+
+def _cmd_families() -> None:
+    from lpdt.envs import get_family, list_families
+
+    for name in list_families():
+        if "*" in name:
+            print(f"{name:14s} any Meta-World ML1 task, e.g. ml1/pick-place-v3 (needs lpdt[metaworld])")
+            continue
+        try:
+            f = get_family(name)
+            print(f"{name:14s} obs {f.obs_dim:3d}  act {f.act_dim}  steps {f.max_episode_steps:4d}  "
+                  f"train {len(f.train_tasks)} / test {len(f.test_tasks)} tasks")
+        except ImportError as e:
+            print(f"{name:14s} (unavailable: {e})")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.version:
+        import lpdt
+
+        print(f"lpdt {lpdt.__version__}")
+        return 0
+    if args.command is None:
+        parser.print_help()
+        return 0
+    os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
+    try:
+        if args.command == "config":
+            _cmd_config(args)
+        elif args.command == "families":
+            _cmd_families()
+        elif args.command == "collect":
+            from lpdt.collect.pipeline import collect
+            from lpdt.config import make_config
+
+            collect(make_config(args.config, args.overrides))
+        elif args.command == "train":
+            from lpdt.config import make_config
+            from lpdt.train.loop import resume_config, train
+
+            if args.resume:
+                cfg = resume_config(args.resume, args.overrides)
+            else:
+                cfg = make_config(args.config, args.overrides)
+            run_dir = train(cfg, resume=bool(args.resume))
+            print(f"run saved in {run_dir}")
+            if args.eval:
+                _eval(run_dir, [])
+        elif args.command == "eval":
+            _eval(Path(args.run), args.overrides)
+        elif args.command == "report":
+            from lpdt.report.tables import collect_results, group_rows, latex_table, markdown_table
+
+            rows = group_rows(collect_results(args.runs_dir, args.checkpoint))
+            if not rows:
+                raise LpdtError(f"no evaluated runs under {args.runs_dir!r}; run `lpdt eval RUN` first")
+            print(markdown_table(rows) if args.format == "markdown" else latex_table(rows))
+        elif args.command == "demo":
+            from lpdt.demo import run_demo
+
+            run_demo(args.out, args.config, args.overrides)
+    except LpdtError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+def _eval(run_dir: Path, overrides: list[str]) -> None:
+    import yaml
+
+    from lpdt.config import make_config
+    from lpdt.errors import DataError
+    from lpdt.eval.evaluate import evaluate_run
+
+    if not (run_dir / "config.yaml").is_file():
+        raise DataError(f"{str(run_dir)!r} is not a run folder (no config.yaml); `lpdt train` makes one")
+    bad = [o for o in overrides if not o.startswith("eval.") and not o.startswith("device=")]
+    if bad:
+        raise LpdtError(f"`lpdt eval` takes only eval.* and device= overrides, got {', '.join(bad)}")
+    cfg = make_config(base=yaml.safe_load((run_dir / "config.yaml").read_text()), overrides=overrides)
+    res = evaluate_run(run_dir, cfg.eval, device=cfg.device)
+    print(f"{res['run']}: return {res['mean']:.2f} ± {res['std']:.2f} over seeds {list(cfg.eval.seeds)} "
+          f"on tasks {res['tasks']} ({res['episodes']} episodes each)")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Episode storage (Minari), dataset manifest, ratio subsets and the batch sampler."""

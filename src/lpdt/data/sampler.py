@@ -1,0 +1,189 @@
+"""Vectorised batch sampler for prompt decision transformers (DESIGN §4, §6).
+
+All episodes of all training tasks are concatenated into flat arrays once
+(states, actions, rewards, precomputed returns-to-go, timesteps). A batch is
+then pure index arithmetic: choose an episode and a start step per sample,
+build ``[B, K]`` gather indices, and read everything with one fancy-index per
+array. There is no Python loop over samples.
+
+Windows are **left-padded** (Prompt-DT's convention): a window that runs past
+the end of its episode keeps its real steps at the right end and puts padding
+(mask 0, zeros) in front, so the last token is always the newest step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from lpdt.data.storage import Episode
+from lpdt.errors import DataError
+
+
+def returns_to_go(rewards: np.ndarray) -> np.ndarray:
+    """Undiscounted return-to-go ``R_t = sum_{i >= t} r_i`` of one episode, ``[T]``."""
+    return np.cumsum(rewards[::-1], dtype=np.float64)[::-1].astype(np.float32)
+
+
+@dataclass(frozen=True)
+class StateNorm:
+    """State normalisation statistics — computed from *training* tasks only."""
+
+    mean: np.ndarray  # [obs_dim]
+    std: np.ndarray  # [obs_dim]
+
+    @classmethod
+    def from_episodes(cls, episodes: Mapping[int, Sequence[Episode]], eps: float = 1e-6) -> StateNorm:
+        obs = np.concatenate([ep.observations for eps_ in episodes.values() for ep in eps_], axis=0)
+        return cls(obs.mean(0).astype(np.float32), (obs.std(0) + eps).astype(np.float32))
+
+    def to_dict(self) -> dict[str, list[float]]:
+        return {"mean": self.mean.tolist(), "std": self.std.tolist()}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Sequence[float]]) -> StateNorm:
+        return cls(np.asarray(d["mean"], np.float32), np.asarray(d["std"], np.float32))
+
+
+class EpisodeTable:
+    """Flat arrays over every episode of a set of tasks, with per-episode offsets."""
+
+    def __init__(self, episodes: Mapping[int, Sequence[Episode]], tasks: Sequence[int]) -> None:
+        self.tasks = [int(t) for t in tasks]
+        eps: list[Episode] = []
+        ep_task: list[int] = []
+        for ti, t in enumerate(self.tasks):
+            got = list(episodes.get(t, []))
+            if not got:
+                raise DataError(f"no episodes for task {t}; re-run `lpdt collect` for this family")
+            eps.extend(got)
+            ep_task.extend([ti] * len(got))
+        lengths = np.array([len(e.rewards) for e in eps], dtype=np.int64)
+        if (lengths < 1).any():
+            raise DataError("an episode with no steps was found; the dataset is corrupt — delete it and re-collect")
+        self.ep_len = lengths  # [E]
+        self.ep_start = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)  # [E]
+        self.ep_task = np.asarray(ep_task, dtype=np.int64)  # [E] index into self.tasks
+        self.states = np.concatenate([e.observations for e in eps]).astype(np.float32)  # [N, obs]
+        self.actions = np.concatenate([e.actions for e in eps]).astype(np.float32)  # [N, act]
+        self.rewards = np.concatenate([e.rewards for e in eps]).astype(np.float32)  # [N]
+        self.rtg = np.concatenate([returns_to_go(e.rewards) for e in eps])  # [N]
+        self.timesteps = np.concatenate([np.arange(n) for n in lengths]).astype(np.int64)  # [N]
+        # episodes of each task as an index array, padded into a [n_tasks, max_eps] table
+        counts = np.bincount(self.ep_task, minlength=len(self.tasks))
+        self.task_ep_count = counts  # [n_tasks]
+        table = np.zeros((len(self.tasks), counts.max()), dtype=np.int64)
+        for ti in range(len(self.tasks)):
+            table[ti, : counts[ti]] = np.flatnonzero(self.ep_task == ti)
+        self.task_eps = table  # [n_tasks, max_eps]
+
+    def sample_episodes(self, task_idx: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """One uniformly drawn episode per entry of ``task_idx`` (indices into ``tasks``)."""
+        pick = (rng.random(task_idx.shape) * self.task_ep_count[task_idx]).astype(np.int64)
+        return self.task_eps[task_idx, pick]
+
+    def windows(self, ep: np.ndarray, start: np.ndarray, length: int) -> tuple[np.ndarray, np.ndarray]:
+        """Left-padded gather indices ``[B, length]`` and mask for windows beginning at ``start``.
+
+        A window holds ``n = min(length, ep_len - start)`` real steps placed at the right end.
+        """
+        n_valid = np.minimum(length, self.ep_len[ep] - start)  # [B]
+        j = np.arange(length)[None, :]  # [1, L]
+        pad = (length - n_valid)[:, None]  # [B, 1]
+        offset = start[:, None] + j - pad  # [B, L] step inside the episode
+        mask = j >= pad  # [B, L]
+        idx = self.ep_start[ep][:, None] + np.clip(offset, 0, None)  # [B, L]
+        idx = np.where(mask, idx, 0)
+        return idx, mask
+
+    def gather(self, idx: np.ndarray, mask: np.ndarray, norm: StateNorm, rtg_scale: float) -> dict[str, np.ndarray]:
+        """Normalised, masked arrays for gather indices (padding is zero everywhere)."""
+        m = mask.astype(np.float32)
+        states = (self.states[idx] - norm.mean) / norm.std  # [B, L, obs]
+        return {
+            "states": states * m[..., None],
+            "actions": self.actions[idx] * m[..., None],  # [B, L, act]
+            "rtg": (self.rtg[idx] / rtg_scale * m)[..., None],  # [B, L, 1]
+            "timesteps": np.where(mask, self.timesteps[idx], 0),  # [B, L]
+            "mask": mask.astype(np.int64),  # [B, L]
+        }
+
+
+class PromptBatchSampler:
+    """Draws Prompt-DT batches: ``batch_per_task`` sequences of every training task.
+
+    Each sequence is a prompt of ``prompt_len`` steps (a random window of a random
+    prompt-set episode of the same task) followed by ``context_len`` steps of a
+    training episode of that task. With ``second_prompt=True`` an independently
+    drawn second prompt of the same task is added (InfoNCE's positive pair).
+    """
+
+    def __init__(
+        self,
+        episodes: Mapping[int, Sequence[Episode]],
+        prompts: Mapping[int, Sequence[Episode]],
+        tasks: Sequence[int],
+        *,
+        context_len: int,
+        prompt_len: int,
+        batch_per_task: int,
+        rtg_scale: float,
+        norm: StateNorm | None = None,
+        max_timestep: int | None = None,
+        second_prompt: bool = False,
+        seed: int = 0,
+    ) -> None:
+        self.tasks = [int(t) for t in tasks]
+        self.data = EpisodeTable(episodes, self.tasks)
+        self.prompts = EpisodeTable(prompts, self.tasks)
+        # statistics from the training episodes only (never test tasks, never prompts of other tasks)
+        self.norm = norm or StateNorm.from_episodes({t: episodes[t] for t in self.tasks})
+        self.K, self.Kp = int(context_len), int(prompt_len)
+        self.batch_per_task = int(batch_per_task)
+        self.rtg_scale = float(rtg_scale)
+        self.max_timestep = max_timestep
+        self.second_prompt = second_prompt
+        self.rng = np.random.default_rng(seed)
+
+    @property
+    def batch_size(self) -> int:
+        return self.batch_per_task * len(self.tasks)
+
+    def _prompt(self, task_idx: np.ndarray) -> dict[str, np.ndarray]:
+        table = self.prompts
+        ep = table.sample_episodes(task_idx, self.rng)
+        # a random window of Kp steps that lies fully inside the episode when it can
+        last = np.maximum(table.ep_len[ep] - self.Kp, 0)
+        start = (self.rng.random(ep.shape) * (last + 1)).astype(np.int64)
+        idx, mask = table.windows(ep, start, self.Kp)
+        return table.gather(idx, mask, self.norm, self.rtg_scale)
+
+    def sample(self) -> dict[str, np.ndarray]:
+        """One batch as numpy arrays (see :meth:`sample_torch` for tensors)."""
+        task_idx = np.repeat(np.arange(len(self.tasks)), self.batch_per_task)  # [B]
+        ep = self.data.sample_episodes(task_idx, self.rng)
+        start = (self.rng.random(ep.shape) * self.data.ep_len[ep]).astype(np.int64)  # any step
+        idx, mask = self.data.windows(ep, start, self.K)
+        batch = self.data.gather(idx, mask, self.norm, self.rtg_scale)
+        if self.max_timestep is not None:
+            batch["timesteps"] = np.minimum(batch["timesteps"], self.max_timestep - 1)
+        for k, v in self._prompt(task_idx).items():
+            batch[f"prompt_{k}"] = v
+        if self.second_prompt:
+            for k, v in self._prompt(task_idx).items():
+                batch[f"prompt2_{k}"] = v
+        batch["task_index"] = task_idx
+        return batch
+
+    def sample_torch(self, device: torch.device | str = "cpu") -> dict[str, torch.Tensor]:
+        """One batch as tensors on ``device``."""
+        return {k: torch.from_numpy(np.ascontiguousarray(v)).to(device) for k, v in self.sample().items()}
+
+    def rng_state(self) -> dict:
+        return self.rng.bit_generator.state
+
+    def set_rng_state(self, state: dict) -> None:
+        self.rng.bit_generator.state = state

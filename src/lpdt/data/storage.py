@@ -1,0 +1,503 @@
+"""The dataset contract: one Minari dataset per (family, task, quality), plus a manifest (DESIGN §3).
+
+On-disk layout under ``data_dir``::
+
+    <slug>/                                   slug = family name with "/" -> "-"
+      manifest.json                           authoritative record (see write_manifest)
+      minari/                                 value for MINARI_DATASETS_PATH
+        lpdt/namespace_metadata.json
+        lpdt/<slug>/namespace_metadata.json
+        lpdt/<slug>/task-07-expert-v0/data/{main_data.hdf5, metadata.json}
+      sac/task-07.safetensors                 SAC actor checkpoints (lpdt.collect)
+
+Every dataset loads with plain ``minari.load_dataset("lpdt/<slug>/task-07-expert-v0")``
+(with ``MINARI_DATASETS_PATH=<slug>/minari``), and ``recover_environment()`` rebuilds the
+task's env (its EnvSpec carries ``task_id``). Our own record sits under the ``"lpdt"`` key
+of Minari's ``metadata.json`` (task parameters, quality, checkpoint, seeds, sha256 of the
+data file); the manifest gathers these for the whole family.
+
+Writes are atomic: a dataset is built in a temporary folder beside ``minari/`` and renamed
+into place only when complete, so a reader never sees a half-written dataset.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+import threading
+import time
+import warnings
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from lpdt.errors import ConfigError, DataError
+
+if TYPE_CHECKING:
+    from lpdt.envs.base import TaskFamily
+
+QUALITIES = ("medium", "expert", "mixed", "replay")
+PROMPT = "prompt"
+NAMESPACE = "lpdt"
+DATA_FILE = "main_data.hdf5"
+META_FILE = "metadata.json"
+MANIFEST_FILE = "manifest.json"
+TMP_PREFIX = ".tmp-write-"
+_ENV_LOCK = threading.RLock()
+
+
+@dataclass
+class Episode:
+    """One episode of one task, as arrays."""
+
+    observations: np.ndarray  # [T, obs_dim] float32: the state at which each action was taken
+    actions: np.ndarray  # [T, act_dim] float32
+    rewards: np.ndarray  # [T] float32
+    task_id: int
+    last_observation: np.ndarray | None = None
+    """[obs_dim]: the state after the last action (Minari's final observation); None when
+    unknown (then the last observation is repeated on disk)."""
+    terminated: bool = False
+    """True when the episode ended in a terminal state (False: cut by the time limit)."""
+    seed: int | None = None
+    """The env reset seed of this episode, when known."""
+
+    def __len__(self) -> int:
+        return int(self.rewards.shape[0])
+
+    @property
+    def ret(self) -> float:
+        """Undiscounted return."""
+        return float(np.sum(self.rewards, dtype=np.float64))
+
+
+# --------------------------------------------------------------------------- names and paths
+
+
+def family_slug(family_name: str) -> str:
+    """Folder-safe family name: ``"ml1/reach-v3"`` -> ``"ml1-reach-v3"``."""
+    return family_name.replace("/", "-")
+
+
+def _check_quality(quality: str) -> None:
+    if quality not in QUALITIES + (PROMPT,):
+        raise ConfigError(f"unknown dataset quality {quality!r}; use one of {', '.join(QUALITIES + (PROMPT,))}")
+
+
+def dataset_id(family_name: str, task_id: int, quality: str) -> str:
+    """Minari id of one dataset, e.g. ``"lpdt/point_robot/task-07-expert-v0"`` (``prompt``: prompt set)."""
+    _check_quality(quality)
+    return f"{NAMESPACE}/{family_slug(family_name)}/task-{int(task_id):02d}-{quality}-v0"
+
+
+def family_dir(data_dir: str | Path, family_name: str) -> Path:
+    """``data_dir/<slug>``: everything collected for one family."""
+    return Path(data_dir) / family_slug(family_name)
+
+
+def minari_root(data_dir: str | Path, family_name: str) -> Path:
+    """``data_dir/<slug>/minari``: the value for ``MINARI_DATASETS_PATH``."""
+    return family_dir(data_dir, family_name) / "minari"
+
+
+def dataset_path(data_dir: str | Path, family_name: str, task_id: int, quality: str) -> Path:
+    """Folder of one dataset (holds ``data/main_data.hdf5`` and ``data/metadata.json``)."""
+    return minari_root(data_dir, family_name) / dataset_id(family_name, task_id, quality)
+
+
+def collect_command(family_name: str, data_dir: str | Path = "data", quality: str | None = None) -> str:
+    """The command that makes a family's datasets (quoted in error messages)."""
+    cmd = f"lpdt collect family={family_name}"
+    if str(data_dir) not in ("data", "data/"):
+        cmd += f" data_dir={data_dir}"
+    if quality == "replay":
+        cmd += " collect.qualities=[medium,expert,mixed,replay]"
+    return cmd
+
+
+@contextmanager
+def minari_datasets_path(path: str | Path) -> Iterator[Path]:
+    """Set ``MINARI_DATASETS_PATH`` for the duration of the block (Minari reads it per call)."""
+    with _ENV_LOCK:
+        old = os.environ.get("MINARI_DATASETS_PATH")
+        os.environ["MINARI_DATASETS_PATH"] = str(path)
+        try:
+            yield Path(path)
+        finally:
+            if old is None:
+                os.environ.pop("MINARI_DATASETS_PATH", None)
+            else:
+                os.environ["MINARI_DATASETS_PATH"] = old
+
+
+def sha256_file(path: str | Path) -> str:
+    """Hex sha256 of a file, read in 1 MiB blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+@lru_cache(maxsize=1)
+def _code_version() -> dict[str, str]:
+    from lpdt.utils import code_version
+
+    return code_version()
+
+
+def _jsonable(obj: Any) -> Any:
+    """Plain JSON types (numpy scalars/arrays, tuples, paths converted)."""
+
+    def conv(x: Any) -> Any:
+        if isinstance(x, np.ndarray):
+            return x.tolist()
+        if isinstance(x, np.generic):
+            return x.item()
+        if isinstance(x, Path):
+            return str(x)
+        raise TypeError(f"not JSON-serialisable: {type(x).__name__}")
+
+    return json.loads(json.dumps(obj, default=conv))
+
+
+def _atomic_json(path: Path, obj: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(obj, f, indent=2, sort_keys=True)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def _as_family(family: TaskFamily | str) -> TaskFamily:
+    if isinstance(family, str):
+        from lpdt.envs import get_family
+
+        return get_family(family)
+    return family
+
+
+def _buffers(episodes: Sequence[Episode], fam: TaskFamily, task_id: int) -> list[Any]:
+    """Validate episodes and turn them into Minari EpisodeBuffers (T+1 observations)."""
+    from minari.data_collector import EpisodeBuffer
+
+    out = []
+    for i, ep in enumerate(episodes):
+        obs = np.asarray(ep.observations, np.float32)
+        act = np.asarray(ep.actions, np.float32)
+        rew = np.asarray(ep.rewards, np.float32).reshape(-1)
+        n = rew.shape[0]
+        if n == 0 or obs.shape != (n, fam.obs_dim) or act.shape != (n, fam.act_dim):
+            raise DataError(
+                f"episode {i} of task {task_id} has observations {obs.shape}, actions {act.shape}, rewards "
+                f"{rew.shape}; family {fam.name!r} needs [T, {fam.obs_dim}], [T, {fam.act_dim}], [T] with T >= 1"
+            )
+        if int(ep.task_id) != int(task_id):
+            raise DataError(f"episode {i} belongs to task {ep.task_id}, not to task {task_id}")
+        last = obs[-1] if ep.last_observation is None else np.asarray(ep.last_observation, np.float32)
+        term = np.zeros(n, dtype=bool)
+        trunc = np.zeros(n, dtype=bool)
+        term[-1], trunc[-1] = bool(ep.terminated), not bool(ep.terminated)
+        out.append(
+            EpisodeBuffer(
+                id=i,
+                seed=None if ep.seed is None else int(ep.seed),
+                observations=np.concatenate([obs, last.reshape(1, -1)], axis=0),  # [T+1, obs_dim]
+                actions=act,
+                rewards=rew,
+                terminations=term,
+                truncations=trunc,
+            )
+        )
+    return out
+
+
+def write_task_dataset(
+    data_dir: str | Path,
+    family: TaskFamily | str,
+    task_id: int,
+    quality: str,
+    episodes: Sequence[Episode],
+    extra_metadata: dict[str, Any] | None = None,
+) -> Path:
+    """Write one Minari dataset atomically (replacing an existing one); returns its folder.
+
+    ``extra_metadata`` (JSON-serialisable: checkpoint step/score, seeds, ...) is stored
+    under the ``"lpdt"`` key of Minari's metadata next to the task parameters, quality,
+    episode count, mean return and the sha256 of the data file.
+    """
+    import minari
+
+    fam = _as_family(family)
+    fam.check_task(task_id)
+    ds_id = dataset_id(fam.name, task_id, quality)
+    if not episodes:
+        raise DataError(f"no episodes given for {ds_id}")
+    buffers = _buffers(episodes, fam, task_id)
+    returns = [ep.ret for ep in episodes]
+    fdir = family_dir(data_dir, fam.name)
+    fdir.mkdir(parents=True, exist_ok=True)
+    tmp_root = Path(tempfile.mkdtemp(dir=fdir, prefix=TMP_PREFIX))
+    try:
+        version = dict(_code_version())
+        with minari_datasets_path(tmp_root), warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=r"`(author_email|eval_env)` is set to None")
+            env = fam.make_env(task_id)
+            try:
+                ds = minari.create_dataset_from_buffers(
+                    dataset_id=ds_id,
+                    buffer=buffers,
+                    env=env,
+                    algorithm_name="SAC" if quality != "replay" else "SAC (training episodes)",
+                    author="lpdt",
+                    code_permalink=f"lpdt {version.get('lpdt')} git {version.get('git_commit', 'unknown')}",
+                    description=(
+                        f"{fam.name} task {task_id} {fam.task_params(task_id)}: {quality} data, "
+                        f"{len(buffers)} episodes (lpdt)"
+                    ),
+                )
+            finally:
+                env.close()
+            built = tmp_root / ds_id
+            info = dict(_jsonable(extra_metadata or {}))
+            info.update(
+                {
+                    "family": fam.name,
+                    "task_id": int(task_id),
+                    "task_params": fam.task_params(task_id),
+                    "quality": quality,
+                    "n_episodes": len(buffers),
+                    "n_steps": int(sum(len(b.rewards) for b in buffers)),
+                    "mean_return": float(np.mean(returns)),
+                    "std_return": float(np.std(returns)),
+                    "sha256": sha256_file(built / "data" / DATA_FILE),
+                    "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                    "code": version,
+                }
+            )
+            ds.storage.update_metadata({"lpdt": _jsonable(info)})
+        final = dataset_path(data_dir, fam.name, task_id, quality)
+        root = minari_root(data_dir, fam.name)
+        for ns in (NAMESPACE, f"{NAMESPACE}/{family_slug(fam.name)}"):
+            ns_file = root / ns / "namespace_metadata.json"
+            if not ns_file.exists():
+                _atomic_json(ns_file, {"description": f"lpdt datasets ({ns})"})
+        if final.exists():
+            os.replace(final, tmp_root / "replaced")
+        os.replace(built, final)
+        return final
+    finally:
+        shutil.rmtree(tmp_root, ignore_errors=True)
+
+
+# --------------------------------------------------------------------------- reading
+
+
+def _corrupt(ds_id: str, path: Path, why: str, family_name: str, data_dir: str | Path) -> DataError:
+    return DataError(
+        f"dataset {ds_id} is corrupt ({why}); delete the folder {path} and re-collect with "
+        f"`{collect_command(family_name, data_dir)}`"
+    )
+
+
+def dataset_info(data_dir: str | Path, family_name: str, task_id: int, quality: str) -> dict[str, Any] | None:
+    """The ``"lpdt"`` record of one dataset, or None when the dataset does not exist."""
+    path = dataset_path(data_dir, family_name, task_id, quality)
+    meta_file = path / "data" / META_FILE
+    if not meta_file.is_file():
+        return None
+    ds_id = dataset_id(family_name, task_id, quality)
+    try:
+        info = json.loads(meta_file.read_text())["lpdt"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise _corrupt(ds_id, path, f"unreadable {META_FILE}: {e}", family_name, data_dir) from None
+    if not isinstance(info, dict) or "sha256" not in info:
+        raise _corrupt(ds_id, path, f"{META_FILE} has no lpdt record", family_name, data_dir)
+    return info
+
+
+def _read_episodes(file: Path, task_id: int, n: int) -> list[Episode]:
+    """The first ``n`` episodes of a Minari HDF5 file, one bulk read per array."""
+    import h5py
+
+    out = []
+    with h5py.File(file, "r") as f:
+        for i in range(n):
+            g = f[f"episode_{i}"]
+            obs = np.asarray(g["observations"][()], np.float32)  # [T+1, obs_dim]
+            term = g["terminations"][()]
+            out.append(
+                Episode(
+                    observations=obs[:-1],
+                    actions=np.asarray(g["actions"][()], np.float32),
+                    rewards=np.asarray(g["rewards"][()], np.float32),
+                    task_id=int(task_id),
+                    last_observation=obs[-1],
+                    terminated=bool(term[-1]) if len(term) else False,
+                    seed=int(g.attrs["seed"]) if "seed" in g.attrs else None,
+                )
+            )
+    return out
+
+
+def ratio_count(n_episodes: int, ratio: float) -> int:
+    """Episodes kept by a ratio subset: ``max(1, round(n * ratio))`` (half rounds up), at most n.
+
+    Subsets are prefixes of the stored order, so a smaller ratio is nested in a larger one.
+    """
+    if isinstance(ratio, bool) or not isinstance(ratio, (int, float)) or not 0.0 < float(ratio) <= 1.0:
+        raise ConfigError(f"data ratio must be in (0, 1] (e.g. 1.0, 0.5, 0.1, 0.05, 0.01), got {ratio!r}")
+    return min(int(n_episodes), max(1, int(np.floor(n_episodes * float(ratio) + 0.5))))
+
+
+def load_episodes(
+    data_dir: str | Path,
+    family_name: str,
+    quality: str,
+    tasks: Sequence[int],
+    ratio: float = 1.0,
+    verify: bool = True,
+) -> dict[int, list[Episode]]:
+    """Episodes of ``quality`` for each task: ``{task_id: [Episode, ...]}`` (a ratio prefix).
+
+    A missing dataset raises :class:`DataError` with the command that makes it; a corrupt one
+    (sha256 mismatch with its record, unreadable HDF5) says to delete it and re-collect.
+    ``verify=False`` skips the checksum.
+    """
+    _check_quality(quality)
+    ratio_count(1, ratio)  # validate before reading
+    out: dict[int, list[Episode]] = {}
+    for t in tasks:
+        t = int(t)
+        ds_id = dataset_id(family_name, t, quality)
+        path = dataset_path(data_dir, family_name, t, quality)
+        info = dataset_info(data_dir, family_name, t, quality)
+        if info is None:
+            raise DataError(
+                f"no {quality} dataset for task {t} of family {family_name!r} (looked for {path}); "
+                f"make it with `{collect_command(family_name, data_dir, quality)}`"
+            )
+        file = path / "data" / DATA_FILE
+        if not file.is_file():
+            raise _corrupt(ds_id, path, f"{DATA_FILE} is missing", family_name, data_dir)
+        if verify and sha256_file(file) != info["sha256"]:
+            raise _corrupt(ds_id, path, "checksum mismatch", family_name, data_dir)
+        n = ratio_count(int(info["n_episodes"]), ratio)
+        try:
+            out[t] = _read_episodes(file, t, n)
+        except (OSError, KeyError, ValueError) as e:
+            raise _corrupt(ds_id, path, f"unreadable HDF5: {e}", family_name, data_dir) from None
+    return out
+
+
+def load_prompts(data_dir: str | Path, family_name: str, tasks: Sequence[int]) -> dict[int, list[Episode]]:
+    """The prompt sets (expert episodes kept apart from training data) of ``tasks``."""
+    return load_episodes(data_dir, family_name, PROMPT, tasks)
+
+
+# --------------------------------------------------------------------------- manifest
+
+
+def _scan(data_dir: str | Path, family_name: str) -> dict[str, dict[str, Any]]:
+    """Every complete dataset of the family: ``{dataset_id: lpdt record (+ relative path)}``."""
+    base = minari_root(data_dir, family_name) / NAMESPACE / family_slug(family_name)
+    found: dict[str, dict[str, Any]] = {}
+    if not base.is_dir():
+        return found
+    for d in sorted(p for p in base.iterdir() if p.is_dir()):
+        meta = d / "data" / META_FILE
+        if not meta.is_file():
+            continue
+        try:
+            info = json.loads(meta.read_text())["lpdt"]
+            ds_id = dataset_id(family_name, int(info["task_id"]), info["quality"])
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise _corrupt(d.name, d, f"unreadable {META_FILE}: {e}", family_name, data_dir) from None
+        rel = (d / "data" / DATA_FILE).relative_to(family_dir(data_dir, family_name))
+        found[ds_id] = {**info, "path": str(rel)}
+    return found
+
+
+def write_manifest(
+    data_dir: str | Path,
+    family: TaskFamily | str,
+    collect_config: dict[str, Any],
+    extra: dict[str, Any] | None = None,
+) -> Path:
+    """(Re)write ``<slug>/manifest.json`` atomically from the datasets on disk.
+
+    Holds the family description (task parameters), splits, the collection config, code
+    version, creation time and, per dataset: sha256 of the data file (re-hashed now and
+    checked against the dataset's own record), episodes, steps, mean return, checkpoint.
+    """
+    fam = _as_family(family)
+    datasets = _scan(data_dir, fam.name)
+    fdir = family_dir(data_dir, fam.name)
+    for ds_id, info in datasets.items():
+        if sha256_file(fdir / info["path"]) != info["sha256"]:
+            raise _corrupt(ds_id, (fdir / info["path"]).parent.parent, "checksum mismatch", fam.name, data_dir)
+    manifest = {
+        "format": 1,
+        "family": fam.describe(),
+        "splits": {"train": list(fam.train_tasks), "test": list(fam.test_tasks)},
+        "collect": collect_config,
+        "code": dict(_code_version()),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "datasets": datasets,
+        **(extra or {}),
+    }
+    path = fdir / MANIFEST_FILE
+    _atomic_json(path, _jsonable(manifest))
+    return path
+
+
+def read_manifest(data_dir: str | Path, family_name: str) -> dict[str, Any]:
+    """The family's manifest; missing or unreadable -> :class:`DataError` with the fix."""
+    path = family_dir(data_dir, family_name) / MANIFEST_FILE
+    if not path.is_file():
+        raise DataError(
+            f"no manifest for family {family_name!r} at {path}; collect the data with "
+            f"`{collect_command(family_name, data_dir)}`"
+        )
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise DataError(
+            f"manifest {path} is unreadable ({e}); delete it and re-run `{collect_command(family_name, data_dir)}` "
+            "(finished tasks are skipped, the manifest is rebuilt)"
+        ) from None
+
+
+def verify_checksums(data_dir: str | Path, family_name: str) -> None:
+    """Re-hash every dataset listed in the manifest; any mismatch or missing file -> DataError."""
+    manifest = read_manifest(data_dir, family_name)
+    fdir = family_dir(data_dir, family_name)
+    bad = []
+    for ds_id, info in manifest.get("datasets", {}).items():
+        file = fdir / info["path"]
+        if not file.is_file():
+            bad.append(f"{ds_id} (missing)")
+        elif sha256_file(file) != info["sha256"]:
+            bad.append(f"{ds_id} (checksum mismatch)")
+    if bad:
+        raise DataError(
+            f"{len(bad)} dataset(s) of family {family_name!r} fail verification: {', '.join(bad)}; delete "
+            f"those folders under {minari_root(data_dir, family_name)} and re-collect with "
+            f"`{collect_command(family_name, data_dir)}`"
+        )

@@ -1,0 +1,92 @@
+"""``lpdt demo``: the whole pipeline on Point-robot, offline, in a few minutes on a CPU.
+
+1. collect: SAC on all 50 tasks (batched ensemble), expert/medium/mixed datasets + prompts;
+2. train: Prompt-DT (scratch GPT-2, 3 layers, 1 head, 128 wide) on the 45 training tasks;
+3. eval: the 5 unseen tasks × 20 episodes × 3 seeds, one prompt per task and seed;
+4. print Prompt-DT beside a random policy and the behaviour data's own return on those tasks.
+
+The budgets are smaller than the paper's where it matters for time, and the
+demo says so on screen.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from lpdt.config import Config, make_config
+
+DEMO_BASE: dict[str, Any] = {
+    "family": "point_robot",
+    "name": "demo_prompt-dt",
+    "collect": {"backend": "ensemble", "sac_steps": 2000, "checkpoint_every": 200, "episodes": 100,
+                "prompt_episodes": 5, "workers": 2},
+    "model": {"reg": "none", "backbone": {"kind": "scratch"}},
+    "train": {"quality": "expert", "steps": 2000, "warmup_steps": 200, "lr": 1e-3, "log_every": 50,
+              "ckpt_every": 500},
+    "eval": {"episodes": 20, "seeds": [0, 1, 2]},
+}
+PAPER_TRAIN_STEPS = 50_000
+
+
+def demo_config(out: str | Path, preset: str | None = None, overrides: list[str] | None = None) -> Config:
+    """The demo's config: :data:`DEMO_BASE`, then a preset and overrides; data and runs under ``out``."""
+    out = Path(out)
+    base = {**DEMO_BASE, "data_dir": str(out / "data"), "runs_dir": str(out / "runs")}
+    return make_config(preset, overrides, base=base)
+
+
+def run_demo(out: str | Path = "demo_out", preset: str | None = None, overrides: list[str] | None = None) -> dict:
+    """Run the demo; returns the table's numbers."""
+    from lpdt.collect.pipeline import collect
+    from lpdt.envs import get_family
+    from lpdt.eval.evaluate import behaviour_reference, evaluate_run, random_reference
+    from lpdt.train.loop import run_name, train
+    from lpdt.utils import atomic_write_json
+
+    cfg = demo_config(out, preset, overrides)
+    fam = get_family(cfg.family)
+    t0 = time.perf_counter()
+    sac = cfg.collect.sac_steps or fam.sac_steps
+    print(f"lpdt demo — {fam.name}: collect → train → evaluate on unseen tasks {fam.test_tasks}")
+    print(f"  budgets: SAC {sac} steps/task (paper: {fam.sac_steps}); training {cfg.train.steps} steps "
+          f"(paper: ~{PAPER_TRAIN_STEPS}), warm-up {cfg.train.warmup_steps}, lr {cfg.train.lr}"
+          + ("  [smaller than the paper's, to finish in minutes on a CPU]" if cfg.train.steps < PAPER_TRAIN_STEPS else ""))
+
+    print("\n[1/3] collecting behaviour data")
+    collect(cfg)
+    t1 = time.perf_counter()
+
+    print("\n[2/3] training Prompt-DT")
+    run_dir = Path(cfg.runs_dir) / run_name(cfg)
+    if (run_dir / "checkpoints" / "last.json").is_file():
+        import shutil
+
+        shutil.rmtree(run_dir)  # the demo always trains afresh
+    train(cfg)
+    t2 = time.perf_counter()
+
+    print("\n[3/3] evaluating on the unseen tasks")
+    res = evaluate_run(run_dir, cfg.eval)
+    rnd = random_reference(fam.name, cfg.eval.episodes, cfg.eval.seeds)
+    beh = behaviour_reference(cfg.data_dir, fam.name, cfg.train.quality)
+    t3 = time.perf_counter()
+
+    rows = [
+        ("Prompt-DT (trained here)", f"{res['mean']:.2f} ± {res['std']:.2f}", f"{len(cfg.eval.seeds)} eval seeds"),
+        ("Random policy", f"{rnd['mean']:.2f} ± {rnd['std']:.2f}", f"{len(cfg.eval.seeds)} seeds"),
+        (f"Behaviour data ({cfg.train.quality}, same tasks)", f"{beh['mean']:.2f} ± {beh['std']:.2f}",
+         "std over tasks"),
+    ]
+    print(f"\nReturn on the {len(fam.test_tasks)} unseen {fam.name} tasks {fam.test_tasks} "
+          f"({cfg.eval.episodes} episodes each; higher is better):\n")
+    print("| method | return | ± over |\n|---|---|---|")
+    for r in rows:
+        print(f"| {r[0]} | {r[1]} | {r[2]} |")
+    print(f"\nwall time: collect {t1 - t0:.0f} s, train {t2 - t1:.0f} s, eval {t3 - t2:.0f} s, "
+          f"total {t3 - t0:.0f} s. Results: {run_dir}/eval/")
+    summary = {"prompt_dt": res, "random": rnd, "behaviour": beh,
+               "wall_s": {"collect": t1 - t0, "train": t2 - t1, "eval": t3 - t2, "total": t3 - t0}}
+    atomic_write_json(Path(cfg.runs_dir) / "demo_summary.json", summary)
+    return summary

@@ -1,0 +1,1 @@
+"""Batched rollouts on unseen tasks and prompt strategies."""

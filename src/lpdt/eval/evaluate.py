@@ -1,0 +1,79 @@
+"""Evaluate a trained run on its family's unseen tasks, over several seeds (DESIGN §5).
+
+Per seed and test task: one prompt — a random episode of the task's expert
+prompt set, a random K*-step window of it, with that episode's returns-to-go —
+then ``episodes`` episodes conditioned on the family's target return. A run's
+score for a seed is the mean return over test tasks; results are saved as
+``runs/<name>/eval/<label>.json``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lpdt.config import EvalConfig
+from lpdt.data.sampler import StateNorm
+from lpdt.data.storage import load_episodes, load_prompts
+from lpdt.envs import get_family
+from lpdt.eval.rollout import DTPolicy, RandomPolicy, prompt_window, run_batched
+from lpdt.train.loop import load_run
+from lpdt.utils import atomic_write_json, resolve_device
+
+
+def evaluate_run(
+    run_dir: str | Path, ecfg: EvalConfig | None = None, data_dir: str | None = None,
+    device: str = "auto", tasks: list[int] | None = None, save: bool = True,
+) -> dict[str, Any]:
+    """Evaluate checkpoint ``ecfg.checkpoint`` of a run; returns (and saves) the results."""
+    run_dir = Path(run_dir)
+    dev = resolve_device(device)
+    model, cfg, info = load_run(run_dir, ecfg.checkpoint if ecfg else "last", device=str(dev))
+    ecfg = ecfg or cfg.eval
+    fam = get_family(info.family)
+    tasks = list(tasks if tasks is not None else fam.test_tasks)
+    prompts = load_prompts(data_dir or cfg.data_dir, fam.name, tasks)
+    norm = StateNorm.from_dict(info.norm)
+    target = fam.eval_target if ecfg.target is None else ecfg.target
+    per_seed = []
+    for seed in ecfg.seeds:
+        rng = np.random.default_rng(seed)
+        # one prompt per test task and seed, shared by its episodes
+        windows = {t: prompt_window(prompts[t][int(rng.integers(len(prompts[t])))], cfg.model.prompt_len, rng)
+                   for t in tasks}
+        env_prompts = [windows[t] for t in tasks for _ in range(ecfg.episodes)]
+        policy = DTPolicy(model, env_prompts, norm, info.rtg_scale, target, cfg.model.context_len,
+                          fam.max_episode_steps, fam.act_dim, dev)
+        res = run_batched(fam, tasks, ecfg.episodes, policy, seed)
+        per_seed.append({"seed": seed, "score": res.score, "per_task": res.per_task()})
+    scores = [s["score"] for s in per_seed]
+    result = {
+        "run": run_dir.name, "family": fam.name, "tasks": tasks, "target": target,
+        "episodes": ecfg.episodes, "checkpoint": str(ecfg.checkpoint),
+        "train_seed": cfg.train.seed, "quality": cfg.train.quality, "ratio": cfg.train.ratio,
+        "seeds": per_seed, "mean": float(np.mean(scores)), "std": float(np.std(scores)),
+    }
+    if save:
+        atomic_write_json(run_dir / "eval" / f"{ecfg.checkpoint}.json", result)
+    return result
+
+
+def random_reference(family: str, episodes: int, seeds: tuple[int, ...], tasks: list[int] | None = None) -> dict[str, Any]:
+    """Score of a uniform random policy on the test tasks (same protocol as a run)."""
+    fam = get_family(family)
+    tasks = list(tasks if tasks is not None else fam.test_tasks)
+    low, high = fam.action_bounds()
+    scores = [run_batched(fam, tasks, episodes, RandomPolicy(low, high, s), s).score for s in seeds]
+    return {"mean": float(np.mean(scores)), "std": float(np.std(scores)), "seeds": list(seeds)}
+
+
+def behaviour_reference(data_dir: str, family: str, quality: str, tasks: list[int] | None = None) -> dict[str, Any]:
+    """Mean episode return of the behaviour data itself on the given (default: test) tasks."""
+    fam = get_family(family)
+    tasks = list(tasks if tasks is not None else fam.test_tasks)
+    eps = load_episodes(data_dir, fam.name, quality, tasks)
+    per_task = {t: float(np.mean([e.rewards.sum() for e in eps[t]])) for t in tasks}
+    vals = list(per_task.values())
+    return {"mean": float(np.mean(vals)), "std": float(np.std(vals)), "per_task": per_task, "quality": quality}

@@ -1,0 +1,177 @@
+"""Batched evaluation on unseen tasks (DESIGN §5).
+
+Every (test task, episode) pair gets its own env; all of them are stepped
+together and the policy makes **one** batched model forward per environment
+step for all of them. A policy is anything with ``reset(n)`` and
+``act(obs [N, obs_dim], t) -> actions [N, act_dim]`` plus ``observe(rewards)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import torch
+
+from lpdt.data.sampler import StateNorm, returns_to_go
+from lpdt.data.storage import Episode
+from lpdt.envs.base import TaskFamily
+
+
+class Policy(Protocol):
+    def reset(self, n: int) -> None: ...
+    def act(self, obs: np.ndarray, t: int) -> np.ndarray: ...
+    def observe(self, rewards: np.ndarray) -> None: ...
+
+
+@dataclass
+class RolloutResult:
+    """Returns ``[n_tasks, episodes]`` of one batched rollout."""
+
+    tasks: list[int]
+    returns: np.ndarray
+
+    def per_task(self) -> dict[int, float]:
+        return {t: float(r) for t, r in zip(self.tasks, self.returns.mean(1))}
+
+    @property
+    def score(self) -> float:
+        """Mean return over test tasks (each task's mean over its episodes)."""
+        return float(self.returns.mean(1).mean())
+
+
+def run_batched(
+    family: TaskFamily, tasks: Sequence[int], episodes: int, policy: Policy, seed: int
+) -> RolloutResult:
+    """Roll ``policy`` out on ``episodes`` episodes of every task, all envs stepped together."""
+    tasks = [int(t) for t in tasks]
+    envs = [family.make_env(t) for t in tasks for _ in range(episodes)]  # env i: task i // episodes
+    n = len(envs)
+    obs = np.stack([env.reset(seed=seed * 100_003 + i)[0] for i, env in enumerate(envs)]).astype(np.float32)
+    policy.reset(n)
+    ret = np.zeros(n, dtype=np.float64)
+    active = np.ones(n, dtype=bool)
+    for t in range(family.max_episode_steps):
+        actions = policy.act(obs, t)  # [N, act]
+        rewards = np.zeros(n, dtype=np.float32)
+        for i in np.flatnonzero(active):
+            o, r, term, trunc, _ = envs[i].step(actions[i])
+            obs[i] = o
+            rewards[i] = r
+            if term or trunc:
+                active[i] = False
+        ret += rewards
+        policy.observe(rewards)
+        if not active.any():
+            break
+    for env in envs:
+        env.close()
+    return RolloutResult(tasks, ret.reshape(len(tasks), episodes))
+
+
+class RandomPolicy:
+    """Uniform random actions in the action space (a reference row of every table)."""
+
+    def __init__(self, low: np.ndarray, high: np.ndarray, seed: int) -> None:
+        self.low, self.high = low, high
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, n: int) -> None:
+        self.n = n
+
+    def act(self, obs: np.ndarray, t: int) -> np.ndarray:
+        return self.rng.uniform(self.low, self.high, size=(self.n, len(self.low))).astype(np.float32)
+
+    def observe(self, rewards: np.ndarray) -> None:
+        pass
+
+
+def prompt_window(ep: Episode, length: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """A random ``length``-step window of a prompt episode, left-padded, with its own returns-to-go."""
+    T = len(ep.rewards)
+    n = min(length, T)
+    start = int(rng.integers(0, T - n + 1))
+    sl = slice(start, start + n)
+    pad = length - n
+    rtg = returns_to_go(ep.rewards)
+
+    def lp(x: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.zeros((pad, *x.shape[1:]), x.dtype), x], axis=0)
+
+    return {
+        "states": lp(ep.observations[sl].astype(np.float32)),
+        "actions": lp(ep.actions[sl].astype(np.float32)),
+        "rtg": lp(rtg[sl].astype(np.float32)),
+        "timesteps": lp(np.arange(start, start + n, dtype=np.int64)),
+        "mask": np.concatenate([np.zeros(pad, np.int64), np.ones(n, np.int64)]),
+    }
+
+
+class DTPolicy:
+    """Decision-transformer policy: keeps each env's history and acts from the last K steps.
+
+    ``prompts[i]`` is env i's prompt (from :func:`prompt_window`). The return-to-go starts
+    at ``target`` and each reward is subtracted from it (DT's conditioning).
+    """
+
+    def __init__(
+        self, model: torch.nn.Module, prompts: list[dict[str, np.ndarray]], norm: StateNorm,
+        rtg_scale: float, target: float, context_len: int, max_steps: int, act_dim: int,
+        device: torch.device | str = "cpu",
+    ) -> None:
+        self.model, self.norm, self.scale = model, norm, float(rtg_scale)
+        self.target, self.K, self.T, self.act_dim = float(target), int(context_len), int(max_steps), act_dim
+        self.device = torch.device(device)
+        stack = {k: np.stack([p[k] for p in prompts]) for k in prompts[0]}  # each [N, K*, ...]
+        m = stack["mask"].astype(np.float32)
+        self.prompt = {
+            "prompt_states": torch.from_numpy((stack["states"] - norm.mean) / norm.std * m[..., None]),
+            "prompt_actions": torch.from_numpy(stack["actions"] * m[..., None]),
+            "prompt_rtg": torch.from_numpy(stack["rtg"] / self.scale * m)[..., None],
+            "prompt_timesteps": torch.from_numpy(np.minimum(stack["timesteps"], max_steps - 1)),
+            "prompt_mask": torch.from_numpy(stack["mask"]),
+        }
+        self.prompt = {k: v.to(self.device) for k, v in self.prompt.items()}
+
+    def reset(self, n: int) -> None:
+        obs_dim = self.norm.mean.shape[0]
+        self.states = np.zeros((n, self.T, obs_dim), np.float32)  # normalised
+        self.actions = np.zeros((n, self.T, self.act_dim), np.float32)
+        self.rtg = np.zeros((n, self.T + 1), np.float32)
+        self.rtg[:, 0] = self.target / self.scale
+        self.t = 0
+
+    def _window(self, x: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
+        """Last K steps up to and including t, left-padded: ``[N, K, ...]`` and mask ``[K]``."""
+        idx = np.arange(t - self.K + 1, t + 1)  # [K]
+        mask = idx >= 0
+        out = x[:, np.clip(idx, 0, None)]
+        out[:, ~mask] = 0
+        return out, mask
+
+    @torch.inference_mode()
+    def act(self, obs: np.ndarray, t: int) -> np.ndarray:
+        self.t = t
+        self.states[:, t] = (obs - self.norm.mean) / self.norm.std
+        n = obs.shape[0]
+        s, mask = self._window(self.states, t)  # [N, K, obs]
+        a, _ = self._window(self.actions, t)  # [N, K, act]; a_t itself is still 0 (unused: causal)
+        r, _ = self._window(self.rtg[:, : self.T], t)  # [N, K]
+        steps = np.arange(t - self.K + 1, t + 1)
+        batch = {
+            "states": torch.from_numpy(s),
+            "actions": torch.from_numpy(a),
+            "rtg": torch.from_numpy(r)[..., None],
+            "timesteps": torch.from_numpy(np.broadcast_to(np.where(mask, steps, 0), (n, self.K)).copy()),
+            "mask": torch.from_numpy(np.broadcast_to(mask, (n, self.K)).astype(np.int64).copy()),
+        }
+        batch = {k: v.to(self.device) for k, v in batch.items()}
+        batch.update(self.prompt)
+        action = self.model(batch, with_reg=False)["action"][:, -1].float().cpu().numpy()  # [N, act]
+        self.actions[:, t] = action
+        return action
+
+    def observe(self, rewards: np.ndarray) -> None:
+        self.rtg[:, self.t + 1] = self.rtg[:, self.t] - rewards / self.scale

@@ -1,0 +1,1 @@
+"""Token embeddings, backbones (scratch / pre-trained LM + LoRA), heads and prompt regularisers."""

@@ -1,0 +1,109 @@
+"""Prompt Decision Transformer / LPDT (paper §2.2, §3; DESIGN §4).
+
+Input per sample: a prompt of K* steps of the same task, then the last K steps
+of the trajectory. Tokens are (R, s, a) per step; prompt and trajectory have
+their own linear embeddings and their own learned timestep embeddings. The
+token sequence ``[prompt tokens | trajectory tokens]`` goes through the
+backbone (scratch GPT-2 = Prompt-DT, pre-trained LM = LPDT) via
+``inputs_embeds``; the action of step t is read at step t's *state* token, so
+it sees R_t and s_t but never a_t.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from lpdt.config import ModelConfig
+from lpdt.models.backbones import build_backbone
+from lpdt.models.regularizers import PromptEncoder
+
+
+class StepEmbedding(nn.Module):
+    """Embeds (R, s, a) steps into interleaved tokens ``[B, 3L, E]`` plus their mask."""
+
+    def __init__(self, obs_dim: int, act_dim: int, embed_dim: int, max_timestep: int) -> None:
+        super().__init__()
+        self.ret = nn.Linear(1, embed_dim)
+        self.state = nn.Linear(obs_dim, embed_dim)
+        self.action = nn.Linear(act_dim, embed_dim)
+        self.timestep = nn.Embedding(max_timestep, embed_dim)
+
+    def forward(
+        self, states: torch.Tensor, actions: torch.Tensor, rtg: torch.Tensor, timesteps: torch.Tensor,
+        mask: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        B, L = states.shape[:2]
+        t = self.timestep(timesteps)  # [B, L, E]
+        r, s, a = self.ret(rtg) + t, self.state(states) + t, self.action(actions) + t  # each [B, L, E]
+        tokens = torch.stack([r, s, a], dim=2).reshape(B, 3 * L, -1)  # [B, 3L, E] order R, s, a
+        tok_mask = mask.repeat_interleave(3, dim=1)  # [B, 3L]
+        return tokens, tok_mask
+
+
+class PromptDT(nn.Module):
+    """Prompt-DT with a pluggable backbone and an optional prompt regulariser."""
+
+    def __init__(
+        self, cfg: ModelConfig, obs_dim: int, act_dim: int, max_timestep: int,
+        n_train_tasks: int, action_high: torch.Tensor | None = None,
+    ) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.backbone = build_backbone(cfg.backbone)
+        E = self.backbone.hidden_size
+        self.embed_dim = E
+        self.traj_embed = StepEmbedding(obs_dim, act_dim, E, max_timestep)
+        self.prompt_embed = StepEmbedding(obs_dim, act_dim, E, max_timestep)
+        self.embed_ln = nn.LayerNorm(E)
+        self.embed_drop = nn.Dropout(cfg.embed_dropout)
+        self.action_head = nn.Linear(E, act_dim)
+        high = torch.ones(act_dim) if action_high is None else torch.as_tensor(action_high, dtype=torch.float32)
+        self.register_buffer("action_high", high.clone(), persistent=True)
+        self.prompt_encoder: PromptEncoder | None = None
+        self.classifier: nn.Linear | None = None
+        if cfg.reg != "none":
+            self.prompt_encoder = PromptEncoder(E, cfg.reg_hidden)
+            if cfg.reg == "classifier":
+                self.classifier = nn.Linear(cfg.reg_hidden, n_train_tasks)
+
+    # ------------------------------------------------------------------ parameters
+    def lm_parameters(self) -> list[nn.Parameter]:
+        """Trainable parameters of the language-model side (LoRA or the whole backbone)."""
+        return [p for p in self.backbone.lm_parameters() if p.requires_grad]
+
+    def new_parameters(self) -> list[nn.Parameter]:
+        """Trainable parameters outside the backbone: embeddings, heads, regulariser."""
+        lm = {id(p) for p in self.backbone.parameters()}
+        return [p for p in self.parameters() if p.requires_grad and id(p) not in lm]
+
+    # ------------------------------------------------------------------ forward
+    def embed_prompt(self, batch: dict[str, torch.Tensor], prefix: str = "prompt_") -> tuple[torch.Tensor, torch.Tensor]:
+        """Prompt tokens ``[B, 3K*, E]`` and mask ``[B, 3K*]`` (before layer norm)."""
+        return self.prompt_embed(
+            batch[f"{prefix}states"], batch[f"{prefix}actions"], batch[f"{prefix}rtg"],
+            batch[f"{prefix}timesteps"], batch[f"{prefix}mask"],
+        )
+
+    def forward(self, batch: dict[str, torch.Tensor], with_reg: bool = True) -> dict[str, torch.Tensor]:
+        """Predicted actions ``[B, K, act]`` (and prompt embeddings for the regulariser)."""
+        p_tok, p_mask = self.embed_prompt(batch)  # [B, 3K*, E], [B, 3K*]
+        t_tok, t_mask = self.traj_embed(
+            batch["states"], batch["actions"], batch["rtg"], batch["timesteps"], batch["mask"]
+        )  # [B, 3K, E], [B, 3K]
+        x = torch.cat([p_tok, t_tok], dim=1)  # [B, 3(K*+K), E]
+        attn = torch.cat([p_mask, t_mask], dim=1)  # [B, 3(K*+K)]
+        h = self.backbone(self.embed_drop(self.embed_ln(x)), attn)  # [B, 3(K*+K), E]
+        B, K = batch["states"].shape[:2]
+        h = h[:, p_tok.shape[1]:].reshape(B, K, 3, self.embed_dim)  # [B, K, 3, E] tokens R, s, a
+        action = torch.tanh(self.action_head(h[:, :, 1])) * self.action_high  # read at the state token
+        out = {"action": action}
+        if with_reg and self.prompt_encoder is not None:
+            out["z"] = self.prompt_encoder(p_tok, p_mask)  # [B, reg_hidden]
+            if self.classifier is not None:
+                out["task_logits"] = self.classifier(out["z"])  # [B, n_train_tasks]
+            elif "prompt2_states" in batch:
+                p2_tok, p2_mask = self.embed_prompt(batch, "prompt2_")
+                out["z_pos"] = self.prompt_encoder(p2_tok, p2_mask)  # [B, reg_hidden]
+        return out

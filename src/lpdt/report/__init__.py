@@ -1,0 +1,1 @@
+"""Tables (markdown / LaTeX) of evaluation results."""

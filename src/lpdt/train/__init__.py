@@ -1,0 +1,1 @@
+"""Losses, optimiser groups, schedule, the training loop and checkpoints."""

@@ -1,0 +1,136 @@
+"""Checkpoints: safetensors tensors + JSON metadata, written atomically (DESIGN §5).
+
+A checkpoint holds what cannot be rebuilt from the config: every *trainable*
+parameter (LoRA adapters, new embeddings, heads, regulariser; the whole
+backbone when it trains) and the buffers of the new layers. The frozen weights
+of a pre-trained LM are not copied — loading rebuilds the model from its
+config (which reloads the LM, or re-draws a seeded random init) and then checks
+that exactly the frozen tensors were left to the rebuild.
+
+Layout of ``runs/<name>/checkpoints/step_00000100/``::
+
+    model.safetensors    trainable parameters + non-backbone buffers
+    optim.safetensors    AdamW state tensors and the torch RNG state
+    meta.json            step, optimiser param groups, scheduler and sampler RNG state
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors import SafetensorsError
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from lpdt.errors import DataError
+from lpdt.utils import atomic_dir, atomic_write_json
+
+
+def checkpoint_state(model: nn.Module) -> dict[str, torch.Tensor]:
+    """The tensors a checkpoint stores (see module docstring)."""
+    trainable = {n for n, p in model.named_parameters() if p.requires_grad}
+    out = {}
+    for k, v in model.state_dict().items():
+        if k in trainable or not k.startswith("backbone."):
+            out[k] = v.detach().cpu().contiguous()
+    return out
+
+
+def _flatten_optim(opt: torch.optim.Optimizer) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    sd = opt.state_dict()
+    tensors: dict[str, torch.Tensor] = {}
+    scalars: dict[str, dict[str, Any]] = {}
+    for pid, st in sd["state"].items():
+        for k, v in st.items():
+            if torch.is_tensor(v):
+                tensors[f"state.{pid}.{k}"] = v.detach().cpu().contiguous()
+            else:
+                scalars.setdefault(str(pid), {})[k] = v
+    return tensors, {"param_groups": sd["param_groups"], "scalars": scalars}
+
+
+def _unflatten_optim(tensors: dict[str, torch.Tensor], meta: dict[str, Any]) -> dict[str, Any]:
+    state: dict[int, dict[str, Any]] = {}
+    for key, v in tensors.items():
+        if key.startswith("state."):
+            _, pid, name = key.split(".", 2)
+            state.setdefault(int(pid), {})[name] = v
+    for pid, sc in meta.get("scalars", {}).items():
+        state.setdefault(int(pid), {}).update(sc)
+    return {"state": state, "param_groups": meta["param_groups"]}
+
+
+def step_dir(run_dir: Path, step: int) -> Path:
+    return Path(run_dir) / "checkpoints" / f"step_{step:08d}"
+
+
+def save_checkpoint(
+    run_dir: Path, step: int, model: nn.Module, optimizer: torch.optim.Optimizer | None = None,
+    scheduler: Any = None, extra: dict[str, Any] | None = None,
+) -> Path:
+    """Write ``step_<step>/`` atomically and point ``checkpoints/last.json`` at it."""
+    final = step_dir(run_dir, step)
+    with atomic_dir(final) as tmp:
+        save_file(checkpoint_state(model), str(tmp / "model.safetensors"), metadata={"step": str(step)})
+        meta: dict[str, Any] = {"step": step, **(extra or {})}
+        if optimizer is not None:
+            tensors, ometa = _flatten_optim(optimizer)
+            tensors["rng.torch_cpu"] = torch.get_rng_state()
+            save_file(tensors, str(tmp / "optim.safetensors"))
+            meta["optimizer"] = ometa
+        if scheduler is not None:
+            meta["scheduler"] = scheduler.state_dict()
+        (tmp / "meta.json").write_text(json.dumps(meta, indent=1, default=_json_default))
+    atomic_write_json(Path(run_dir) / "checkpoints" / "last.json", {"step": step, "path": final.name})
+    return final
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, (set, tuple)):
+        return list(o)
+    raise TypeError(f"not JSON serialisable: {type(o)}")
+
+
+def find_checkpoint(run_dir: Path, which: str | int = "last") -> Path:
+    """The folder of checkpoint ``which`` (``last`` or a step number)."""
+    ck = Path(run_dir) / "checkpoints"
+    if str(which) == "last":
+        ptr = ck / "last.json"
+        if not ptr.is_file():
+            raise DataError(f"run {str(run_dir)!r} has no checkpoint yet; train it with `lpdt train`")
+        return ck / json.loads(ptr.read_text())["path"]
+    path = step_dir(run_dir, int(which))
+    if not path.is_dir():
+        have = sorted(p.name for p in ck.glob("step_*")) if ck.is_dir() else []
+        raise DataError(f"checkpoint step {which} not found in {str(run_dir)!r}; available: {', '.join(have) or 'none'}")
+    return path
+
+
+def load_model_state(model: nn.Module, ckpt: Path) -> None:
+    """Load a checkpoint's tensors; only frozen backbone tensors may be left to the rebuild."""
+    try:
+        state = load_file(str(Path(ckpt) / "model.safetensors"))
+    except (SafetensorsError, OSError, ValueError) as e:
+        raise DataError(f"checkpoint {str(ckpt)!r} is unreadable ({e}); delete it and use an earlier one") from None
+    missing, unexpected = model.load_state_dict(state, strict=False)
+    trainable = {n for n, p in model.named_parameters() if p.requires_grad}
+    bad_missing = [k for k in missing if k in trainable or not k.startswith("backbone.")]
+    if unexpected or bad_missing:
+        raise DataError(
+            f"checkpoint {str(ckpt)!r} does not match the model built from its config "
+            f"(missing {bad_missing[:5]}, unexpected {list(unexpected)[:5]}); was it made by another lpdt version?"
+        )
+
+
+def load_training_state(ckpt: Path, optimizer: torch.optim.Optimizer, scheduler: Any) -> dict[str, Any]:
+    """Restore optimiser, scheduler and torch RNG; return the checkpoint's metadata."""
+    meta = json.loads((Path(ckpt) / "meta.json").read_text())
+    tensors = load_file(str(Path(ckpt) / "optim.safetensors"))
+    torch.set_rng_state(tensors.pop("rng.torch_cpu"))
+    optimizer.load_state_dict(_unflatten_optim(tensors, meta["optimizer"]))
+    if scheduler is not None and "scheduler" in meta:
+        scheduler.load_state_dict(meta["scheduler"])
+    return meta

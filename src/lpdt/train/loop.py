@@ -1,0 +1,253 @@
+"""The training loop shared by every method (DESIGN §5).
+
+``train(cfg)`` loads the training tasks' data, builds the model, and runs
+AdamW with two parameter groups (language-model side at ``lm_lr``, new layers
+at ``lr``), linear warm-up, gradient-norm clipping and periodic atomic
+checkpoints. ``train(cfg, resume=True)`` continues a stopped run from its last
+checkpoint and, with the restored RNG states, reproduces the loss curve that
+the uninterrupted run would have had.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import yaml
+from tqdm.auto import tqdm
+
+from lpdt.config import Config, config_from_dict, to_dict
+from lpdt.data.sampler import PromptBatchSampler, StateNorm
+from lpdt.data.storage import load_episodes, load_prompts
+from lpdt.envs import get_family
+from lpdt.errors import ConfigError, DataError
+from lpdt.models.prompt_dt import PromptDT
+from lpdt.train.checkpoint import (
+    find_checkpoint,
+    load_model_state,
+    load_training_state,
+    save_checkpoint,
+)
+from lpdt.train.losses import total_loss
+from lpdt.utils import atomic_write_json, atomic_write_text, resolve_device, seed_everything
+
+
+@dataclass
+class RunInfo:
+    """Data-dependent facts a run needs to rebuild its model and act (stored in run.json)."""
+
+    family: str
+    obs_dim: int
+    act_dim: int
+    max_timestep: int
+    train_tasks: list[int]
+    rtg_scale: float
+    action_high: list[float]
+    norm: dict[str, list[float]]
+
+    def to_json(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+def run_name(cfg: Config) -> str:
+    """A readable default run name: family, backbone, regulariser, data, seed."""
+    if cfg.name:
+        return cfg.name
+    bb = cfg.model.backbone
+    model = "pdt" if bb.kind == "scratch" else f"lpdt-{bb.lm.split('/')[-1]}-{bb.init}-{bb.finetune}"
+    return f"{cfg.family.replace('/', '-')}_{model}_{cfg.model.reg}_{cfg.train.quality}-r{cfg.train.ratio}_s{cfg.train.seed}"
+
+
+def build_model(cfg: Config, info: RunInfo) -> PromptDT:
+    """The model of a run, freshly initialised under the training seed."""
+    torch.manual_seed(cfg.train.seed)
+    return PromptDT(
+        cfg.model, info.obs_dim, info.act_dim, info.max_timestep, len(info.train_tasks),
+        action_high=torch.tensor(info.action_high),
+    )
+
+
+def make_optimizer(model: PromptDT, cfg: Config) -> torch.optim.AdamW:
+    """AdamW with the LM side at ``lm_lr`` and every new layer at ``lr`` (both applied)."""
+    t = cfg.train
+    groups = [{"params": model.new_parameters(), "lr": t.lr, "name": "new"}]
+    lm = model.lm_parameters()
+    if lm:
+        groups.append({"params": lm, "lr": t.lm_lr if t.lm_lr is not None else t.lr, "name": "lm"})
+    return torch.optim.AdamW(groups, lr=t.lr, weight_decay=t.weight_decay)
+
+
+def warmup_schedule(optimizer: torch.optim.Optimizer, warmup_steps: int) -> torch.optim.lr_scheduler.LambdaLR:
+    """Linear warm-up from 1/warmup to 1 over ``warmup_steps``, then constant (Prompt-DT's)."""
+    w = max(1, int(warmup_steps))
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: min((s + 1) / w, 1.0))
+
+
+def make_sampler(cfg: Config) -> tuple[PromptBatchSampler, RunInfo]:
+    """Load the training tasks' data and build the batch sampler."""
+    fam = get_family(cfg.family)
+    tasks = fam.train_tasks
+    episodes = load_episodes(cfg.data_dir, fam.name, cfg.train.quality, tasks, cfg.train.ratio)
+    prompts = load_prompts(cfg.data_dir, fam.name, tasks)
+    some = next(iter(episodes.values()))[0]
+    if some.observations.shape[1] != fam.obs_dim or some.actions.shape[1] != fam.act_dim:
+        raise DataError(
+            f"dataset dims (obs {some.observations.shape[1]}, act {some.actions.shape[1]}) differ from family "
+            f"{fam.name!r} (obs {fam.obs_dim}, act {fam.act_dim}); re-collect it with `lpdt collect family={fam.name}`"
+        )
+    norm = StateNorm.from_episodes(episodes)  # training tasks only
+    sampler = PromptBatchSampler(
+        episodes, prompts, tasks, context_len=cfg.model.context_len, prompt_len=cfg.model.prompt_len,
+        batch_per_task=cfg.train.batch_per_task, rtg_scale=fam.rtg_scale, norm=norm,
+        max_timestep=fam.max_episode_steps, second_prompt=cfg.model.reg == "infonce", seed=cfg.train.seed,
+    )
+    _, high = fam.action_bounds()
+    info = RunInfo(
+        family=fam.name, obs_dim=fam.obs_dim, act_dim=fam.act_dim, max_timestep=fam.max_episode_steps,
+        train_tasks=list(tasks), rtg_scale=fam.rtg_scale, action_high=[float(x) for x in high],
+        norm=norm.to_dict(),
+    )
+    return sampler, info
+
+
+def _autocast(cfg: Config, device: torch.device) -> torch.autocast | None:
+    use = cfg.train.amp == "bf16" or (cfg.train.amp == "auto" and device.type == "cuda")
+    return torch.autocast(device.type, dtype=torch.bfloat16) if use else None
+
+
+def resume_config(run_dir: str | Path, overrides: list[str] | None = None) -> Config:
+    """The saved config of a run, with command-line overrides (e.g. a longer ``train.steps``)."""
+    from lpdt.config import make_config
+
+    path = Path(run_dir) / "config.yaml"
+    if not path.is_file():
+        raise DataError(f"cannot resume {str(run_dir)!r}: it has no config.yaml (was it ever started?)")
+    saved = yaml.safe_load(path.read_text())
+    cfg = make_config(base=saved, overrides=overrides)
+    return config_from_dict({**to_dict(cfg), "name": Path(run_dir).name, "runs_dir": str(Path(run_dir).parent)})
+
+
+def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
+    """Train (or, with ``resume``, continue) a run; returns its folder ``runs_dir/<name>``.
+
+    To resume, pass the run's own config (:func:`resume_config`).
+    """
+    run_dir = Path(cfg.runs_dir) / run_name(cfg)
+    if resume:
+        if not (run_dir / "config.yaml").is_file():
+            raise DataError(f"cannot resume {str(run_dir)!r}: it has no config.yaml (was it ever started?)")
+    elif (run_dir / "checkpoints" / "last.json").is_file():
+        raise ConfigError(
+            f"run {str(run_dir)!r} already has checkpoints; continue it with `lpdt train --resume {run_dir}` "
+            "or choose another name=..."
+        )
+    seed_everything(cfg.train.seed)
+    device = resolve_device(cfg.device)
+    sampler, info = make_sampler(cfg)
+    model = build_model(cfg, info).to(device)
+    counts = model.backbone.param_counts()
+    n_new = sum(p.numel() for p in model.new_parameters())
+    n_train = sum(p.numel() for p in model.parameters() if p.requires_grad)
+    n_total = sum(p.numel() for p in model.parameters())
+    print(
+        f"model: {n_train:,} trainable / {n_total:,} total parameters "
+        f"(backbone {counts['trainable']:,} / {counts['total']:,}; new layers {n_new:,})"
+    )
+    optimizer = make_optimizer(model, cfg)
+    scheduler = warmup_schedule(optimizer, cfg.train.warmup_steps)
+    start = 0
+    if resume and (run_dir / "checkpoints" / "last.json").is_file():
+        ckpt = find_checkpoint(run_dir, "last")
+        load_model_state(model, ckpt)
+        meta = load_training_state(ckpt, optimizer, scheduler)
+        sampler.set_rng_state(meta["sampler_rng"])
+        start = int(meta["step"])
+        _truncate_metrics(run_dir / "metrics.jsonl", start)
+        print(f"resuming {run_dir} from step {start}")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    atomic_write_json(run_dir / "run.json", info.to_json())
+    train_steps(cfg, model, sampler, optimizer, scheduler, run_dir, start, device, progress)
+    return run_dir
+
+
+def _truncate_metrics(path: Path, step: int) -> None:
+    """Drop metric lines logged after ``step`` (a crash may have left some)."""
+    if path.is_file():
+        keep = [ln for ln in path.read_text().splitlines() if ln.strip() and json.loads(ln)["step"] <= step]
+        atomic_write_text(path, "".join(ln + "\n" for ln in keep))
+
+
+def train_steps(
+    cfg: Config, model: PromptDT, sampler: PromptBatchSampler, optimizer: torch.optim.Optimizer,
+    scheduler: Any, run_dir: Path, start: int, device: torch.device, progress: bool = True,
+) -> None:
+    """Steps ``start+1 .. cfg.train.steps`` with logging and checkpoints."""
+    t = cfg.train
+    writer = _tensorboard(run_dir) if t.tensorboard else None
+    fwd = torch.compile(model) if t.compile else model
+    model.train()
+    bar = tqdm(total=t.steps, initial=start, desc="train", unit="step", disable=not progress, dynamic_ncols=True)
+    tic, window = time.perf_counter(), []
+    with open(run_dir / "metrics.jsonl", "a") as log:
+        for step in range(start + 1, t.steps + 1):
+            batch = sampler.sample_torch(device)
+            ctx = _autocast(cfg, device)
+            if ctx is None:
+                out = fwd(batch)
+            else:
+                with ctx:
+                    out = fwd(batch)
+            out = {k: v.float() for k, v in out.items()}
+            loss, parts = total_loss(out, batch, cfg.model)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            gnorm = torch.nn.utils.clip_grad_norm_(model.parameters(), t.grad_clip)
+            optimizer.step()
+            scheduler.step()
+            window.append(parts["loss"])
+            bar.update(1)
+            if step % t.log_every == 0 or step == t.steps:
+                rate = len(window) / max(time.perf_counter() - tic, 1e-9)
+                rec = {"step": step, **parts, "grad_norm": float(gnorm), "steps_per_s": rate,
+                       **{f"lr_{g['name']}": g["lr"] for g in optimizer.param_groups}}
+                log.write(json.dumps(rec) + "\n")
+                log.flush()
+                if writer is not None:
+                    for k, v in rec.items():
+                        if k != "step":
+                            writer.add_scalar(k, v, step)
+                bar.set_postfix(loss=f"{np.mean(window):.4f}", refresh=False)
+                tic, window = time.perf_counter(), []
+            if step % t.ckpt_every == 0 or step == t.steps:
+                save_checkpoint(
+                    run_dir, step, model, optimizer, scheduler, extra={"sampler_rng": sampler.rng_state()}
+                )
+    bar.close()
+    if writer is not None:
+        writer.close()
+
+
+def _tensorboard(run_dir: Path) -> Any:
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError as e:
+        raise ConfigError("train.tensorboard=true needs TensorBoard: pip install 'lpdt[viz]'") from e
+    return SummaryWriter(str(run_dir / "tb"))
+
+
+def load_run(run_dir: str | Path, checkpoint: str | int = "last", device: str = "cpu") -> tuple[PromptDT, Config, RunInfo]:
+    """Rebuild a trained model exactly from its run folder."""
+    run_dir = Path(run_dir)
+    if not (run_dir / "config.yaml").is_file() or not (run_dir / "run.json").is_file():
+        raise DataError(f"{str(run_dir)!r} is not an lpdt run folder (no config.yaml/run.json); train one with `lpdt train`")
+    cfg = config_from_dict(yaml.safe_load((run_dir / "config.yaml").read_text()))
+    info = RunInfo(**json.loads((run_dir / "run.json").read_text()))
+    model = build_model(cfg, info)
+    load_model_state(model, find_checkpoint(run_dir, checkpoint))
+    return model.to(device).eval(), cfg, info

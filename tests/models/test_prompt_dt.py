@@ -1,0 +1,112 @@
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from lpdt.config import BackboneConfig, ModelConfig
+from lpdt.models.prompt_dt import PromptDT
+
+OBS, ACT, K, KP = 5, 3, 4, 3
+
+
+def tiny_model(reg="none", n_tasks=4, **bb):
+    bbc = BackboneConfig(kind="scratch", n_layer=2, n_head=3, hidden=24, dropout=0.0, **bb)
+    cfg = ModelConfig(context_len=K, prompt_len=KP, embed_dropout=0.0, reg=reg, reg_hidden=16, backbone=bbc)
+    torch.manual_seed(0)
+    return PromptDT(cfg, OBS, ACT, max_timestep=30, n_train_tasks=n_tasks,
+                    action_high=torch.tensor([0.5, 1.0, 2.0])).eval()
+
+
+def batch(B=2, seed=0, second=False, pad=0):
+    g = torch.Generator().manual_seed(seed)
+    b = {}
+    for prefix, L in (("", K), ("prompt_", KP)) + ((("prompt2_", KP),) if second else ()):
+        b[f"{prefix}states"] = torch.randn(B, L, OBS, generator=g)
+        b[f"{prefix}actions"] = torch.rand(B, L, ACT, generator=g) * 2 - 1
+        b[f"{prefix}rtg"] = torch.randn(B, L, 1, generator=g)
+        b[f"{prefix}timesteps"] = torch.arange(L).repeat(B, 1) + 3
+        b[f"{prefix}mask"] = torch.ones(B, L, dtype=torch.long)
+    if pad:
+        b["mask"][:, :pad] = 0
+    b["task_index"] = torch.arange(B) % 4
+    return b
+
+
+def test_output_shapes_and_action_bounds():
+    m = tiny_model()
+    out = m(batch(B=6))
+    assert out["action"].shape == (6, K, ACT)
+    assert (out["action"].abs() <= torch.tensor([0.5, 1.0, 2.0])).all()
+
+
+@pytest.mark.parametrize("reg", ["classifier", "infonce"])
+def test_regulariser_outputs(reg):
+    m = tiny_model(reg)
+    out = m(batch(B=5, second=True))
+    assert out["z"].shape == (5, 16)
+    if reg == "classifier":
+        assert out["task_logits"].shape == (5, 4)
+    else:
+        assert out["z_pos"].shape == (5, 16)
+    assert set(m(batch(B=5, second=True), with_reg=False)) == {"action"}
+
+
+@pytest.mark.parametrize("step", range(K))
+def test_causal_a_later_token_never_changes_an_earlier_prediction(step):
+    """Action at step t is read at the state token: it sees R_t, s_t and earlier, never a_t."""
+    m = tiny_model()
+    b = batch(B=3)
+    base = m(b)["action"]
+    # change the action of `step` and everything of later steps
+    c = {k: v.clone() for k, v in b.items()}
+    c["actions"][:, step:] += 5.0
+    c["states"][:, step + 1:] -= 3.0
+    c["rtg"][:, step + 1:] *= -4.0
+    out = m(c)["action"]
+    torch.testing.assert_close(out[:, : step + 1], base[:, : step + 1])
+    if step + 1 < K:
+        assert not torch.allclose(out[:, step + 1:], base[:, step + 1:])
+
+
+def test_current_state_and_return_do_affect_the_prediction():
+    m = tiny_model()
+    b = batch()
+    base = m(b)["action"][:, 1]
+    for key in ("states", "rtg"):
+        c = {k: v.clone() for k, v in b.items()}
+        c[key][:, 1] += 2.0
+        assert not torch.allclose(m(c)["action"][:, 1], base)
+
+
+def test_prompt_conditions_the_prediction():
+    m = tiny_model()
+    b = batch()
+    c = {k: v.clone() for k, v in b.items()}
+    c["prompt_states"] += 1.0
+    assert not torch.allclose(m(b)["action"], m(c)["action"])
+
+
+def test_padded_steps_do_not_change_real_predictions():
+    m = tiny_model()
+    b = batch(B=2, pad=2)
+    base = m(b)["action"][:, 2:]
+    c = {k: v.clone() for k, v in b.items()}
+    for key in ("states", "actions", "rtg"):
+        c[key][:, :2] = torch.randn_like(c[key][:, :2]) * 7
+    torch.testing.assert_close(m(c)["action"][:, 2:], base, atol=1e-5, rtol=1e-5)
+
+
+def test_parameter_groups_partition_trainable_parameters():
+    m = tiny_model("classifier")
+    new, lm = m.new_parameters(), m.lm_parameters()
+    ids = {id(p) for p in new} | {id(p) for p in lm}
+    assert len(ids) == len(new) + len(lm)
+    assert ids == {id(p) for p in m.parameters() if p.requires_grad}
+    assert any(p is m.classifier.weight for p in new) and any(p is m.action_head.weight for p in new)
+
+
+def test_config_is_frozen():
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        tiny_model().cfg.reg = "x"
+    assert np.isfinite(0)

@@ -1,0 +1,58 @@
+import math
+
+import torch
+
+from lpdt.config import ModelConfig
+from lpdt.models.regularizers import classifier_loss, infonce_loss
+from lpdt.train.losses import masked_action_mse, total_loss
+
+
+def test_masked_action_mse_by_hand():
+    pred = torch.tensor([[[1.0, 2.0], [0.0, 0.0]], [[3.0, -1.0], [5.0, 5.0]]])
+    target = torch.tensor([[[0.0, 0.0], [9.0, 9.0]], [[1.0, 1.0], [4.0, 5.0]]])
+    mask = torch.tensor([[1, 0], [1, 1]])
+    # real steps: (1,2)-(0,0): 1+4; (3,-1)-(1,1): 4+4; (5,5)-(4,5): 1 -> 14 over 3 steps * 2 dims
+    assert math.isclose(float(masked_action_mse(pred, target, mask)), 14 / 6, rel_tol=1e-6)
+
+
+def test_classifier_loss_by_hand():
+    logits = torch.tensor([[2.0, 0.0, -1.0], [0.5, 0.5, 3.0]])
+    y = torch.tensor([0, 1])
+    lse = [math.log(math.exp(2) + 1 + math.exp(-1)), math.log(2 * math.exp(0.5) + math.exp(3))]
+    expected = ((lse[0] - 2.0) + (lse[1] - 0.5)) / 2
+    assert math.isclose(float(classifier_loss(logits, y)), expected, rel_tol=1e-6)
+
+
+def test_infonce_by_hand_with_same_task_entries_excluded():
+    # unit vectors make cosine similarity a plain dot product
+    z = torch.tensor([[1.0, 0.0], [0.0, 1.0], [1.0, 0.0]])
+    zp = torch.tensor([[0.6, 0.8], [0.0, 1.0], [-1.0, 0.0]])
+    tasks = torch.tensor([0, 1, 0])
+    tau = 0.5
+    sim = z @ zp.T / tau
+    # sample 0: positive zp0, negative zp1 (task 1); zp2 is the same task -> excluded
+    l0 = -sim[0, 0] + torch.logsumexp(torch.stack([sim[0, 0], sim[0, 1]]), 0)
+    # sample 1: positive zp1, negatives zp0 and zp2
+    l1 = -sim[1, 1] + torch.logsumexp(sim[1], 0)
+    # sample 2: positive zp2, negative zp1; zp0 excluded
+    l2 = -sim[2, 2] + torch.logsumexp(torch.stack([sim[2, 2], sim[2, 1]]), 0)
+    expected = (l0 + l1 + l2) / 3
+    torch.testing.assert_close(infonce_loss(z * 3, zp, tasks, tau), expected)  # scale-invariant (cosine)
+
+
+def test_infonce_is_low_for_separated_tasks_and_high_for_collapsed():
+    tasks = torch.arange(4)
+    e = torch.eye(4)
+    good = infonce_loss(e, e, tasks, 0.1)
+    bad = infonce_loss(torch.ones(4, 4), torch.ones(4, 4), tasks, 0.1)
+    assert good < 0.01 and math.isclose(float(bad), math.log(4), rel_tol=1e-5)
+
+
+def test_total_loss_adds_lambda_times_regulariser():
+    out = {"action": torch.zeros(2, 1, 1), "task_logits": torch.tensor([[0.0, 0.0], [0.0, 0.0]])}
+    batch = {"actions": torch.ones(2, 1, 1), "mask": torch.ones(2, 1), "task_index": torch.tensor([0, 1])}
+    loss, parts = total_loss(out, batch, ModelConfig(reg="classifier", reg_weight=0.1))
+    assert math.isclose(float(loss), 1.0 + 0.1 * math.log(2), rel_tol=1e-6)
+    assert math.isclose(parts["classifier_loss"], math.log(2), rel_tol=1e-6)
+    loss, parts = total_loss(out, batch, ModelConfig(reg="none"))
+    assert float(loss) == 1.0 and "classifier_loss" not in parts
