@@ -104,7 +104,28 @@ class BackboneConfig:
     lora_dropout: float = 0.1
     """Dropout on the LoRA branch."""
     dtype: str = "float32"
-    """Weights dtype of the pretrained LM (float32 or bfloat16)."""
+    """Weights dtype of the pretrained LM (float32, bfloat16 or float16)."""
+
+    def __post_init__(self) -> None:
+        """Reject bad values with one clear message."""
+        choices = {
+            "kind": ("scratch", "pretrained"),
+            "init": ("pretrained", "random"),
+            "finetune": ("lora", "full", "frozen"),
+            "dtype": ("float32", "bfloat16", "float16"),
+        }
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f"backbone.{name}={getattr(self, name)!r} is not one of {list(allowed)}")
+        if self.kind == "scratch" and (self.n_layer < 1 or self.n_head < 1 or self.hidden % self.n_head):
+            raise ConfigError(
+                f"backbone: scratch needs n_layer >= 1 and n_head dividing hidden "
+                f"(got n_layer={self.n_layer}, n_head={self.n_head}, hidden={self.hidden})"
+            )
+        if self.n_layers_keep is not None and self.n_layers_keep < 1:
+            raise ConfigError(f"backbone.n_layers_keep={self.n_layers_keep} must be >= 1 (or None for all)")
+        if self.lora_r < 1:
+            raise ConfigError(f"backbone.lora_r={self.lora_r} must be >= 1")
 
 
 @dataclass(frozen=True)
@@ -218,7 +239,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "model.backbone.kind": ("scratch", "pretrained"),
     "model.backbone.init": ("pretrained", "random"),
     "model.backbone.finetune": ("lora", "full", "frozen"),
-    "model.backbone.dtype": ("float32", "bfloat16"),
+    "model.backbone.dtype": ("float32", "bfloat16", "float16"),
     "train.quality": ("medium", "expert", "mixed", "replay"),
     "train.amp": ("auto", "bf16", "none"),
     "eval.prompt": ("random",),
@@ -263,6 +284,11 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
             raise ConfigError(f"{key}: expected an integer, got {value!r}")
         return int(value)
     if tp is float:
+        if isinstance(value, str):  # YAML 1.1 reads "1e-4" as a string
+            try:
+                value = float(value)
+            except ValueError:
+                pass
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{key}: expected a number, got {value!r}")
         return float(value)
@@ -293,7 +319,7 @@ def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
         else:
             kwargs[k] = _coerce(v, tp, f"{prefix}{k}")
     # fill defaults, validating string choices of defaults too
-    for name, f in fields.items():
+    for name in fields:
         if name not in kwargs and dataclasses.is_dataclass(hints[name]):
             kwargs[name] = _build(hints[name], {}, f"{prefix}{name}.")
     return cls(**kwargs)
@@ -393,7 +419,7 @@ def field_docs(cls: type) -> dict[str, str]:
     src = textwrap.dedent(inspect.getsource(cls))
     body = ast.parse(src).body[0].body
     docs: dict[str, str] = {}
-    for a, b in zip(body, body[1:]):
+    for a, b in zip(body, body[1:], strict=False):
         if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant):
             docs[a.target.id] = " ".join(str(b.value.value).split())
     return docs

@@ -33,6 +33,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from lpdt.config import BackboneConfig
 from lpdt.errors import ConfigError, DataError
 
 SMOLLM2_GGUF = "SmolLM2-135M-Instruct.Q4_1.gguf"
@@ -43,61 +44,6 @@ OFFLINE_HINT = (
     "a local folder, or a .gguf path"
 )
 _DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
-
-
-@dataclass(frozen=True)
-class BackboneConfig:
-    """Which sequence backbone to build and how it trains."""
-
-    kind: str = "scratch"
-    """``scratch`` (GPT-2 architecture from a config) or ``pretrained`` (a causal LM's transformer)."""
-    n_layer: int = 3
-    """scratch: number of transformer blocks (Prompt-DT: 3)."""
-    n_head: int = 1
-    """scratch: attention heads (Prompt-DT: 1); must divide ``hidden``."""
-    hidden: int = 128
-    """scratch: model width (Prompt-DT: 128). A pre-trained LM's width is its own."""
-    dropout: float = 0.1
-    """scratch: residual, embedding and attention dropout. A pre-trained LM keeps its config's dropout."""
-    lm: str = "smollm2-135m"
-    """pretrained: short name (gpt2, qwen2.5-0.5b, smollm2-135m), hub id, local folder, or .gguf path."""
-    n_layers_keep: int | None = None
-    """pretrained: keep only the first N transformer layers (small CPU runs); None keeps all."""
-    init: str = "pretrained"
-    """pretrained: ``pretrained`` weights, or ``random`` (same architecture, fresh init: the control)."""
-    init_seed: int = 0
-    """Seed of every random init inside the backbone (scratch, random control, LoRA A)."""
-    finetune: str = "lora"
-    """pretrained: ``lora`` (attention q, k, v), ``full`` (all LM weights) or ``frozen``; not scratch."""
-    lora_r: int = 16
-    """LoRA rank r."""
-    lora_alpha: int = 32
-    """LoRA scaling alpha (the update is scaled by alpha / r)."""
-    lora_dropout: float = 0.1
-    """Dropout on the LoRA branch input."""
-    dtype: str = "float32"
-    """Parameter dtype: float32, bfloat16 or float16 (inputs are cast to it, outputs cast back)."""
-
-    def __post_init__(self) -> None:
-        """Reject bad values with one clear message."""
-        choices = {
-            "kind": ("scratch", "pretrained"),
-            "init": ("pretrained", "random"),
-            "finetune": ("lora", "full", "frozen"),
-            "dtype": tuple(_DTYPES),
-        }
-        for field, allowed in choices.items():
-            if getattr(self, field) not in allowed:
-                raise ConfigError(f"backbone.{field}={getattr(self, field)!r} is not one of {list(allowed)}")
-        if self.kind == "scratch" and (self.n_layer < 1 or self.n_head < 1 or self.hidden % self.n_head):
-            raise ConfigError(
-                f"backbone: scratch needs n_layer >= 1 and n_head dividing hidden "
-                f"(got n_layer={self.n_layer}, n_head={self.n_head}, hidden={self.hidden})"
-            )
-        if self.n_layers_keep is not None and self.n_layers_keep < 1:
-            raise ConfigError(f"backbone.n_layers_keep={self.n_layers_keep} must be >= 1 (or None for all)")
-        if self.lora_r < 1:
-            raise ConfigError(f"backbone.lora_r={self.lora_r} must be >= 1")
 
 
 @dataclass(frozen=True)

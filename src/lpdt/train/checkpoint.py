@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from safetensors import SafetensorsError
+from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 from torch import nn
 
@@ -113,7 +113,7 @@ def load_model_state(model: nn.Module, ckpt: Path) -> None:
     """Load a checkpoint's tensors; only frozen backbone tensors may be left to the rebuild."""
     try:
         state = load_file(str(Path(ckpt) / "model.safetensors"))
-    except (SafetensorsError, OSError, ValueError) as e:
+    except (SafetensorError, OSError, ValueError) as e:
         raise DataError(f"checkpoint {str(ckpt)!r} is unreadable ({e}); delete it and use an earlier one") from None
     missing, unexpected = model.load_state_dict(state, strict=False)
     trainable = {n for n, p in model.named_parameters() if p.requires_grad}

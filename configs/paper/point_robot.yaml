@@ -1,0 +1,37 @@
+# LPDT (paper §4, Table 8) on point_robot: GPT-2 backbone with LoRA on q/k/v, classifier prompt
+# regularisation (λ 0.1). Switch the regulariser with model.reg=infonce, or get Prompt-DT with
+# model.backbone.kind=scratch model.reg=none. Needs a GPU and the hub (or a local GPT-2 folder).
+family: point_robot
+collect:
+  backend: ensemble
+  sac_steps: null          # the family's paper setting (point_robot 2,000; MuJoCo 500k)
+  episodes: 100
+  prompt_episodes: 5
+model:
+  context_len: 20          # K
+  prompt_len: 5            # K*
+  reg: classifier
+  reg_weight: 0.1
+  reg_hidden: 128
+  infonce_temperature: 1.0
+  backbone:
+    kind: pretrained
+    lm: gpt2
+    init: pretrained
+    finetune: lora
+    lora_r: 16
+    lora_alpha: 32
+    lora_dropout: 0.1
+train:
+  quality: expert
+  steps: 50000
+  batch_per_task: 8
+  lr: 1.0e-4
+  weight_decay: 1.0e-4
+  warmup_steps: 10000
+  grad_clip: 0.25
+  amp: auto                # bf16 autocast on CUDA
+  ckpt_every: 5000
+eval:
+  episodes: 20
+  seeds: [0, 1, 2]
