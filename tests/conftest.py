@@ -32,3 +32,32 @@ def make_episodes(tasks, n_eps=3, T=9, obs_dim=5, act_dim=3, seed=0):
 @pytest.fixture
 def episodes_factory():
     return make_episodes
+
+
+@pytest.fixture(scope="session")
+def lm_dirs(tmp_path_factory):
+    """Tiny GPT-2 and Llama causal LMs saved as local folders (odd sizes, no download)."""
+    import torch
+    from transformers import GPT2Config, GPT2LMHeadModel, LlamaConfig, LlamaForCausalLM
+
+    root = tmp_path_factory.mktemp("lms")
+    torch.manual_seed(123)
+    gpt2 = GPT2LMHeadModel(
+        GPT2Config(n_embd=24, n_head=3, n_layer=2, vocab_size=37, n_positions=64, bos_token_id=0, eos_token_id=0)
+    )
+    gpt2.save_pretrained(root / "gpt2")
+    llama = LlamaForCausalLM(
+        LlamaConfig(
+            hidden_size=24,
+            intermediate_size=40,
+            num_hidden_layers=2,
+            num_attention_heads=3,
+            num_key_value_heads=1,
+            vocab_size=37,
+            max_position_embeddings=64,
+        )
+    )
+    llama.save_pretrained(root / "llama")
+    return {"gpt2": root / "gpt2", "llama": root / "llama"}
+
+

@@ -19,32 +19,6 @@ from lpdt.models.backbones import Backbone, BackboneConfig, LMSource, build_back
 HIDDEN = 24
 
 
-@pytest.fixture(scope="module")
-def lm_dirs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """Tiny GPT-2 and Llama causal LMs saved as local folders (odd sizes, no download)."""
-    from transformers import GPT2Config, GPT2LMHeadModel, LlamaConfig, LlamaForCausalLM
-
-    root = tmp_path_factory.mktemp("lms")
-    torch.manual_seed(123)
-    gpt2 = GPT2LMHeadModel(
-        GPT2Config(n_embd=HIDDEN, n_head=3, n_layer=2, vocab_size=37, n_positions=64, bos_token_id=0, eos_token_id=0)
-    )
-    gpt2.save_pretrained(root / "gpt2")
-    llama = LlamaForCausalLM(
-        LlamaConfig(
-            hidden_size=HIDDEN,
-            intermediate_size=40,
-            num_hidden_layers=2,
-            num_attention_heads=3,
-            num_key_value_heads=1,
-            vocab_size=37,
-            max_position_embeddings=64,
-        )
-    )
-    llama.save_pretrained(root / "llama")
-    return {"gpt2": root / "gpt2", "llama": root / "llama"}
-
-
 def _cfg(lm_dirs: dict[str, Path], arch: str, **kw: object) -> BackboneConfig:
     """Config for ``arch`` in {scratch, gpt2, llama} at the test width."""
     if arch == "scratch":

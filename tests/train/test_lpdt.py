@@ -1,0 +1,78 @@
+"""LPDT end to end through the training code: pre-trained backbones + LoRA + regularisers."""
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+import lpdt.train.loop as loop
+from lpdt.train.checkpoint import find_checkpoint
+from tests.train.test_loop import fake_data, tiny_cfg  # noqa: F401  (fixture)
+
+
+def lpdt_cfg(tmp_path, lm_dirs, arch, finetune, reg, *extra):
+    return tiny_cfg(tmp_path, "model.backbone.kind=pretrained", f"model.backbone.lm={lm_dirs[arch]}",
+                    f"model.backbone.finetune={finetune}", f"model.reg={reg}", "train.lr=1e-2",
+                    "model.backbone.lora_dropout=0.0", *extra)
+
+
+@pytest.mark.parametrize("arch", ["gpt2", "llama"])
+@pytest.mark.parametrize("finetune,reg", [("lora", "classifier"), ("lora", "infonce"), ("full", "none"),
+                                          ("frozen", "classifier")])
+def test_one_step_trains_exactly_the_trainable_set(tmp_path, fake_data, lm_dirs, arch, finetune, reg):  # noqa: F811
+    cfg = lpdt_cfg(tmp_path, lm_dirs, arch, finetune, reg)
+    sampler, info = loop.make_sampler(cfg)
+    model = loop.build_model(cfg, info)
+    trainable = {n for n, p in model.named_parameters() if p.requires_grad}
+    backbone_trainable = {n for n in trainable if n.startswith("backbone.")}
+    if finetune == "lora":
+        assert backbone_trainable and all("lora_" in n for n in backbone_trainable)
+    elif finetune == "frozen":
+        assert not backbone_trainable
+    else:
+        assert backbone_trainable == {n for n, _ in model.named_parameters() if n.startswith("backbone.")}
+    # new layers always train, regulariser heads included (the reference left them frozen)
+    for prefix in ("traj_embed.", "prompt_embed.", "action_head.", "embed_ln.") + (
+            ("prompt_encoder.",) if reg != "none" else ()) + (("classifier.",) if reg == "classifier" else ()):
+        assert any(n.startswith(prefix) for n in trainable), prefix
+    before = {n: p.detach().clone() for n, p in model.named_parameters()}
+    opt = loop.make_optimizer(model, cfg)
+    in_opt = {id(p) for g in opt.param_groups for p in g["params"]}
+    assert in_opt == {id(p) for p in model.parameters() if p.requires_grad}
+    for _ in range(2):  # LoRA B starts at 0, so A moves only from the second step
+        batch = sampler.sample_torch()
+        loss, _ = loop.total_loss(model(batch), batch, cfg.model)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    for n, p in model.named_parameters():
+        changed = not torch.equal(before[n], p.detach())
+        if n in trainable and "timestep" not in n:
+            assert changed, f"{n} should train"
+        if n not in trainable:
+            assert not changed, f"{n} is frozen but changed"
+
+
+@pytest.mark.parametrize("arch", ["gpt2", "llama"])
+def test_lora_checkpoint_holds_no_frozen_weights_and_reloads_exactly(tmp_path, fake_data, lm_dirs, arch):  # noqa: F811
+    cfg = lpdt_cfg(tmp_path, lm_dirs, arch, "lora", "infonce", "model.backbone.lora_dropout=0.1")
+    run = loop.train(cfg, progress=False)
+    keys = load_file(str(find_checkpoint(run) / "model.safetensors")).keys()
+    bb = [k for k in keys if k.startswith("backbone.")]
+    assert bb and all("lora_" in k for k in bb), "only adapters of the LM are stored"
+    sampler, _ = loop.make_sampler(cfg)
+    batch = sampler.sample_torch()
+    a, _, _ = loop.load_run(run)
+    b, _, _ = loop.load_run(run)
+    torch.testing.assert_close(a(batch)["action"], b(batch)["action"], rtol=0, atol=0)
+    # and the trained adapters matter: zeroing them changes the output
+    with torch.no_grad():
+        for n, p in b.named_parameters():
+            if "lora_B" in n:
+                p.zero_()
+    assert not torch.allclose(a(batch)["action"], b(batch)["action"])
+
+
+def test_parameter_counts_are_printed(tmp_path, fake_data, lm_dirs, capsys):  # noqa: F811
+    loop.train(lpdt_cfg(tmp_path, lm_dirs, "llama", "lora", "none"), progress=False)
+    out = capsys.readouterr().out
+    assert "trainable" in out and "total parameters" in out
