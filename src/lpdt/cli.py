@@ -180,6 +180,8 @@ def _eval(run_dir: Path, overrides: list[str]) -> None:
     res = evaluate_run(run_dir, cfg.eval, device=cfg.device)
     print(f"{res['run']}: return {res['mean']:.2f} ± {res['std']:.2f} over seeds {list(cfg.eval.seeds)} "
           f"on tasks {res['tasks']} ({res['episodes']} episodes each)")
+    if res["prompt"] == "select":
+        print(f"prompt selection used {res['online_episodes_used']} online episodes")
 
 
 if __name__ == "__main__":

@@ -69,6 +69,12 @@ class CollectConfig:
     """``process`` (local pool), ``serial`` (in this process) or ``ray`` (a Ray cluster)."""
     seed: int = 0
     """Collection seed (SAC init, exploration, rollout noise); separate from training's."""
+    buffer_size: int = 1_000_000
+    """SAC replay capacity per task (SB3's default); capped at the SAC steps."""
+    matmul_precision: str = "highest"
+    """torch float32 matmul precision while SAC trains: ``highest`` (exact float32), ``high`` or
+    ``medium`` (reduced-precision internal matmuls, TF32/bfloat16, where the hardware has them:
+    faster on CPUs with AMX and on GPUs; weights, optimiser and accumulation stay float32)."""
 
 
 @dataclass(frozen=True)
@@ -133,7 +139,10 @@ class ModelConfig:
     """Prompt decision transformer: tokens, embeddings, heads and prompt regulariser."""
 
     variant: str = "dt"
-    """Sequence model: ``dt`` (tokens R, s, a; action read at the state token)."""
+    """Sequence model: ``dt`` (tokens R, s, a; action read at the state token), ``reinformer``
+    (tokens s, R, a; return predicted at the state token with an expectile loss, action read at
+    the return token) or ``edt`` (Elastic DT: Reinformer's tokens and heads, plus a search over
+    history lengths at inference). Any backbone: scratch = Prompt-Rein/-EDT, pretrained = LPDT-Rein/-EDT."""
     context_len: int = 20
     """K: trajectory steps in the context window."""
     prompt_len: int = 5
@@ -149,6 +158,19 @@ class ModelConfig:
     """Width of the 2-layer MLP prompt encoder g and the classifier."""
     infonce_temperature: float = 1.0
     """τ of InfoNCE (the paper's table: 1)."""
+    expectile: float = 0.99
+    """m of the expectile loss on the predicted return (reinformer, edt); m > 0.5 favours
+    over-estimation, i.e. the maximum achievable return."""
+    return_weight: float = 1.0
+    """η: weight of the expectile return loss (reinformer, edt)."""
+    prompt_embed: str = "learned"
+    """How prompt tokens are embedded: ``learned`` linear embeddings, or ``text`` (paper Table 4's
+    Text-Embedding ablation: a frozen pre-trained LM ``text_lm`` encodes the prompt tokens and its
+    hidden states, projected to the policy width, replace the prompt embeddings)."""
+    text_lm: str = "smollm2-135m"
+    """prompt_embed=text: the frozen LM (any ``backbone.lm`` value)."""
+    text_lm_layers: int | None = None
+    """prompt_embed=text: keep only the LM's first N layers (CPUs); None keeps all."""
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     """The transformer."""
 
@@ -200,7 +222,21 @@ class EvalConfig:
     target: float | None = None
     """Initial return-to-go; None takes the family's eval target."""
     prompt: str = "random"
-    """Prompt choice: ``random`` expert prompt episode and a random K*-step window of it."""
+    """Prompt choice: ``random`` expert prompt episode and a random K*-step window of it, or
+    ``select`` (paper Table 7): ``select_candidates`` random prompts per test task, each scored
+    by ``select_episodes`` online episodes; the best mean return is kept for the evaluation."""
+    select_candidates: int = 4
+    """prompt=select: candidate prompts per test task."""
+    select_episodes: int = 2
+    """prompt=select: online episodes per candidate (the budget is tasks × candidates × this)."""
+    rein_inference: str = "predicted"
+    """reinformer, edt: the return the action is conditioned on — ``predicted`` (the model's own
+    return prediction, written into the sequence) or ``target`` (DT-style: the eval target minus
+    the rewards so far, for comparison)."""
+    edt_lengths: tuple[int, ...] = ()
+    """edt: history lengths searched at each step; empty = K, K−s, K−2s, … ≥ 1 (s = edt_length_step)."""
+    edt_length_step: int = 2
+    """edt: step s between searched history lengths when ``edt_lengths`` is empty."""
     checkpoint: str = "last"
     """Which checkpoint of the run to evaluate (``last`` or a step number)."""
 
@@ -234,7 +270,8 @@ class Config:
 _CHOICES: dict[str, tuple[str, ...]] = {
     "collect.backend": ("sb3", "ensemble"),
     "collect.executor": ("process", "serial", "ray"),
-    "model.variant": ("dt",),
+    "model.variant": ("dt", "reinformer", "edt"),
+    "model.prompt_embed": ("learned", "text"),
     "model.reg": ("none", "classifier", "infonce"),
     "model.backbone.kind": ("scratch", "pretrained"),
     "model.backbone.init": ("pretrained", "random"),
@@ -242,7 +279,8 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "model.backbone.dtype": ("float32", "bfloat16", "float16"),
     "train.quality": ("medium", "expert", "mixed", "replay"),
     "train.amp": ("auto", "bf16", "none"),
-    "eval.prompt": ("random",),
+    "eval.prompt": ("random", "select"),
+    "eval.rein_inference": ("predicted", "target"),
     "device": ("auto", "cpu", "cuda"),
 }
 

@@ -180,7 +180,7 @@ class TaskCheckpoints:
 
 def load_task_checkpoints(path: str | Path) -> TaskCheckpoints:
     """Read a file written by :func:`save_task_checkpoints`; unreadable -> DataError."""
-    from safetensors import SafetensorsError
+    from safetensors import SafetensorError
     from safetensors.torch import load_file, safe_open
 
     path = Path(path)
@@ -188,7 +188,7 @@ def load_task_checkpoints(path: str | Path) -> TaskCheckpoints:
         with safe_open(str(path), "pt") as f:
             info = json.loads((f.metadata() or {})["lpdt"])
         tensors = load_file(str(path))
-    except (OSError, SafetensorsError, KeyError, ValueError) as e:
+    except (OSError, SafetensorError, KeyError, ValueError) as e:
         raise DataError(f"SAC checkpoint file {path} is unreadable ({e}); delete it to retrain that task") from None
     actor = {s: {k: tensors[f"step-{s:08d}/{k}"] for k in ACTOR_KEYS} for s in info["steps"]}
     episodes: list[Episode] = []
@@ -226,15 +226,17 @@ def rollout(
     rows = len(task_ids)
     rngs = [np.random.default_rng([int(s), 0x5EED]) for s in seeds]
     slots: list[tuple[int, Any]] = []  # (row, env) for each of rows * n_episodes episodes
+    used: dict[int, int] = {}  # envs of a task already given to earlier rows (a task may repeat)
     for r, t in enumerate(task_ids):
-        pool = envs.setdefault(int(t), [])
-        while len(pool) < n_episodes:
+        pool, start = envs.setdefault(int(t), []), used.get(int(t), 0)
+        used[int(t)] = start + n_episodes
+        while len(pool) < start + n_episodes:
             pool.append(family.make_env(int(t)))
-        slots.extend((r, pool[e]) for e in range(n_episodes))
+        slots.extend((r, pool[start + e]) for e in range(n_episodes))
     n = len(slots)
     row_of = np.array([r for r, _ in slots], np.int64)
     ep_seeds = [int(rngs[r].integers(2**31 - 1)) for r, _ in slots]
-    obs = np.stack([env.reset(seed=s)[0] for (_, env), s in zip(slots, ep_seeds)]).astype(np.float32)
+    obs = np.stack([env.reset(seed=s)[0] for (_, env), s in zip(slots, ep_seeds, strict=True)]).astype(np.float32)
     buf_o: list[list[np.ndarray]] = [[] for _ in range(n)]
     buf_a: list[list[np.ndarray]] = [[] for _ in range(n)]
     buf_r: list[list[float]] = [[] for _ in range(n)]

@@ -50,13 +50,14 @@ class BatchedMLP(nn.Module):
 
     def __init__(self, n: int, sizes: Sequence[int], generator: torch.Generator | None = None) -> None:
         super().__init__()
-        self.layers = nn.ModuleList(BatchedLinear(n, a, b, generator) for a, b in zip(sizes[:-1], sizes[1:]))
+        pairs = zip(sizes[:-1], sizes[1:], strict=True)
+        self.layers = nn.ModuleList(BatchedLinear(n, a, b, generator) for a, b in pairs)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         for i, layer in enumerate(self.layers):
             x = layer(x)
             if i < len(self.layers) - 1:
-                x = torch.relu(x)
+                x = torch.relu_(x)  # in place: baddbmm's backward does not need its output
         return x
 
 
@@ -99,8 +100,9 @@ class EnsembleSAC(nn.Module):
         self.critic_target.requires_grad_(False)
         self.to(self.device)
         self.actor_params = list(self.actor_trunk.parameters()) + list(self.actor_head.parameters())
-        self.actor_opt = torch.optim.Adam(self.actor_params, lr=lr)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=lr)
+        # fused Adam: one pass over each (large, memory-bound) parameter tensor; same math
+        self.actor_opt = torch.optim.Adam(self.actor_params, lr=lr, fused=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=lr, fused=True)
         self.gen = torch.Generator(self.device).manual_seed(seed + 1)
         # replay buffers, one row per task: [T, capacity, ...]
         dev = self.device
@@ -116,7 +118,7 @@ class EnsembleSAC(nn.Module):
 
     def actor_forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Mean and clamped log-std ``[T, B, act]`` for ``obs [T, B, obs_dim]``."""
-        out = self.actor_head(torch.relu(self.actor_trunk(obs)))  # [T, B, 2*act]
+        out = self.actor_head(torch.relu_(self.actor_trunk(obs)))  # [T, B, 2*act]
         mu, log_std = out.split(self.act_dim, dim=-1)
         return mu, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
 
@@ -152,25 +154,42 @@ class EnsembleSAC(nn.Module):
         self.pos = (p + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
-    def update(self) -> tuple[float, float]:
-        """One SAC gradient step for every task; returns (critic loss, actor loss) summed over tasks."""
+    def sample_batch(self) -> tuple[torch.Tensor, ...]:
+        """A minibatch per task from its own replay rows: o, a, r, o2, d, each ``[T, B, ...]``."""
         idx = torch.randint(0, self.size, (self.n, self.batch_size), generator=self.gen, device=self.device)
-        o, a, r = self.buf_obs[self._rows, idx], self.buf_act[self._rows, idx], self.buf_rew[self._rows, idx]
-        o2, d = self.buf_next[self._rows, idx], self.buf_done[self._rows, idx]  # [T, B, ...]
+        rows = self._rows
+        return (self.buf_obs[rows, idx], self.buf_act[rows, idx], self.buf_rew[rows, idx],
+                self.buf_next[rows, idx], self.buf_done[rows, idx])
+
+    def critic_losses(self, batch: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        """Per-task twin-critic TD loss ``[T]`` (SB3's: 0.5 * sum over critics of the batch MSE)."""
+        o, a, r, o2, d = batch
         with torch.no_grad():
             a2, logp2 = self.sample(o2)
             q_next = self.q_values(self.critic_target, o2, a2).min(0).values - self.alpha * logp2  # [T, B]
             y = r + self.gamma * (1.0 - d) * q_next
         q = self.q_values(self.critic, o, a)  # [2, T, B]
-        critic_loss = 0.5 * (q - y).pow(2).mean(-1).sum()  # mean over the batch, sum over critics and tasks
+        return 0.5 * (q - y).pow(2).mean(-1).sum(0)
+
+    def actor_losses(self, obs: torch.Tensor) -> torch.Tensor:
+        """Per-task actor loss ``[T]``: mean over the batch of α log π(a|s) − min Q(s, a)."""
+        a_pi, logp = self.sample(obs)
+        q_pi = self.q_values(self.critic, obs, a_pi).min(0).values  # [T, B]
+        return (self.alpha * logp - q_pi).mean(-1)
+
+    def update(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """One SAC gradient step for every task; returns (critic, actor) losses summed over tasks.
+
+        The losses come back as detached tensors (no device sync unless the caller reads them).
+        """
+        batch = self.sample_batch()
+        critic_loss = self.critic_losses(batch).sum()  # summed: each task's slice gets its own gradient
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_opt.step()
 
-        self.critic.requires_grad_(False)
-        a_pi, logp = self.sample(o)
-        q_pi = self.q_values(self.critic, o, a_pi).min(0).values  # [T, B]
-        actor_loss = (self.alpha * logp - q_pi).mean(-1).sum()
+        self.critic.requires_grad_(False)  # the actor step needs dQ/da only
+        actor_loss = self.actor_losses(batch[0]).sum()
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
         self.actor_opt.step()
@@ -179,7 +198,7 @@ class EnsembleSAC(nn.Module):
         with torch.no_grad():
             tgt, src = list(self.critic_target.parameters()), list(self.critic.parameters())
             torch._foreach_lerp_(tgt, src, self.tau)  # target <- target + tau * (online - target)
-        return float(critic_loss), float(actor_loss)
+        return critic_loss.detach(), actor_loss.detach()
 
 
 def train_ensemble(
@@ -252,4 +271,5 @@ def train_ensemble(
             pending = 0
     for env in envs:
         env.close()
-    return TrainResult(task_ids, sorted(actor), actor, {t: list(k) for t, k in zip(task_ids, kept)}, low, high)
+    episodes = {t: list(k) for t, k in zip(task_ids, kept, strict=True)}
+    return TrainResult(task_ids, sorted(actor), actor, episodes, low, high)

@@ -22,36 +22,45 @@ into place only when complete, so a reader never sees a half-written dataset.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
 import tempfile
-import threading
 import time
 import warnings
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from lpdt.data.layout import (  # noqa: F401  (re-exported: the storage API)
+    DATA_FILE,
+    MANIFEST_FILE,
+    META_FILE,
+    NAMESPACE,
+    PROMPT,
+    QUALITIES,
+    TMP_PREFIX,
+    _atomic_json,
+    _check_quality,
+    _code_version,
+    _jsonable,
+    collect_command,
+    dataset_id,
+    dataset_path,
+    family_dir,
+    family_slug,
+    minari_datasets_path,
+    minari_root,
+    sha256_file,
+)
 from lpdt.errors import ConfigError, DataError
 
 if TYPE_CHECKING:
     from lpdt.envs.base import TaskFamily
 
-QUALITIES = ("medium", "expert", "mixed", "replay")
-PROMPT = "prompt"
-NAMESPACE = "lpdt"
-DATA_FILE = "main_data.hdf5"
-META_FILE = "metadata.json"
-MANIFEST_FILE = "manifest.json"
-TMP_PREFIX = ".tmp-write-"
-_ENV_LOCK = threading.RLock()
 
 
 @dataclass
@@ -77,109 +86,6 @@ class Episode:
     def ret(self) -> float:
         """Undiscounted return."""
         return float(np.sum(self.rewards, dtype=np.float64))
-
-
-# --------------------------------------------------------------------------- names and paths
-
-
-def family_slug(family_name: str) -> str:
-    """Folder-safe family name: ``"ml1/reach-v3"`` -> ``"ml1-reach-v3"``."""
-    return family_name.replace("/", "-")
-
-
-def _check_quality(quality: str) -> None:
-    if quality not in QUALITIES + (PROMPT,):
-        raise ConfigError(f"unknown dataset quality {quality!r}; use one of {', '.join(QUALITIES + (PROMPT,))}")
-
-
-def dataset_id(family_name: str, task_id: int, quality: str) -> str:
-    """Minari id of one dataset, e.g. ``"lpdt/point_robot/task-07-expert-v0"`` (``prompt``: prompt set)."""
-    _check_quality(quality)
-    return f"{NAMESPACE}/{family_slug(family_name)}/task-{int(task_id):02d}-{quality}-v0"
-
-
-def family_dir(data_dir: str | Path, family_name: str) -> Path:
-    """``data_dir/<slug>``: everything collected for one family."""
-    return Path(data_dir) / family_slug(family_name)
-
-
-def minari_root(data_dir: str | Path, family_name: str) -> Path:
-    """``data_dir/<slug>/minari``: the value for ``MINARI_DATASETS_PATH``."""
-    return family_dir(data_dir, family_name) / "minari"
-
-
-def dataset_path(data_dir: str | Path, family_name: str, task_id: int, quality: str) -> Path:
-    """Folder of one dataset (holds ``data/main_data.hdf5`` and ``data/metadata.json``)."""
-    return minari_root(data_dir, family_name) / dataset_id(family_name, task_id, quality)
-
-
-def collect_command(family_name: str, data_dir: str | Path = "data", quality: str | None = None) -> str:
-    """The command that makes a family's datasets (quoted in error messages)."""
-    cmd = f"lpdt collect family={family_name}"
-    if str(data_dir) not in ("data", "data/"):
-        cmd += f" data_dir={data_dir}"
-    if quality == "replay":
-        cmd += " collect.qualities=[medium,expert,mixed,replay]"
-    return cmd
-
-
-@contextmanager
-def minari_datasets_path(path: str | Path) -> Iterator[Path]:
-    """Set ``MINARI_DATASETS_PATH`` for the duration of the block (Minari reads it per call)."""
-    with _ENV_LOCK:
-        old = os.environ.get("MINARI_DATASETS_PATH")
-        os.environ["MINARI_DATASETS_PATH"] = str(path)
-        try:
-            yield Path(path)
-        finally:
-            if old is None:
-                os.environ.pop("MINARI_DATASETS_PATH", None)
-            else:
-                os.environ["MINARI_DATASETS_PATH"] = old
-
-
-def sha256_file(path: str | Path) -> str:
-    """Hex sha256 of a file, read in 1 MiB blocks."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-@lru_cache(maxsize=1)
-def _code_version() -> dict[str, str]:
-    from lpdt.utils import code_version
-
-    return code_version()
-
-
-def _jsonable(obj: Any) -> Any:
-    """Plain JSON types (numpy scalars/arrays, tuples, paths converted)."""
-
-    def conv(x: Any) -> Any:
-        if isinstance(x, np.ndarray):
-            return x.tolist()
-        if isinstance(x, np.generic):
-            return x.item()
-        if isinstance(x, Path):
-            return str(x)
-        raise TypeError(f"not JSON-serialisable: {type(x).__name__}")
-
-    return json.loads(json.dumps(obj, default=conv))
-
-
-def _atomic_json(path: Path, obj: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=2, sort_keys=True)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 # --------------------------------------------------------------------------- writing
@@ -333,24 +239,37 @@ def dataset_info(data_dir: str | Path, family_name: str, task_id: int, quality: 
 
 
 def _read_episodes(file: Path, task_id: int, n: int) -> list[Episode]:
-    """The first ``n`` episodes of a Minari HDF5 file, one bulk read per array."""
+    """The first ``n`` episodes of a Minari HDF5 file: one low-level read per array (fast)."""
     import h5py
+
+    def read(fid: Any, name: str) -> np.ndarray:
+        d = h5py.h5d.open(fid, name.encode())
+        arr = np.empty(d.shape, dtype=d.dtype)
+        d.read(h5py.h5s.ALL, h5py.h5s.ALL, arr)
+        return arr
 
     out = []
     with h5py.File(file, "r") as f:
+        fid = f.id
         for i in range(n):
-            g = f[f"episode_{i}"]
-            obs = np.asarray(g["observations"][()], np.float32)  # [T+1, obs_dim]
-            term = g["terminations"][()]
+            g = f"episode_{i}"
+            obs = read(fid, f"{g}/observations").astype(np.float32, copy=False)  # [T+1, obs_dim]
+            term = read(fid, f"{g}/terminations")
+            seed = None
+            if h5py.h5a.exists(fid, b"seed", obj_name=g.encode()):
+                attr = h5py.h5a.open(fid, b"seed", obj_name=g.encode())
+                val = np.empty(attr.shape, dtype=attr.dtype)
+                attr.read(val)
+                seed = int(val)
             out.append(
                 Episode(
                     observations=obs[:-1],
-                    actions=np.asarray(g["actions"][()], np.float32),
-                    rewards=np.asarray(g["rewards"][()], np.float32),
+                    actions=read(fid, f"{g}/actions").astype(np.float32, copy=False),
+                    rewards=read(fid, f"{g}/rewards").astype(np.float32, copy=False),
                     task_id=int(task_id),
                     last_observation=obs[-1],
                     terminated=bool(term[-1]) if len(term) else False,
-                    seed=int(g.attrs["seed"]) if "seed" in g.attrs else None,
+                    seed=seed,
                 )
             )
     return out
@@ -401,7 +320,7 @@ def load_episodes(
         n = ratio_count(int(info["n_episodes"]), ratio)
         try:
             out[t] = _read_episodes(file, t, n)
-        except (OSError, KeyError, ValueError) as e:
+        except (OSError, KeyError, ValueError, RuntimeError) as e:
             raise _corrupt(ds_id, path, f"unreadable HDF5: {e}", family_name, data_dir) from None
     return out
 

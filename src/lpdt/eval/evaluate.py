@@ -4,7 +4,10 @@ Per seed and test task: one prompt — a random episode of the task's expert
 prompt set, a random K*-step window of it, with that episode's returns-to-go —
 then ``episodes`` episodes conditioned on the family's target return. A run's
 score for a seed is the mean return over test tasks; results are saved as
-``runs/<name>/eval/<label>.json``.
+``runs/<name>/eval/<label>.json``. The policy follows the run's ``model.variant``
+(``eval/policies.py``). With ``eval.prompt=select`` each task's prompt is instead the
+best of several candidates by online return (``eval/prompt_selection.py``); the label
+is then ``<checkpoint>_select`` and the result reports ``online_episodes_used``.
 """
 
 from __future__ import annotations
@@ -18,7 +21,9 @@ from lpdt.config import EvalConfig
 from lpdt.data.sampler import StateNorm
 from lpdt.data.storage import load_episodes, load_prompts
 from lpdt.envs import get_family
-from lpdt.eval.rollout import DTPolicy, RandomPolicy, prompt_window, run_batched
+from lpdt.eval.policies import make_policy
+from lpdt.eval.prompt_selection import draw_candidates, select_prompts
+from lpdt.eval.rollout import Policy, RandomPolicy, prompt_window, run_batched
 from lpdt.train.loop import load_run
 from lpdt.utils import atomic_write_json, resolve_device
 
@@ -37,26 +42,46 @@ def evaluate_run(
     prompts = load_prompts(data_dir or cfg.data_dir, fam.name, tasks)
     norm = StateNorm.from_dict(info.norm)
     target = fam.eval_target if ecfg.target is None else ecfg.target
+
+    def policy(env_prompts: list[dict[str, np.ndarray]]) -> Policy:
+        return make_policy(model, cfg.model, ecfg, env_prompts, norm, info.rtg_scale, target,
+                           fam.max_episode_steps, fam.act_dim, dev)
+
     per_seed = []
     for seed in ecfg.seeds:
         rng = np.random.default_rng(seed)
-        # one prompt per test task and seed, shared by its episodes
-        windows = {t: prompt_window(prompts[t][int(rng.integers(len(prompts[t])))], cfg.model.prompt_len, rng)
-                   for t in tasks}
+        sel = None
+        if ecfg.prompt == "select":  # best of several candidates by online return (paper Table 7)
+            cands = {t: draw_candidates(prompts[t], ecfg.select_candidates, cfg.model.prompt_len, rng) for t in tasks}
+            sel = select_prompts(fam, tasks, cands, policy, ecfg.select_episodes, seed)
+            windows = sel.chosen
+        else:  # one random prompt per test task and seed, shared by its episodes
+            windows = {t: prompt_window(prompts[t][int(rng.integers(len(prompts[t])))], cfg.model.prompt_len, rng)
+                       for t in tasks}
         env_prompts = [windows[t] for t in tasks for _ in range(ecfg.episodes)]
-        policy = DTPolicy(model, env_prompts, norm, info.rtg_scale, target, cfg.model.context_len,
-                          fam.max_episode_steps, fam.act_dim, dev)
-        res = run_batched(fam, tasks, ecfg.episodes, policy, seed)
-        per_seed.append({"seed": seed, "score": res.score, "per_task": res.per_task()})
+        res = run_batched(fam, tasks, ecfg.episodes, policy(env_prompts), seed)
+        entry = {"seed": seed, "score": res.score, "per_task": res.per_task(),
+                 "online_episodes_used": sel.online_episodes if sel else 0}
+        if sel:
+            entry.update(selected=sel.index, candidate_scores=sel.scores)
+        per_seed.append(entry)
     scores = [s["score"] for s in per_seed]
     result = {
         "run": run_dir.name, "family": fam.name, "tasks": tasks, "target": target,
         "episodes": ecfg.episodes, "checkpoint": str(ecfg.checkpoint),
         "train_seed": cfg.train.seed, "quality": cfg.train.quality, "ratio": cfg.train.ratio,
+        "variant": cfg.model.variant, "prompt": ecfg.prompt,
+        **({"rein_inference": ecfg.rein_inference} if cfg.model.variant != "dt" else {}),
         "seeds": per_seed, "mean": float(np.mean(scores)), "std": float(np.std(scores)),
+        # selection budget: online episodes spent before the evaluation, over all seeds and per task and seed
+        "online_episodes_used": int(sum(s["online_episodes_used"] for s in per_seed)),
+        "online_episodes_per_task": ecfg.select_candidates * ecfg.select_episodes if ecfg.prompt == "select" else 0,
     }
+    if ecfg.prompt == "select":
+        result.update(select_candidates=ecfg.select_candidates, select_episodes=ecfg.select_episodes)
     if save:
-        atomic_write_json(run_dir / "eval" / f"{ecfg.checkpoint}.json", result)
+        label = f"{ecfg.checkpoint}_select" if ecfg.prompt == "select" else f"{ecfg.checkpoint}"
+        atomic_write_json(run_dir / "eval" / f"{label}.json", result)
     return result
 
 

@@ -155,7 +155,14 @@ class DTPolicy:
     def act(self, obs: np.ndarray, t: int) -> np.ndarray:
         self.t = t
         self.states[:, t] = (obs - self.norm.mean) / self.norm.std
-        n = obs.shape[0]
+        batch = self.context(t)
+        action = self.model(batch, with_reg=False)["action"][:, -1].float().cpu().numpy()  # [N, act]
+        self.actions[:, t] = action
+        return action
+
+    def context(self, t: int) -> dict[str, torch.Tensor]:
+        """The model input at step t: the prompt and the last K steps of every env's history."""
+        n = self.states.shape[0]
         s, mask = self._window(self.states, t)  # [N, K, obs]
         a, _ = self._window(self.actions, t)  # [N, K, act]; a_t itself is still 0 (unused: causal)
         r, _ = self._window(self.rtg[:, : self.T], t)  # [N, K]
@@ -169,9 +176,7 @@ class DTPolicy:
         }
         batch = {k: v.to(self.device) for k, v in batch.items()}
         batch.update(self.prompt)
-        action = self.model(batch, with_reg=False)["action"][:, -1].float().cpu().numpy()  # [N, act]
-        self.actions[:, t] = action
-        return action
+        return batch
 
     def observe(self, rewards: np.ndarray) -> None:
         self.rtg[:, self.t + 1] = self.rtg[:, self.t] - rewards / self.scale

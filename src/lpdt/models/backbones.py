@@ -179,7 +179,8 @@ def _load_config(src: LMSource) -> Any:
     from transformers import AutoConfig
 
     try:
-        return AutoConfig.from_pretrained(src.path_or_id, gguf_file=src.gguf_file)
+        with _quiet_transformers():
+            return AutoConfig.from_pretrained(src.path_or_id, gguf_file=src.gguf_file)
     except (OSError, ValueError) as exc:
         raise _lm_error(src, exc) from exc
 
@@ -221,11 +222,25 @@ def _quiet_transformers() -> Iterator[None]:
     from transformers.utils import logging as hf_logging
 
     level = hf_logging.get_verbosity()
+    bars = hf_logging.is_progress_bar_enabled()
     hf_logging.set_verbosity_error()
+    hf_logging.disable_progress_bar()
+    # GGUF de-quantisation draws a plain tqdm bar of its own; quiet it for the duration
+    try:
+        import transformers.modeling_gguf_pytorch_utils as gguf_utils
+    except ImportError:  # pragma: no cover - older/newer transformers layout
+        gguf_utils = None
+    old_tqdm = getattr(gguf_utils, "tqdm", None)
+    if old_tqdm is not None:
+        gguf_utils.tqdm = lambda it, *a, **k: it
     try:
         yield
     finally:
+        if old_tqdm is not None:
+            gguf_utils.tqdm = old_tqdm
         hf_logging.set_verbosity(level)
+        if bars:
+            hf_logging.enable_progress_bar()
 
 
 def _load_pretrained(cfg: BackboneConfig, src: LMSource, config: Any) -> nn.Module:

@@ -6,7 +6,9 @@ their own linear embeddings and their own learned timestep embeddings. The
 token sequence ``[prompt tokens | trajectory tokens]`` goes through the
 backbone (scratch GPT-2 = Prompt-DT, pre-trained LM = LPDT) via
 ``inputs_embeds``; the action of step t is read at step t's *state* token, so
-it sees R_t and s_t but never a_t.
+it sees R_t and s_t but never a_t. With ``model.prompt_embed=text`` the prompt
+embedding is a frozen pre-trained LM's (``models/text_embed.py``, paper Table 4);
+Reinformer and EDT live in ``models/reinformer.py`` and ``models/edt.py``.
 """
 
 from __future__ import annotations
@@ -17,13 +19,20 @@ from torch import nn
 from lpdt.config import ModelConfig
 from lpdt.models.backbones import build_backbone
 from lpdt.models.regularizers import PromptEncoder
+from lpdt.models.text_embed import TextPromptEmbedding, text_lm_config
 
 
 class StepEmbedding(nn.Module):
-    """Embeds (R, s, a) steps into interleaved tokens ``[B, 3L, E]`` plus their mask."""
+    """Embeds steps into interleaved tokens ``[B, 3L, E]`` plus their mask.
 
-    def __init__(self, obs_dim: int, act_dim: int, embed_dim: int, max_timestep: int) -> None:
+    ``order`` is the token order within a step: ``Rsa`` (DT) or ``sRa`` (Reinformer, EDT).
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, embed_dim: int, max_timestep: int, order: str = "Rsa") -> None:
         super().__init__()
+        if sorted(order) != sorted("Rsa"):
+            raise ValueError(f"token order {order!r} must be a permutation of 'Rsa'")
+        self.order = order
         self.ret = nn.Linear(1, embed_dim)
         self.state = nn.Linear(obs_dim, embed_dim)
         self.action = nn.Linear(act_dim, embed_dim)
@@ -35,10 +44,21 @@ class StepEmbedding(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         B, L = states.shape[:2]
         t = self.timestep(timesteps)  # [B, L, E]
-        r, s, a = self.ret(rtg) + t, self.state(states) + t, self.action(actions) + t  # each [B, L, E]
-        tokens = torch.stack([r, s, a], dim=2).reshape(B, 3 * L, -1)  # [B, 3L, E] order R, s, a
+        tok = {"R": self.ret(rtg) + t, "s": self.state(states) + t, "a": self.action(actions) + t}  # each [B, L, E]
+        tokens = torch.stack([tok[c] for c in self.order], dim=2).reshape(B, 3 * L, -1)  # [B, 3L, E] in self.order
         tok_mask = mask.repeat_interleave(3, dim=1)  # [B, 3L]
         return tokens, tok_mask
+
+
+def prompt_embedding(
+    cfg: ModelConfig, obs_dim: int, act_dim: int, embed_dim: int, max_timestep: int, order: str = "Rsa"
+) -> nn.Module:
+    """The prompt's embedding: learned linear embeddings, or (``prompt_embed=text``) a frozen LM's."""
+    if cfg.prompt_embed == "text":
+        lm = build_backbone(text_lm_config(cfg))
+        steps = StepEmbedding(obs_dim, act_dim, lm.hidden_size, max_timestep, order)
+        return TextPromptEmbedding(lm, steps, embed_dim)
+    return StepEmbedding(obs_dim, act_dim, embed_dim, max_timestep, order)
 
 
 class PromptDT(nn.Module):
@@ -55,7 +75,7 @@ class PromptDT(nn.Module):
         E = self.backbone.hidden_size
         self.embed_dim = E
         self.traj_embed = StepEmbedding(obs_dim, act_dim, E, max_timestep)
-        self.prompt_embed = StepEmbedding(obs_dim, act_dim, E, max_timestep)
+        self.prompt_embed = prompt_embedding(cfg, obs_dim, act_dim, E, max_timestep)
         self.embed_ln = nn.LayerNorm(E)
         self.embed_drop = nn.Dropout(cfg.embed_dropout)
         self.action_head = nn.Linear(E, act_dim)

@@ -28,13 +28,17 @@ from torch import nn
 from lpdt.errors import DataError
 from lpdt.utils import atomic_dir, atomic_write_json
 
+REBUILT_PREFIXES: tuple[str, ...] = ("backbone.", "prompt_embed.lm.")
+"""Modules whose *frozen* tensors are rebuilt from the config instead of stored: the backbone,
+and the frozen LM of the Text-Embedding ablation (``models/text_embed.py``)."""
+
 
 def checkpoint_state(model: nn.Module) -> dict[str, torch.Tensor]:
     """The tensors a checkpoint stores (see module docstring)."""
     trainable = {n for n, p in model.named_parameters() if p.requires_grad}
     out = {}
     for k, v in model.state_dict().items():
-        if k in trainable or not k.startswith("backbone."):
+        if k in trainable or not k.startswith(REBUILT_PREFIXES):
             out[k] = v.detach().cpu().contiguous()
     return out
 
@@ -117,7 +121,7 @@ def load_model_state(model: nn.Module, ckpt: Path) -> None:
         raise DataError(f"checkpoint {str(ckpt)!r} is unreadable ({e}); delete it and use an earlier one") from None
     missing, unexpected = model.load_state_dict(state, strict=False)
     trainable = {n for n, p in model.named_parameters() if p.requires_grad}
-    bad_missing = [k for k in missing if k in trainable or not k.startswith("backbone.")]
+    bad_missing = [k for k in missing if k in trainable or not k.startswith(REBUILT_PREFIXES)]
     if unexpected or bad_missing:
         raise DataError(
             f"checkpoint {str(ckpt)!r} does not match the model built from its config "

@@ -26,7 +26,9 @@ from lpdt.data.sampler import PromptBatchSampler, StateNorm
 from lpdt.data.storage import load_episodes, load_prompts
 from lpdt.envs import get_family
 from lpdt.errors import ConfigError, DataError
+from lpdt.models.edt import PromptEDT
 from lpdt.models.prompt_dt import PromptDT
+from lpdt.models.reinformer import PromptReinformer
 from lpdt.train.checkpoint import (
     find_checkpoint,
     load_model_state,
@@ -60,13 +62,18 @@ def run_name(cfg: Config) -> str:
         return cfg.name
     bb = cfg.model.backbone
     model = "pdt" if bb.kind == "scratch" else f"lpdt-{bb.lm.split('/')[-1]}-{bb.init}-{bb.finetune}"
+    if cfg.model.variant != "dt":
+        model += f"-{cfg.model.variant}"
+    if cfg.model.prompt_embed == "text":
+        model += "-textemb"
     return f"{cfg.family.replace('/', '-')}_{model}_{cfg.model.reg}_{cfg.train.quality}-r{cfg.train.ratio}_s{cfg.train.seed}"
 
 
 def build_model(cfg: Config, info: RunInfo) -> PromptDT:
-    """The model of a run, freshly initialised under the training seed."""
+    """The model of a run (``model.variant``: dt, reinformer, edt), freshly initialised under the training seed."""
     torch.manual_seed(cfg.train.seed)
-    return PromptDT(
+    cls = {"dt": PromptDT, "reinformer": PromptReinformer, "edt": PromptEDT}[cfg.model.variant]
+    return cls(
         cfg.model, info.obs_dim, info.act_dim, info.max_timestep, len(info.train_tasks),
         action_high=torch.tensor(info.action_high),
     )

@@ -4,6 +4,8 @@
 real (unpadded) steps *and* the action dimensions — the convention of
 Prompt-DT's code, with which the paper's λ = 0.1 was tuned (the paper's
 formula sums over action dimensions, which only rescales the loss by act_dim).
+Reinformer and EDT add ``η L_return`` (paper eq. 11-12): the expectile loss of the
+return predicted at each state token against that step's return-to-go.
 """
 
 from __future__ import annotations
@@ -20,6 +22,18 @@ def masked_action_mse(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tens
     return ((pred - target) ** 2 * m).sum() / (m.sum() * pred.shape[-1]).clamp_min(1.0)
 
 
+def expectile_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor, m: float) -> torch.Tensor:
+    """Mean over real steps of ``|m - 1(Δ < 0)| · Δ²``, ``Δ = target - pred``; all ``[B, K]``.
+
+    With m > 0.5 under-estimates (Δ > 0) cost more than over-estimates, so the minimiser is an
+    upper expectile of the return: the maximum return reachable, not the average one.
+    """
+    delta = target - pred  # [B, K]
+    weight = torch.abs(m - (delta < 0).to(pred.dtype))  # [B, K]: m where Δ >= 0, 1 - m where Δ < 0
+    msk = mask.to(pred.dtype)
+    return (weight * delta**2 * msk).sum() / msk.sum().clamp_min(1.0)
+
+
 def total_loss(
     out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor], cfg: ModelConfig
 ) -> tuple[torch.Tensor, dict[str, float]]:
@@ -27,6 +41,10 @@ def total_loss(
     action = masked_action_mse(out["action"], batch["actions"], batch["mask"])
     loss = action
     parts = {"action_mse": float(action.detach())}
+    if "return" in out:  # Reinformer / EDT: R_t predicted at s_t, target R_t of the same step
+        ret = expectile_loss(out["return"], batch["rtg"][..., 0], batch["mask"], cfg.expectile)
+        loss = loss + cfg.return_weight * ret
+        parts["return_loss"] = float(ret.detach())
     if cfg.reg == "classifier":
         reg = classifier_loss(out["task_logits"], batch["task_index"])
     elif cfg.reg == "infonce":

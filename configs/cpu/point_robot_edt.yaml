@@ -1,0 +1,29 @@
+# Prompt-EDT (Elastic DT: Reinformer's tokens and expectile max-return head; at each step the
+# history lengths K, K-2, ..., 2 are scored in one stacked forward and each env acts from its best)
+# on Point-robot with a scratch GPT-2, sized for a laptop CPU. Paper-scale: configs/paper/ant_dir_edt.yaml.
+#   lpdt collect -c configs/cpu/point_robot.yaml
+#   lpdt train   -c configs/cpu/point_robot_edt.yaml --eval
+family: point_robot
+collect:
+  backend: ensemble        # all 50 tasks' SAC in one batched network (fast path)
+  sac_steps: 2000          # the paper's setting for point_robot
+  checkpoint_every: 200
+  episodes: 100
+  prompt_episodes: 5
+model:
+  variant: edt
+  expectile: 0.99
+  return_weight: 1.0
+  reg: none
+  backbone: {kind: scratch, n_layer: 3, n_head: 1, hidden: 128}
+train:
+  quality: expert
+  steps: 2000              # paper: ~50k
+  warmup_steps: 200        # paper: 10k
+  lr: 1.0e-3               # paper: 1e-4 (with 25x more steps)
+  batch_per_task: 8
+eval:
+  episodes: 20
+  seeds: [0, 1, 2]
+  rein_inference: predicted
+  edt_length_step: 2

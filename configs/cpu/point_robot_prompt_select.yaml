@@ -1,0 +1,28 @@
+# Prompt-DT on Point-robot evaluated with prompt selection (paper Table 7): per test task 4 candidate
+# prompts, 2 online episodes each; the best mean return is kept. The result JSON reports the budget
+# (online_episodes_used). Sized for a laptop CPU; paper-scale: configs/paper/ant_dir_prompt_select.yaml.
+#   lpdt collect -c configs/cpu/point_robot.yaml
+#   lpdt train   -c configs/cpu/point_robot_prompt_select.yaml --eval
+#   lpdt eval    RUN eval.prompt=select             # or: any trained run, selection at eval time
+family: point_robot
+collect:
+  backend: ensemble        # all 50 tasks' SAC in one batched network (fast path)
+  sac_steps: 2000          # the paper's setting for point_robot
+  checkpoint_every: 200
+  episodes: 100
+  prompt_episodes: 5
+model:
+  reg: none
+  backbone: {kind: scratch, n_layer: 3, n_head: 1, hidden: 128}
+train:
+  quality: expert
+  steps: 2000              # paper: ~50k
+  warmup_steps: 200        # paper: 10k
+  lr: 1.0e-3               # paper: 1e-4 (with 25x more steps)
+  batch_per_task: 8
+eval:
+  episodes: 20
+  seeds: [0, 1, 2]
+  prompt: select
+  select_candidates: 4
+  select_episodes: 2

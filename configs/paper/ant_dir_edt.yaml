@@ -1,0 +1,48 @@
+# LPDT-EDT (paper §4.4, Table 5) on ant_dir: Elastic DT — Reinformer-style tokens (s, R, a) and
+# expectile return head (m 0.99, η 1) estimating the max return; at inference every history length
+# K, K-2, ..., 2 is scored in one stacked forward and the env acts from the best one. GPT-2 backbone
+# with LoRA on q/k/v, classifier prompt regularisation (λ 0.1).
+#   Prompt-EDT (the scratch baseline):   model.backbone.kind=scratch model.reg=none
+#   LPDT-EDT-InfoNCE:                    model.reg=infonce
+#   DT-style fixed target at inference:  lpdt eval RUN eval.rein_inference=target (same trained run)
+#   other families (same settings):      family=cheetah_dir | cheetah_vel
+# Needs a GPU and the hub (or a local GPT-2 folder).
+family: ant_dir
+collect:
+  backend: ensemble
+  sac_steps: null          # the family's paper setting (point_robot 2,000; MuJoCo 500k)
+  episodes: 100
+  prompt_episodes: 5
+model:
+  variant: edt
+  context_len: 20          # K
+  prompt_len: 5            # K*
+  expectile: 0.99          # m
+  return_weight: 1.0       # η
+  reg: classifier
+  reg_weight: 0.1
+  reg_hidden: 128
+  infonce_temperature: 1.0
+  backbone:
+    kind: pretrained
+    lm: gpt2
+    init: pretrained
+    finetune: lora
+    lora_r: 16
+    lora_alpha: 32
+    lora_dropout: 0.1
+train:
+  quality: expert
+  steps: 50000
+  batch_per_task: 8
+  lr: 1.0e-4
+  weight_decay: 1.0e-4
+  warmup_steps: 10000
+  grad_clip: 0.25
+  amp: auto                # bf16 autocast on CUDA
+  ckpt_every: 5000
+eval:
+  episodes: 20
+  seeds: [0, 1, 2]
+  rein_inference: predicted  # condition the action on the model's own predicted return
+  edt_length_step: 2         # searched history lengths K, K-2, ..., 2 (or list them: edt_lengths)

@@ -1,0 +1,226 @@
+"""``collect(cfg)``: every task's behaviour data, resumable, on a pool, in-process or on Ray.
+
+For each task (``collect.tasks`` or the whole family): train SAC, score the checkpoints,
+choose medium/expert, roll out every quality plus the prompt set, write one Minari dataset
+each (see :mod:`lpdt.collect.jobs` for the choices), then write the family's manifest.
+
+Jobs: with backend ``sb3`` one job per task; with backend ``ensemble`` the tasks are trained
+together, split into ``workers`` chunks (one chunk when ``executor=serial``). Executors:
+``process`` (spawned local pool, one torch thread per worker), ``serial`` (this process),
+``ray`` (``ray.remote``; needs ``pip install lpdt[ray]``).
+
+Resume: a task whose wanted datasets all exist (complete: they are renamed into place only
+when written) is skipped; a task with SAC checkpoints but missing datasets is only rolled
+out again. Existing data made with different settings is an error, not silently mixed.
+"""
+
+from __future__ import annotations
+
+import queue as queue_mod
+import shutil
+import time
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lpdt.collect.jobs import fingerprint, run_job, worker_setup
+from lpdt.config import Config
+from lpdt.data.storage import PROMPT, QUALITIES, TMP_PREFIX, dataset_info, family_dir, write_manifest
+from lpdt.errors import ConfigError, DataError
+
+_PRECISIONS = ("highest", "high", "medium")
+
+
+def _validate(cfg: Config, fam: Any) -> list[int]:
+    """Check the collection settings; returns the task ids to collect."""
+    c = cfg.collect
+    bad = [q for q in c.qualities if q not in QUALITIES]
+    if bad or not c.qualities:
+        raise ConfigError(f"collect.qualities: {bad or 'empty'} not valid; choose from {', '.join(QUALITIES)}")
+    if c.matmul_precision not in _PRECISIONS:
+        raise ConfigError(f"collect.matmul_precision: {c.matmul_precision!r} is not one of {', '.join(_PRECISIONS)}")
+    for key in ("episodes", "prompt_episodes", "checkpoint_every", "checkpoint_eval_episodes", "workers",
+                "batch_size", "hidden", "buffer_size"):
+        if getattr(c, key) < 1:
+            raise ConfigError(f"collect.{key} must be at least 1, got {getattr(c, key)}")
+    if c.sac_steps is not None and c.sac_steps < 1:
+        raise ConfigError(f"collect.sac_steps must be at least 1 (or null for the family's), got {c.sac_steps}")
+    for key in ("medium_fraction", "mixed_expert_share"):
+        if not 0.0 <= getattr(c, key) <= 1.0:
+            raise ConfigError(f"collect.{key} must be in [0, 1], got {getattr(c, key)}")
+    tasks = [int(t) for t in (c.tasks if c.tasks else fam.all_tasks)]
+    for t in tasks:
+        try:
+            fam.check_task(t)
+        except ValueError as e:
+            raise ConfigError(f"collect.tasks: {e}") from None
+    return list(dict.fromkeys(tasks))
+
+
+def _pending(cfg: Config, fam: Any, tasks: list[int], fp: dict[str, Any]) -> dict[int, list[str]]:
+    """Datasets still missing per task; existing ones made with other settings are an error."""
+    from lpdt.config import to_dict
+
+    needed: dict[int, list[str]] = {}
+    for t in tasks:
+        missing = []
+        for q in (*cfg.collect.qualities, PROMPT):
+            info = dataset_info(cfg.data_dir, fam.name, t, q)
+            if info is None:
+                missing.append(q)
+            elif info.get("fingerprint") != fp:
+                old = info.get("fingerprint") or {}
+                diff = sorted(k for k in set(old) | set(fp) if old.get(k) != fp.get(k))
+                raise DataError(
+                    f"the {q} dataset of task {t} in {family_dir(cfg.data_dir, fam.name)} was collected with other "
+                    f"settings (differ: {', '.join(diff) or 'unknown'}); delete that folder to re-collect, or use "
+                    f"another data_dir=... (current collect config: {to_dict(cfg.collect)})"
+                )
+        if missing:
+            needed[t] = missing
+    return needed
+
+
+class _QueueProgress:
+    """Picklable progress callback for pool workers: puts ``(kind, n)`` on a manager queue."""
+
+    def __init__(self, q: Any) -> None:
+        self.q = q
+
+    def __call__(self, kind: str, n: int) -> None:
+        self.q.put((kind, int(n)))
+
+
+def _run_process(jobs: list[tuple[list[int], dict]], config: dict, workers: int,
+                 on_progress: Callable[[str, int], None]) -> list[dict]:
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    out: list[dict] = []
+    with ctx.Manager() as manager:
+        q = manager.Queue()
+        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx,
+                                 initializer=worker_setup) as pool:
+            futures: set[Future] = {pool.submit(run_job, config, tasks, needed, _QueueProgress(q))
+                                    for tasks, needed in jobs}
+            try:
+                while futures:
+                    done, futures = wait(futures, timeout=0.2, return_when=FIRST_COMPLETED)
+                    _drain(q, on_progress)
+                    for f in done:
+                        out.extend(f.result())
+            except BaseException:
+                for f in futures:
+                    f.cancel()
+                raise
+            _drain(q, on_progress)
+    return out
+
+
+def _drain(q: Any, on_progress: Callable[[str, int], None]) -> None:
+    while True:
+        try:
+            kind, n = q.get_nowait()
+        except queue_mod.Empty:
+            return
+        on_progress(kind, n)
+
+
+def _run_ray(jobs: list[tuple[list[int], dict]], config: dict, on_progress: Callable[[str, int], None],
+             sac_steps: int) -> list[dict]:
+    try:
+        import ray
+    except ImportError as e:
+        raise ImportError("collect.executor=ray needs Ray: pip install lpdt[ray]") from e
+    if not ray.is_initialized():
+        ray.init(ignore_reinit_error=True, log_to_driver=False)
+    remote = ray.remote(num_cpus=1)(run_job)
+    refs = {remote.remote(config, tasks, needed, None, True): (tasks, needed) for tasks, needed in jobs}
+    out: list[dict] = []
+    while refs:
+        done, _ = ray.wait(list(refs), num_returns=1)
+        for ref in done:
+            tasks, needed = refs.pop(ref)
+            out.extend(ray.get(ref))
+            on_progress("sac", sac_steps * len(tasks))
+            on_progress("data", sum(len(needed[t]) for t in tasks))
+    return out
+
+
+def collect(cfg: Config, progress: bool = True) -> Path:
+    """Collect (or finish collecting) the datasets of ``cfg.family``; returns the family's data dir."""
+    from tqdm.auto import tqdm
+
+    from lpdt.config import to_dict
+    from lpdt.envs import get_family
+
+    try:
+        fam = get_family(cfg.family)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    c = cfg.collect
+    tasks = _validate(cfg, fam)
+    steps = int(c.sac_steps or fam.sac_steps)
+    paper = fam.sac_steps
+    rel = "the paper's setting" if steps == paper else (
+        f"FEWER than the paper's {paper}" if steps < paper else f"more than the paper's {paper}")
+    print(f"collect {fam.name}: {len(tasks)} tasks, {steps} SAC steps per task ({rel}), backend {c.backend}, "
+          f"executor {c.executor}", flush=True)
+    fp = fingerprint(to_dict(c), steps)
+    needed = _pending(cfg, fam, tasks, fp)
+    skipped = [t for t in tasks if t not in needed]
+    if skipped:
+        print(f"skipping {len(skipped)} finished task(s) {_ranges(skipped)} (delete their datasets to re-collect)",
+              flush=True)
+    fdir = family_dir(cfg.data_dir, fam.name)
+    for junk in fdir.glob(f"{TMP_PREFIX}*") if fdir.is_dir() else []:
+        if time.time() - junk.stat().st_mtime > 3600:  # left by a run interrupted mid-write (never read)
+            shutil.rmtree(junk, ignore_errors=True)
+    if needed:
+        todo = sorted(needed)
+        if c.backend == "ensemble":
+            n_chunks = 1 if c.executor == "serial" else max(1, min(c.workers, len(todo)))
+            chunks = [[int(t) for t in a] for a in np.array_split(np.array(todo), n_chunks) if len(a)]
+        else:
+            chunks = [[t] for t in todo]
+        jobs = [(ch, {t: needed[t] for t in ch}) for ch in chunks]
+        config = to_dict(cfg)
+        bar_sac = tqdm(total=steps * len(todo), desc="SAC env steps (all tasks)", unit="step",
+                       disable=not progress, dynamic_ncols=True, smoothing=0.05)
+        bar_data = tqdm(total=sum(len(v) for v in needed.values()), desc="datasets written", unit="ds",
+                        disable=not progress, dynamic_ncols=True)
+
+        def on_progress(kind: str, n: int) -> None:
+            (bar_sac if kind == "sac" else bar_data).update(n)
+
+        try:
+            if c.executor == "serial":
+                for ch, nd in jobs:
+                    run_job(config, ch, nd, on_progress)
+            elif c.executor == "process":
+                _run_process(jobs, config, c.workers, on_progress)
+            else:
+                _run_ray(jobs, config, on_progress, steps)
+        finally:
+            bar_sac.close()
+            bar_data.close()
+    path = write_manifest(cfg.data_dir, fam, to_dict(c), extra={"sac_steps": steps, "fingerprint": fp})
+    print(f"datasets of {fam.name} in {fdir} (manifest {path.name})", flush=True)
+    return fdir
+
+
+def _ranges(ids: list[int]) -> str:
+    """``[0, 1, 2, 5]`` -> ``"0-2, 5"``."""
+    out, start, prev = [], None, None
+    for t in sorted(ids) + [None]:
+        if start is None:
+            start = prev = t
+        elif t is not None and t == prev + 1:
+            prev = t
+        else:
+            out.append(f"{start}" if start == prev else f"{start}-{prev}")
+            start = prev = t
+    return ", ".join(out)

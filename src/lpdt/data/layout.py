@@ -1,0 +1,130 @@
+"""Names and paths of the on-disk dataset layout, and small file helpers (see lpdt.data.storage)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lpdt.errors import ConfigError
+
+QUALITIES = ("medium", "expert", "mixed", "replay")
+PROMPT = "prompt"
+NAMESPACE = "lpdt"
+DATA_FILE = "main_data.hdf5"
+META_FILE = "metadata.json"
+MANIFEST_FILE = "manifest.json"
+TMP_PREFIX = ".tmp-write-"
+_ENV_LOCK = threading.RLock()
+
+
+# --------------------------------------------------------------------------- names and paths
+
+
+def family_slug(family_name: str) -> str:
+    """Folder-safe family name: ``"ml1/reach-v3"`` -> ``"ml1-reach-v3"``."""
+    return family_name.replace("/", "-")
+
+
+def _check_quality(quality: str) -> None:
+    if quality not in QUALITIES + (PROMPT,):
+        raise ConfigError(f"unknown dataset quality {quality!r}; use one of {', '.join(QUALITIES + (PROMPT,))}")
+
+
+def dataset_id(family_name: str, task_id: int, quality: str) -> str:
+    """Minari id of one dataset, e.g. ``"lpdt/point_robot/task-07-expert-v0"`` (``prompt``: prompt set)."""
+    _check_quality(quality)
+    return f"{NAMESPACE}/{family_slug(family_name)}/task-{int(task_id):02d}-{quality}-v0"
+
+
+def family_dir(data_dir: str | Path, family_name: str) -> Path:
+    """``data_dir/<slug>``: everything collected for one family."""
+    return Path(data_dir) / family_slug(family_name)
+
+
+def minari_root(data_dir: str | Path, family_name: str) -> Path:
+    """``data_dir/<slug>/minari``: the value for ``MINARI_DATASETS_PATH``."""
+    return family_dir(data_dir, family_name) / "minari"
+
+
+def dataset_path(data_dir: str | Path, family_name: str, task_id: int, quality: str) -> Path:
+    """Folder of one dataset (holds ``data/main_data.hdf5`` and ``data/metadata.json``)."""
+    return minari_root(data_dir, family_name) / dataset_id(family_name, task_id, quality)
+
+
+def collect_command(family_name: str, data_dir: str | Path = "data", quality: str | None = None) -> str:
+    """The command that makes a family's datasets (quoted in error messages)."""
+    cmd = f"lpdt collect family={family_name}"
+    if str(data_dir) not in ("data", "data/"):
+        cmd += f" data_dir={data_dir}"
+    if quality == "replay":
+        cmd += " collect.qualities=[medium,expert,mixed,replay]"
+    return cmd
+
+
+@contextmanager
+def minari_datasets_path(path: str | Path) -> Iterator[Path]:
+    """Set ``MINARI_DATASETS_PATH`` for the duration of the block (Minari reads it per call)."""
+    with _ENV_LOCK:
+        old = os.environ.get("MINARI_DATASETS_PATH")
+        os.environ["MINARI_DATASETS_PATH"] = str(path)
+        try:
+            yield Path(path)
+        finally:
+            if old is None:
+                os.environ.pop("MINARI_DATASETS_PATH", None)
+            else:
+                os.environ["MINARI_DATASETS_PATH"] = old
+
+
+def sha256_file(path: str | Path) -> str:
+    """Hex sha256 of a file, read in 1 MiB blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+@lru_cache(maxsize=1)
+def _code_version() -> dict[str, str]:
+    from lpdt.utils import code_version
+
+    return code_version()
+
+
+def _jsonable(obj: Any) -> Any:
+    """Plain JSON types (numpy scalars/arrays, tuples, paths converted)."""
+
+    def conv(x: Any) -> Any:
+        if isinstance(x, np.ndarray):
+            return x.tolist()
+        if isinstance(x, np.generic):
+            return x.item()
+        if isinstance(x, Path):
+            return str(x)
+        raise TypeError(f"not JSON-serialisable: {type(x).__name__}")
+
+    return json.loads(json.dumps(obj, default=conv))
+
+
+def _atomic_json(path: Path, obj: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(obj, f, indent=2, sort_keys=True)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

@@ -1,0 +1,130 @@
+"""collect(): tiny budgets end to end, resume, stale settings, executors, checkpoint choice."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lpdt.collect.jobs import checkpoint_path, choose_checkpoints, mixed_order
+from lpdt.collect.pipeline import collect
+from lpdt.config import make_config
+from lpdt.data import storage as st
+from lpdt.errors import ConfigError, DataError
+
+FAM = "point_robot"
+TINY = ["collect.sac_steps=60", "collect.checkpoint_every=20", "collect.episodes=4", "collect.prompt_episodes=2",
+        "collect.learning_starts=20", "collect.batch_size=16", "collect.hidden=16",
+        "collect.checkpoint_eval_episodes=1"]
+
+
+def tiny(tmp_path: Path, *extra: str):
+    return make_config(overrides=[f"data_dir={tmp_path}", "collect.tasks=[0,1,46]", "collect.executor=serial",
+                                  *TINY, *extra])
+
+
+def test_choose_checkpoints() -> None:
+    steps = [10, 20, 30, 40]
+    assert choose_checkpoints(steps, [-20, -15, -8, -5], 0.5) == (30, 40)  # threshold -12.5
+    assert choose_checkpoints(steps, [-20, -12.5, -8, -5], 0.5) == (20, 40)  # reaching it exactly counts
+    assert choose_checkpoints(steps, [-20, -5, -10, -5], 0.5) == (20, 20)  # earliest best; medium <= expert
+    assert choose_checkpoints(steps, [-7, -7, -7, -7], 0.5) == (10, 10)  # nothing learned
+    assert choose_checkpoints(steps, [-20, -15, -8, -5], 0.0) == (10, 40)
+    assert choose_checkpoints(steps, [-20, -15, -8, -5], 1.0) == (40, 40)
+    with pytest.raises(ValueError):
+        choose_checkpoints(steps, [1.0], 0.5)
+
+
+def test_mixed_order_keeps_the_share_in_every_prefix() -> None:
+    order = mixed_order(100, 0.3)
+    assert order.sum() == 30
+    assert order[:10].sum() == 3 and order[:50].sum() == 15
+    assert mixed_order(4, 0.3).sum() == 1 and mixed_order(5, 0.0).sum() == 0 and mixed_order(5, 1.0).all()
+
+
+def test_tiny_collection_writes_everything_and_resumes(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    cfg = tiny(tmp_path, "collect.qualities=[medium,expert,mixed,replay]")
+    fdir = collect(cfg, progress=False)
+    out = capsys.readouterr().out
+    assert "60 SAC steps per task" in out and "FEWER than the paper's 2000" in out
+    assert fdir == st.family_dir(tmp_path, FAM)
+    for t in (0, 1, 46):
+        for q in ("medium", "expert", "mixed", "replay"):
+            eps = st.load_episodes(tmp_path, FAM, q, [t])[t]
+            assert len(eps) == (3 if q == "replay" else 4)  # replay: all 60 / 20 training episodes
+            assert all(len(e) == 20 for e in eps)
+        assert len(st.load_prompts(tmp_path, FAM, [t])[t]) == 2
+        info = st.dataset_info(tmp_path, FAM, t, "expert")
+        assert info["checkpoint_step"] == info["expert_step"] in (20, 40, 60)
+        assert set(info["checkpoint_scores"]) == {"20", "40", "60"}
+        assert st.dataset_info(tmp_path, FAM, t, "mixed")["checkpoint_step"] == [info["medium_step"],
+                                                                                 info["expert_step"]]
+        assert checkpoint_path(tmp_path, FAM, t).is_file()
+    prompt, expert = st.load_prompts(tmp_path, FAM, [0])[0], st.load_episodes(tmp_path, FAM, "expert", [0])[0]
+    assert not np.array_equal(prompt[0].actions, expert[0].actions)  # separate rollout seed
+    replay = st.load_episodes(tmp_path, FAM, "replay", [1])[1]
+    assert replay[-1].seed is None and replay[0].observations[0].tolist() == [0.0, 0.0]
+    m = st.read_manifest(tmp_path, FAM)
+    assert len(m["datasets"]) == 15 and m["collect"]["episodes"] == 4 and m["sac_steps"] == 60
+    st.verify_checksums(tmp_path, FAM)
+    mtimes = {p: p.stat().st_mtime_ns for p in fdir.rglob("*.hdf5")}
+
+    collect(cfg, progress=False)  # resume: nothing left to do
+    out = capsys.readouterr().out
+    assert "skipping 3 finished task(s) 0-1, 46" in out
+    assert mtimes == {p: p.stat().st_mtime_ns for p in fdir.rglob("*.hdf5")}
+
+
+def test_resume_rolls_out_missing_datasets_without_retraining(tmp_path: Path) -> None:
+    import shutil
+
+    cfg = tiny(tmp_path, "collect.tasks=[2,3]")
+    collect(cfg, progress=False)
+    ck = checkpoint_path(tmp_path, FAM, 3)
+    ck_mtime = ck.stat().st_mtime_ns
+    before = st.load_episodes(tmp_path, FAM, "medium", [3])[3]
+    shutil.rmtree(st.dataset_path(tmp_path, FAM, 3, "medium"))
+    collect(cfg, progress=False)
+    assert ck.stat().st_mtime_ns == ck_mtime  # the SAC checkpoints were reused
+    after = st.load_episodes(tmp_path, FAM, "medium", [3])[3]
+    for a, b in zip(before, after, strict=True):  # same checkpoint, same seeds -> same episodes
+        np.testing.assert_array_equal(a.actions, b.actions)
+
+
+def test_other_settings_are_an_error_not_a_mix(tmp_path: Path) -> None:
+    collect(tiny(tmp_path, "collect.tasks=[5]"), progress=False)
+    with pytest.raises(DataError, match="other settings.*episodes"):
+        collect(tiny(tmp_path, "collect.tasks=[5]", "collect.episodes=5"), progress=False)
+
+
+def test_sb3_backend_through_the_pipeline(tmp_path: Path) -> None:
+    collect(tiny(tmp_path, "collect.tasks=[4]", "collect.backend=sb3"), progress=False)
+    info = st.dataset_info(tmp_path, FAM, 4, "expert")
+    assert info["backend"] == "sb3" and info["n_episodes"] == 4
+
+
+def test_process_pool_executor(tmp_path: Path) -> None:
+    cfg = make_config(overrides=[f"data_dir={tmp_path}", "collect.tasks=[7,8]", "collect.executor=process",
+                                 "collect.workers=2", *TINY])
+    collect(cfg, progress=True)
+    assert len(st.read_manifest(tmp_path, FAM)["datasets"]) == 8
+
+
+def test_bad_settings_are_config_errors(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="qualities"):
+        collect(tiny(tmp_path, "collect.qualities=[expert,great]"), progress=False)
+    with pytest.raises(ConfigError, match="collect.tasks"):
+        collect(tiny(tmp_path, "collect.tasks=[99]"), progress=False)
+    with pytest.raises(ConfigError, match="unknown task family"):
+        collect(make_config(overrides=["family=nope", f"data_dir={tmp_path}"]), progress=False)
+
+
+def test_ray_missing_gives_the_install_hint(tmp_path: Path) -> None:
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        with pytest.raises(ImportError, match=r"pip install lpdt\[ray\]"):
+            collect(tiny(tmp_path, "collect.executor=ray"), progress=False)
+    else:
+        pytest.skip("ray is installed")

@@ -1,0 +1,179 @@
+"""SAC: batched layers, task independence, log-prob, learning, SB3 path, checkpoint files."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from lpdt.collect.policy import Policy, load_task_checkpoints, rollout, save_task_checkpoints
+from lpdt.collect.sac_ensemble import BatchedMLP, EnsembleSAC, squash_log_prob, train_ensemble
+from lpdt.config import CollectConfig
+from lpdt.envs import get_family
+from lpdt.errors import DataError
+
+
+@pytest.fixture
+def fam():
+    return get_family("point_robot")
+
+
+def fill(agent: EnsembleSAC, n: int = 40, seed: int = 0) -> None:
+    g = torch.Generator().manual_seed(seed)
+    t, o, a = agent.n, agent.obs_dim, agent.act_dim
+    for _ in range(n):
+        agent.add(torch.randn(t, o, generator=g), torch.rand(t, a, generator=g) * 2 - 1,
+                  torch.randn(t, generator=g), torch.randn(t, o, generator=g), torch.zeros(t))
+
+
+def test_batched_mlp_equals_per_task_linear_stack() -> None:
+    mlp = BatchedMLP(3, [5, 24, 24, 3], torch.Generator().manual_seed(0))
+    x = torch.randn(3, 7, 5)  # [tasks, batch, in]
+    out = mlp(x)
+    for t in range(3):
+        ref = nn.Sequential(nn.Linear(5, 24), nn.ReLU(), nn.Linear(24, 24), nn.ReLU(), nn.Linear(24, 3))
+        with torch.no_grad():
+            for lin, bl in zip([m for m in ref if isinstance(m, nn.Linear)], mlp.layers, strict=True):
+                lin.weight.copy_(bl.weight[t].T)
+                lin.bias.copy_(bl.bias[t, 0])
+        torch.testing.assert_close(out[t], ref(x[t]))
+
+
+def test_losses_do_not_leak_between_tasks() -> None:
+    agent = EnsembleSAC(3, 5, 3, hidden=24, batch_size=9, capacity=64, seed=1)
+    fill(agent)
+    batch = agent.sample_batch()
+    agent.critic_losses(batch)[0].backward()
+    for p in agent.critic.parameters():
+        g = p.grad.view(2, 3, -1)  # [critic, task, ...]
+        assert g[:, 0].abs().sum() > 0 and g[:, 1:].abs().sum() == 0
+    agent.zero_grad(set_to_none=True)
+    agent.actor_losses(batch[0])[0].backward()
+    for p in agent.actor_params:
+        assert p.grad[0].abs().sum() > 0 and p.grad[1:].abs().sum() == 0
+
+
+def test_full_update_of_one_task_ignores_the_others() -> None:
+    """Different replay data in task 1 leaves task 0's parameters (actor, critics, targets) unchanged."""
+    a = EnsembleSAC(2, 5, 3, hidden=24, batch_size=9, capacity=64, seed=5)
+    b = EnsembleSAC(2, 5, 3, hidden=24, batch_size=9, capacity=64, seed=5)
+    fill(a)
+    fill(b)
+    b.buf_rew[1] += 10.0
+    b.buf_obs[1] *= 3.0
+    for _ in range(3):
+        a.update()
+        b.update()
+    for (name, pa), pb in zip(a.named_parameters(), b.parameters(), strict=True):
+        rows = [0] if pa.shape[0] == 2 else [0, 2]  # actor: [T, ...]; critics: [2T, ...] (critic k of task t: k*T+t)
+        other = [1] if pa.shape[0] == 2 else [1, 3]
+        torch.testing.assert_close(pa[rows], pb[rows], msg=name)
+        if "target" not in name:
+            assert not torch.allclose(pa[other], pb[other]), name
+
+
+def test_squash_log_prob_matches_torch() -> None:
+    mu, log_std = torch.randn(4, 6, 2) * 0.5, torch.randn(4, 6, 2) * 0.3 - 0.5
+    eps = torch.randn(4, 6, 2)
+    u = mu + log_std.exp() * eps
+    normal = torch.distributions.Normal(mu, log_std.exp())
+    ref = (normal.log_prob(u) - torch.log(1 - torch.tanh(u) ** 2)).sum(-1)
+    torch.testing.assert_close(squash_log_prob(u, eps, log_std), ref, atol=1e-4, rtol=1e-4)
+
+
+def test_actor_checkpoint_matches_ensemble_actor(fam) -> None:
+    agent = EnsembleSAC(3, 2, 2, hidden=24, seed=4)
+    pol = Policy(agent.actor_state(), *fam.action_bounds())
+    obs = np.random.default_rng(0).normal(size=(3, 5, 2)).astype(np.float32)
+    with torch.no_grad():
+        mu, _ = agent.actor_forward(torch.as_tensor(obs))
+    for t in range(3):
+        np.testing.assert_allclose(pol.act(obs[t], t, deterministic=True), 0.1 * np.tanh(mu[t].numpy()), atol=1e-6)
+    stacked = Policy.stack([pol, pol])
+    idx = np.array([0, 4, 1, 5, 2])
+    got = stacked.act(np.repeat(obs[0, :1], 5, 0), idx, deterministic=True)
+    np.testing.assert_allclose(got[1], got[2])  # rows 4 and 1 are both task 1
+    np.testing.assert_allclose(got[3], got[4])  # rows 5 and 2 are both task 2
+    np.testing.assert_allclose(got[0], pol.act(obs[0, :1], 0, deterministic=True)[0])
+    noisy = pol.act(obs[0], 0, rng=np.random.default_rng(1))
+    assert noisy.shape == (5, 2) and np.all(np.abs(noisy) <= 0.1 + 1e-7)
+
+
+def test_checkpoint_schedule_and_file_round_trip(fam, tmp_path: Path) -> None:
+    cfg = CollectConfig(learning_starts=10, batch_size=8, hidden=16, checkpoint_every=20)
+    res = train_ensemble(fam, [3, 7], 50, cfg, seed=0, keep_episodes=2)
+    assert res.steps == [20, 40, 50] and res.task_ids == [3, 7]
+    assert [len(res.episodes[t]) for t in (3, 7)] == [2, 2] and len(res.episodes[3][0]) == 20
+    path = tmp_path / "task-07.safetensors"
+    save_task_checkpoints(path, 7, res.task_slice(1), res.episodes[7], res.low, res.high, {"fingerprint": {"a": 1}})
+    ck = load_task_checkpoints(path)
+    assert ck.steps == [20, 40, 50] and ck.meta["fingerprint"] == {"a": 1}
+    for s in ck.steps:
+        for k, v in ck.actor[s].items():
+            torch.testing.assert_close(v, res.actor[s][k][1:2])
+    np.testing.assert_array_equal(ck.episodes[1].actions, res.episodes[7][1].actions)
+    np.testing.assert_array_equal(ck.episodes[1].last_observation, res.episodes[7][1].last_observation)
+    path.write_bytes(b"garbage")
+    with pytest.raises(DataError, match="unreadable"):
+        load_task_checkpoints(path)
+
+
+def test_ensemble_learns_point_robot(fam) -> None:
+    torch.manual_seed(0)
+    tasks = [0, 1, 2, 3]
+    cfg = CollectConfig(learning_starts=100, batch_size=128, checkpoint_every=400)
+    res = train_ensemble(fam, tasks, 1200, cfg, seed=0, keep_episodes=0)
+    trained = rollout(Policy(res.actor[1200], res.low, res.high), fam, tasks, 2, False, [1, 2, 3, 4])
+    mean_trained = np.mean([e.ret for row in trained for e in row])
+    rng = np.random.default_rng(0)
+    rand = []
+    for t in tasks:
+        env = fam.make_env(t)
+        env.reset(seed=0)
+        rand.append(sum(env.step(rng.uniform(-0.1, 0.1, 2))[1] for _ in range(20)))
+    mean_random = float(np.mean(rand))
+    assert mean_trained > mean_random + 6.0, (mean_trained, mean_random)
+    goals = np.array([fam.task_params(t)["goal"] for t in tasks])
+    final = np.array([row[0].last_observation for row in trained])
+    assert np.mean(np.linalg.norm(final - goals, axis=1)) < 0.3  # it walks to the goal
+
+
+def test_sb3_path_smoke(fam) -> None:
+    from lpdt.collect.sac_sb3 import train_sb3
+
+    cfg = CollectConfig(learning_starts=20, batch_size=16, hidden=16, checkpoint_every=20)
+    res = train_sb3(fam, 2, 60, cfg, seed=0, keep_episodes=5)
+    assert res.steps == [20, 40, 60] and len(res.episodes[2]) == 3
+    ep = res.episodes[2][0]
+    assert ep.observations.shape == (20, 2) and ep.actions.shape == (20, 2)
+    np.testing.assert_array_equal(ep.observations[0], [0, 0])
+    pol = Policy(res.actor[60], res.low, res.high)
+    assert pol.act(np.zeros((4, 2)), 0, deterministic=True).shape == (4, 2)
+    assert math.isfinite(rollout(pol, fam, [2], 1, True, [0])[0][0].ret)
+
+
+def test_sb3_actor_export_matches_sb3_predict(fam) -> None:
+    from stable_baselines3 import SAC
+
+    from lpdt.collect.sac_sb3 import sb3_actor_state
+
+    model = SAC("MlpPolicy", fam.make_env(0), policy_kwargs={"net_arch": [16, 16]}, seed=0, device="cpu")
+    pol = Policy(sb3_actor_state(model), *fam.action_bounds())
+    obs = np.random.default_rng(0).normal(size=(6, 2)).astype(np.float32)
+    ref, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_allclose(pol.act(obs, 0, deterministic=True), ref, atol=1e-6)
+
+
+def test_rollout_rows_of_the_same_task_get_their_own_envs(fam) -> None:
+    pol = Policy(EnsembleSAC(1, 2, 2, hidden=16, seed=6).actor_state(), *fam.action_bounds())
+    envs: dict = {}
+    out = rollout(Policy.stack([pol, pol]), fam, [3, 3], 2, True, [0, 1], envs)
+    assert len(envs[3]) == 4 and [len(row) for row in out] == [2, 2]
+    assert all(len(e) == 20 and e.task_id == 3 for row in out for e in row)
+    assert out[0][0].ret == pytest.approx(out[1][1].ret)  # deterministic: same policy, same return
+    again = rollout(pol, fam, [3], 2, False, [7], envs)[0]
+    assert [len(e) for e in again] == [20, 20]
