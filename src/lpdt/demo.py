@@ -23,8 +23,8 @@ DEMO_BASE: dict[str, Any] = {
     "collect": {"backend": "ensemble", "sac_steps": 2000, "checkpoint_every": 200, "episodes": 100,
                 "prompt_episodes": 5, "workers": 2},
     "model": {"reg": "none", "backbone": {"kind": "scratch"}},
-    "train": {"quality": "expert", "steps": 2000, "warmup_steps": 200, "lr": 1e-3, "log_every": 50,
-              "ckpt_every": 500},
+    "train": {"quality": "expert", "steps": 1000, "batch_per_task": 2, "warmup_steps": 100, "lr": 1e-3,
+              "log_every": 50, "ckpt_every": 250},
     "eval": {"episodes": 20, "seeds": [0, 1, 2]},
 }
 PAPER_TRAIN_STEPS = 50_000
@@ -51,7 +51,8 @@ def run_demo(out: str | Path = "demo_out", preset: str | None = None, overrides:
     sac = cfg.collect.sac_steps or fam.sac_steps
     print(f"lpdt demo — {fam.name}: collect → train → evaluate on unseen tasks {fam.test_tasks}")
     print(f"  budgets: SAC {sac} steps/task (paper: {fam.sac_steps}); training {cfg.train.steps} steps "
-          f"(paper: ~{PAPER_TRAIN_STEPS}), warm-up {cfg.train.warmup_steps}, lr {cfg.train.lr}"
+          f"(paper: ~{PAPER_TRAIN_STEPS}) of batch {cfg.train.batch_per_task}/task (paper: 8), "
+          f"warm-up {cfg.train.warmup_steps}, lr {cfg.train.lr}"
           + ("  [smaller than the paper's, to finish in minutes on a CPU]" if cfg.train.steps < PAPER_TRAIN_STEPS else ""))
 
     print("\n[1/3] collecting behaviour data")

@@ -48,7 +48,7 @@ def dataset_id(family_name: str, task_id: int, quality: str) -> str:
 
 def family_dir(data_dir: str | Path, family_name: str) -> Path:
     """``data_dir/<slug>``: everything collected for one family."""
-    return Path(data_dir) / family_slug(family_name)
+    return Path(data_dir).absolute() / family_slug(family_name)
 
 
 def minari_root(data_dir: str | Path, family_name: str) -> Path:
