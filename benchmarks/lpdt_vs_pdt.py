@@ -40,7 +40,8 @@ def methods(layers: int) -> dict[str, list[str]]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="bench_out")
-    ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--data", default=None, help="data dir to reuse (default OUT/data; collected if missing)")
+    ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--batch-per-task", type=int, default=1)
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--layers", type=int, default=1, help="SmolLM2 layers kept")
@@ -50,7 +51,7 @@ def main() -> None:
     ap.add_argument("--methods", nargs="*", help="subset of method names")
     a = ap.parse_args()
     out = Path(a.out)
-    common = [f"data_dir={out}/data", f"runs_dir={out}/runs", f"train.steps={a.steps}",
+    common = [f"data_dir={a.data or out / 'data'}", f"runs_dir={out}/runs", f"train.steps={a.steps}",
               f"train.batch_per_task={a.batch_per_task}", f"train.lr={a.lr}", f"train.warmup_steps={a.steps // 10}",
               f"train.ckpt_every={a.steps}", f"model.reg={a.reg}", "train.log_every=25",
               "collect.backend=ensemble", "collect.sac_steps=2000"]

@@ -20,10 +20,10 @@ model:
   backbone: {kind: scratch, n_layer: 3, n_head: 1, hidden: 128}
 train:
   quality: expert
-  steps: 2000              # paper: ~50k
-  warmup_steps: 200        # paper: 10k
-  lr: 1.0e-3               # paper: 1e-4 (with 25x more steps)
-  batch_per_task: 8
+  steps: 1000              # paper: ~50k (about 4 min on 2 CPU cores at this batch)
+  warmup_steps: 100        # paper: 10k
+  lr: 1.0e-3               # paper: 1e-4 (with 50x more steps)
+  batch_per_task: 2        # paper: 8
 eval:
   episodes: 20
   seeds: [0, 1, 2]

@@ -239,6 +239,11 @@ class EvalConfig:
     """edt: step s between searched history lengths when ``edt_lengths`` is empty."""
     checkpoint: str = "last"
     """Which checkpoint of the run to evaluate (``last`` or a step number)."""
+    vector_env: str = "sync"
+    """How the tasks × episodes envs are stepped (always one model forward per step for all of
+    them): ``sync`` — one after another in this process; ``async`` — in parallel subprocesses, one
+    per env (``gymnasium.vector.AsyncVectorEnv``). ``async`` pays off when env steps are slow
+    (Meta-World, Ant) and there are spare cores; it costs a process start per env."""
 
 
 @dataclass(frozen=True)
@@ -281,6 +286,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "train.amp": ("auto", "bf16", "none"),
     "eval.prompt": ("random", "select"),
     "eval.rein_inference": ("predicted", "target"),
+    "eval.vector_env": ("sync", "async"),
     "device": ("auto", "cpu", "cuda"),
 }
 

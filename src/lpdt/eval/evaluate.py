@@ -59,7 +59,7 @@ def evaluate_run(
             windows = {t: prompt_window(prompts[t][int(rng.integers(len(prompts[t])))], cfg.model.prompt_len, rng)
                        for t in tasks}
         env_prompts = [windows[t] for t in tasks for _ in range(ecfg.episodes)]
-        res = run_batched(fam, tasks, ecfg.episodes, policy(env_prompts), seed)
+        res = run_batched(fam, tasks, ecfg.episodes, policy(env_prompts), seed, **_vector_kw(ecfg))
         entry = {"seed": seed, "score": res.score, "per_task": res.per_task(),
                  "online_episodes_used": sel.online_episodes if sel else 0}
         if sel:
@@ -85,7 +85,14 @@ def evaluate_run(
     return result
 
 
-def random_reference(family: str, episodes: int, seeds: tuple[int, ...], tasks: list[int] | None = None) -> dict[str, Any]:
+def _vector_kw(ecfg: EvalConfig) -> dict[str, str]:
+    """``run_batched``'s ``vector_env`` keyword from ``eval.vector_env`` (left out at its default, sync)."""
+    return {} if ecfg.vector_env == "sync" else {"vector_env": ecfg.vector_env}
+
+
+def random_reference(
+    family: str, episodes: int, seeds: tuple[int, ...], tasks: list[int] | None = None
+) -> dict[str, Any]:
     """Score of a uniform random policy on the test tasks (same protocol as a run)."""
     fam = get_family(family)
     tasks = list(tasks if tasks is not None else fam.test_tasks)

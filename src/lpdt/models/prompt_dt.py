@@ -62,7 +62,13 @@ def prompt_embedding(
 
 
 class PromptDT(nn.Module):
-    """Prompt-DT with a pluggable backbone and an optional prompt regulariser."""
+    """Prompt-DT with a pluggable backbone and an optional prompt regulariser.
+
+    Variants (Reinformer, EDT) change only :attr:`TOKEN_ORDER` and the read-out :meth:`heads`.
+    """
+
+    TOKEN_ORDER = "Rsa"
+    """Token order within a step: return, state, action."""
 
     def __init__(
         self, cfg: ModelConfig, obs_dim: int, act_dim: int, max_timestep: int,
@@ -74,8 +80,8 @@ class PromptDT(nn.Module):
         self.backbone = build_backbone(cfg.backbone)
         E = self.backbone.hidden_size
         self.embed_dim = E
-        self.traj_embed = StepEmbedding(obs_dim, act_dim, E, max_timestep)
-        self.prompt_embed = prompt_embedding(cfg, obs_dim, act_dim, E, max_timestep)
+        self.traj_embed = StepEmbedding(obs_dim, act_dim, E, max_timestep, self.TOKEN_ORDER)
+        self.prompt_embed = prompt_embedding(cfg, obs_dim, act_dim, E, max_timestep, self.TOKEN_ORDER)
         self.embed_ln = nn.LayerNorm(E)
         self.embed_drop = nn.Dropout(cfg.embed_dropout)
         self.action_head = nn.Linear(E, act_dim)
@@ -106,8 +112,12 @@ class PromptDT(nn.Module):
             batch[f"{prefix}timesteps"], batch[f"{prefix}mask"],
         )
 
+    def heads(self, h: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Read-outs from trajectory hidden states ``[B, K, 3, E]`` (tokens R, s, a)."""
+        return {"action": torch.tanh(self.action_head(h[:, :, 1])) * self.action_high}  # at the state token
+
     def forward(self, batch: dict[str, torch.Tensor], with_reg: bool = True) -> dict[str, torch.Tensor]:
-        """Predicted actions ``[B, K, act]`` (and prompt embeddings for the regulariser)."""
+        """Predictions per trajectory step (``action [B, K, act]``, ...) and the regulariser's outputs."""
         p_tok, p_mask = self.embed_prompt(batch)  # [B, 3K*, E], [B, 3K*]
         t_tok, t_mask = self.traj_embed(
             batch["states"], batch["actions"], batch["rtg"], batch["timesteps"], batch["mask"]
@@ -116,9 +126,8 @@ class PromptDT(nn.Module):
         attn = torch.cat([p_mask, t_mask], dim=1)  # [B, 3(K*+K)]
         h = self.backbone(self.embed_drop(self.embed_ln(x)), attn)  # [B, 3(K*+K), E]
         B, K = batch["states"].shape[:2]
-        h = h[:, p_tok.shape[1]:].reshape(B, K, 3, self.embed_dim)  # [B, K, 3, E] tokens R, s, a
-        action = torch.tanh(self.action_head(h[:, :, 1])) * self.action_high  # read at the state token
-        out = {"action": action}
+        h = h[:, p_tok.shape[1]:].reshape(B, K, 3, self.embed_dim)  # [B, K, 3, E] in TOKEN_ORDER
+        out = self.heads(h)
         if with_reg and self.prompt_encoder is not None:
             out["z"] = self.prompt_encoder(p_tok, p_mask)  # [B, reg_hidden]
             if self.classifier is not None:

@@ -1,0 +1,70 @@
+"""The CLI end to end with tiny budgets: collect -> train -> resume -> eval -> report, and the demo."""
+
+import json
+
+import pytest
+
+from lpdt.cli import main
+
+TINY_COLLECT = ["collect.sac_steps=60", "collect.learning_starts=20", "collect.checkpoint_every=30",
+                "collect.episodes=3", "collect.prompt_episodes=2", "collect.executor=serial",
+                "collect.checkpoint_eval_episodes=1", "collect.batch_size=32"]
+TINY_TRAIN = ["train.steps=4", "train.batch_per_task=1", "train.warmup_steps=2", "train.log_every=2",
+              "train.ckpt_every=2", "model.backbone.n_layer=1", "model.backbone.hidden=24", "model.backbone.n_head=3",
+              "model.context_len=4", "model.prompt_len=2"]
+
+
+@pytest.mark.slow
+def test_whole_pipeline_through_the_cli(tmp_path, capsys):
+    data, runs = f"data_dir={tmp_path}/data", f"runs_dir={tmp_path}/runs"
+    assert main(["collect", data, *TINY_COLLECT]) == 0
+    manifest = json.loads((tmp_path / "data" / "point_robot" / "manifest.json").read_text())
+    assert manifest["family"]["test_tasks"] == [45, 46, 47, 48, 49]
+    assert main(["collect", data, *TINY_COLLECT]) == 0  # resumes: nothing to do
+    assert "skipping 50" in capsys.readouterr().out
+
+    assert main(["train", data, runs, "name=r_s0", "model.reg=classifier", *TINY_TRAIN]) == 0
+    run = tmp_path / "runs" / "r_s0"
+    assert main(["train", "--resume", str(run), "train.steps=6"]) == 0
+    steps = [json.loads(ln)["step"] for ln in (run / "metrics.jsonl").read_text().splitlines()]
+    assert steps == [2, 4, 6]
+    assert main(["eval", str(run), "eval.episodes=2", "eval.seeds=[0,1]"]) == 0
+    res = json.loads((run / "eval" / "last.json").read_text())
+    assert res["tasks"] == [45, 46, 47, 48, 49] and len(res["seeds"]) == 2
+    capsys.readouterr()
+    assert main(["report", "--runs-dir", str(tmp_path / "runs")]) == 0
+    assert "| r | point_robot |" in capsys.readouterr().out
+
+
+def test_bad_input_is_one_error_line(tmp_path, capsys):
+    assert main(["train", "trian.steps=3"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown config key 'trian'" in err[0]
+    assert main(["collect", "family=nope"]) == 2
+    assert "known families" in capsys.readouterr().err
+    assert main(["train", f"data_dir={tmp_path}/none", "train.steps=1"]) == 2
+    assert "lpdt collect" in capsys.readouterr().err
+    assert main(["eval", str(tmp_path / "missing_run")]) == 2
+    assert "not a run folder" in capsys.readouterr().err
+    assert main(["report", "--runs-dir", str(tmp_path)]) == 2
+    assert main(["train", "-c", str(tmp_path / "nope.yaml")]) == 2
+    assert "not found" in capsys.readouterr().err
+
+
+def test_config_command_prints_fields_and_resolved_yaml(capsys):
+    assert main(["config", "--fields"]) == 0
+    out = capsys.readouterr().out
+    assert "train.lm_lr = None" in out and "model.backbone.lora_r = 16" in out
+    assert main(["config", "model.reg=infonce"]) == 0
+    assert "reg: infonce" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_demo_runs_offline_with_tiny_budgets(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path), *TINY_COLLECT, *TINY_TRAIN, "eval.episodes=2", "eval.seeds=[0]"]) == 0
+    out = capsys.readouterr().out
+    for row in ("Prompt-DT (trained here)", "Random policy", "Behaviour data"):
+        assert row in out
+    assert "paper: 2000" in out and "smaller than the paper's" in out
+    summary = json.loads((tmp_path / "runs" / "demo_summary.json").read_text())
+    assert summary["random"]["mean"] < 0
