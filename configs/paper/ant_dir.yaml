@@ -5,6 +5,7 @@ family: ant_dir
 collect:
   backend: ensemble
   sac_steps: null          # the family's paper setting (point_robot 2,000; MuJoCo 500k)
+  checkpoint_every: 10000  # 50 checkpoints of 500k steps, each scored to pick medium/expert
   episodes: 100
   prompt_episodes: 5
 model:

@@ -5,6 +5,7 @@ family: point_robot
 collect:
   backend: ensemble
   sac_steps: null          # the family's paper setting (point_robot 2,000; MuJoCo 500k)
+  checkpoint_every: 200    # 10 checkpoints of 2,000 steps
   episodes: 100
   prompt_episodes: 5
 model:

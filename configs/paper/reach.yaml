@@ -1,10 +1,12 @@
 # LPDT (paper §4, Table 8) on reach: GPT-2 backbone with LoRA on q/k/v, classifier prompt
 # regularisation (λ 0.1). Switch the regulariser with model.reg=infonce, or get Prompt-DT with
 # model.backbone.kind=scratch model.reg=none. Needs a GPU and the hub (or a local GPT-2 folder).
+# Meta-World 3.x has reach-v3 (the paper used reach-v2); the split is the paper's: train 0-14, test 15-19.
 family: reach
 collect:
   backend: ensemble
-  sac_steps: null          # the family's paper setting (point_robot 2,000; MuJoCo 500k)
+  sac_steps: null          # the family's setting: 1M per task for Meta-World (Meta-DT's configs give none)
+  checkpoint_every: 20000  # 50 checkpoints, each scored to pick medium/expert
   episodes: 100
   prompt_episodes: 5
 model:
