@@ -23,13 +23,14 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
+from tests.conftest import make_episodes  # noqa: E402
+
 from lpdt.config import make_config  # noqa: E402
 from lpdt.data.sampler import PromptBatchSampler, returns_to_go  # noqa: E402
 from lpdt.envs import get_family  # noqa: E402
 from lpdt.eval.rollout import DTPolicy, prompt_window, run_batched  # noqa: E402
 from lpdt.models.prompt_dt import PromptDT  # noqa: E402
 from lpdt.train.losses import total_loss  # noqa: E402
-from tests.conftest import make_episodes  # noqa: E402
 
 
 def naive_sample(eps, prompts, tasks, K, Kp, bpt, norm, scale, rng):
@@ -129,7 +130,7 @@ def bench_train(quick, layers):
         model = PromptDT(cfg.model, 2, 2, 20, 45, action_high=torch.tensor([0.1, 0.1]))
         opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-4)
 
-        def step():
+        def step(s=s, model=model, cfg=cfg, opt=opt):
             b = s.sample_torch()
             loss, _ = total_loss(model(b), b, cfg.model)
             opt.zero_grad()

@@ -53,7 +53,8 @@ def run_demo(out: str | Path = "demo_out", preset: str | None = None, overrides:
     print(f"  budgets: SAC {sac} steps/task (paper: {fam.sac_steps}); training {cfg.train.steps} steps "
           f"(paper: ~{PAPER_TRAIN_STEPS}) of batch {cfg.train.batch_per_task}/task (paper: 8), "
           f"warm-up {cfg.train.warmup_steps}, lr {cfg.train.lr}"
-          + ("  [smaller than the paper's, to finish in minutes on a CPU]" if cfg.train.steps < PAPER_TRAIN_STEPS else ""))
+          + ("  [smaller than the paper's, to finish in minutes on a CPU]"
+             if cfg.train.steps < PAPER_TRAIN_STEPS else ""))
 
     print("\n[1/3] collecting behaviour data")
     collect(cfg)

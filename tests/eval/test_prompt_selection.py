@@ -112,9 +112,9 @@ def test_evaluate_run_with_selection_reports_the_budget(tmp_path: Path, monkeypa
     seen: list[tuple[int, int, str]] = []
     real = evaluate.run_batched
 
-    def spy(family, tasks, episodes, policy, seed):  # noqa: ANN001, ANN202
+    def spy(family, tasks, episodes, policy, seed, **kw):  # noqa: ANN001, ANN202
         seen.append((len(tasks) * episodes, seed, type(policy).__name__))
-        return real(family, tasks, episodes, policy, seed)
+        return real(family, tasks, episodes, policy, seed, **kw)
 
     monkeypatch.setattr(evaluate, "run_batched", spy)
     monkeypatch.setattr(prompt_selection, "run_batched", spy)

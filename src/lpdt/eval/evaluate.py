@@ -59,7 +59,7 @@ def evaluate_run(
             windows = {t: prompt_window(prompts[t][int(rng.integers(len(prompts[t])))], cfg.model.prompt_len, rng)
                        for t in tasks}
         env_prompts = [windows[t] for t in tasks for _ in range(ecfg.episodes)]
-        res = run_batched(fam, tasks, ecfg.episodes, policy(env_prompts), seed, **_vector_kw(ecfg))
+        res = run_batched(fam, tasks, ecfg.episodes, policy(env_prompts), seed, vector_env=ecfg.vector_env)
         entry = {"seed": seed, "score": res.score, "per_task": res.per_task(),
                  "online_episodes_used": sel.online_episodes if sel else 0}
         if sel:
@@ -83,11 +83,6 @@ def evaluate_run(
         label = f"{ecfg.checkpoint}_select" if ecfg.prompt == "select" else f"{ecfg.checkpoint}"
         atomic_write_json(run_dir / "eval" / f"{label}.json", result)
     return result
-
-
-def _vector_kw(ecfg: EvalConfig) -> dict[str, str]:
-    """``run_batched``'s ``vector_env`` keyword from ``eval.vector_env`` (left out at its default, sync)."""
-    return {} if ecfg.vector_env == "sync" else {"vector_env": ecfg.vector_env}
 
 
 def random_reference(

@@ -105,7 +105,9 @@ class PromptDT(nn.Module):
         return [p for p in self.parameters() if p.requires_grad and id(p) not in lm]
 
     # ------------------------------------------------------------------ forward
-    def embed_prompt(self, batch: dict[str, torch.Tensor], prefix: str = "prompt_") -> tuple[torch.Tensor, torch.Tensor]:
+    def embed_prompt(
+        self, batch: dict[str, torch.Tensor], prefix: str = "prompt_"
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Prompt tokens ``[B, 3K*, E]`` and mask ``[B, 3K*]`` (before layer norm)."""
         return self.prompt_embed(
             batch[f"{prefix}states"], batch[f"{prefix}actions"], batch[f"{prefix}rtg"],

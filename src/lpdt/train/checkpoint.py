@@ -109,7 +109,9 @@ def find_checkpoint(run_dir: Path, which: str | int = "last") -> Path:
     path = step_dir(run_dir, int(which))
     if not path.is_dir():
         have = sorted(p.name for p in ck.glob("step_*")) if ck.is_dir() else []
-        raise DataError(f"checkpoint step {which} not found in {str(run_dir)!r}; available: {', '.join(have) or 'none'}")
+        raise DataError(
+            f"checkpoint step {which} not found in {str(run_dir)!r}; available: {', '.join(have) or 'none'}"
+        )
     return path
 
 

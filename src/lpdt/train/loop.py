@@ -66,7 +66,8 @@ def run_name(cfg: Config) -> str:
         model += f"-{cfg.model.variant}"
     if cfg.model.prompt_embed == "text":
         model += "-textemb"
-    return f"{cfg.family.replace('/', '-')}_{model}_{cfg.model.reg}_{cfg.train.quality}-r{cfg.train.ratio}_s{cfg.train.seed}"
+    t = cfg.train
+    return f"{cfg.family.replace('/', '-')}_{model}_{cfg.model.reg}_{t.quality}-r{t.ratio}_s{t.seed}"
 
 
 def build_model(cfg: Config, info: RunInfo) -> PromptDT:
@@ -248,11 +249,15 @@ def _tensorboard(run_dir: Path) -> Any:
     return SummaryWriter(str(run_dir / "tb"))
 
 
-def load_run(run_dir: str | Path, checkpoint: str | int = "last", device: str = "cpu") -> tuple[PromptDT, Config, RunInfo]:
+def load_run(
+    run_dir: str | Path, checkpoint: str | int = "last", device: str = "cpu"
+) -> tuple[PromptDT, Config, RunInfo]:
     """Rebuild a trained model exactly from its run folder."""
     run_dir = Path(run_dir)
     if not (run_dir / "config.yaml").is_file() or not (run_dir / "run.json").is_file():
-        raise DataError(f"{str(run_dir)!r} is not an lpdt run folder (no config.yaml/run.json); train one with `lpdt train`")
+        raise DataError(
+            f"{str(run_dir)!r} is not an lpdt run folder (no config.yaml/run.json); train one with `lpdt train`"
+        )
     cfg = config_from_dict(yaml.safe_load((run_dir / "config.yaml").read_text()))
     info = RunInfo(**json.loads((run_dir / "run.json").read_text()))
     model = build_model(cfg, info)
