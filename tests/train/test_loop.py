@@ -135,3 +135,11 @@ def test_corrupt_checkpoint_is_a_clear_error(tmp_path, fake_data):
     (find_checkpoint(run) / "model.safetensors").write_bytes(b"garbage")
     with pytest.raises(DataError, match="unreadable"):
         loop.load_run(run)
+
+
+def test_tensorboard_is_opt_in(tmp_path, fake_data):
+    pytest.importorskip("tensorboard")
+    run = loop.train(tiny_cfg(tmp_path, "name=tb", "train.tensorboard=true"), progress=False)
+    assert list((run / "tb").glob("events.out.tfevents.*"))
+    run = loop.train(tiny_cfg(tmp_path, "name=notb"), progress=False)
+    assert not (run / "tb").exists()
