@@ -23,7 +23,7 @@ DEMO_BASE: dict[str, Any] = {
     "collect": {"backend": "ensemble", "sac_steps": 2000, "checkpoint_every": 200, "episodes": 100,
                 "prompt_episodes": 5, "workers": 2},
     "model": {"reg": "none", "backbone": {"kind": "scratch"}},
-    "train": {"quality": "expert", "steps": 1000, "batch_per_task": 2, "warmup_steps": 100, "lr": 1e-3,
+    "train": {"quality": "expert", "steps": 500, "batch_per_task": 2, "warmup_steps": 50, "lr": 1e-3,
               "log_every": 50, "ckpt_every": 250},
     "eval": {"episodes": 20, "seeds": [0, 1, 2]},
 }
