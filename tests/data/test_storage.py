@@ -234,3 +234,18 @@ def test_import_metadt_pickle(tmp_path: Path, fam, layout: str) -> None:
     if layout == "list":
         np.testing.assert_array_equal(got[0].last_observation, eps[0].last_observation)
     assert st.dataset_info(tmp_path / "data", FAM, 6, "expert")["source"] == "metadt_pickle"
+
+
+def test_metadata_without_data_file_is_a_clear_error(tmp_path):
+    """A dataset folder whose HDF5 file is gone (e.g. copied without it) is corrupt, not finished."""
+    from lpdt.data.layout import DATA_FILE
+    from lpdt.data.storage import dataset_info, dataset_path, write_task_dataset
+    from lpdt.errors import DataError
+    from tests.conftest import make_episodes
+
+    eps = make_episodes([3], n_eps=2, T=20, obs_dim=2, act_dim=2)[3]
+    write_task_dataset(tmp_path, "point_robot", 3, "expert", eps)
+    assert dataset_info(tmp_path, "point_robot", 3, "expert") is not None
+    (dataset_path(tmp_path, "point_robot", 3, "expert") / "data" / DATA_FILE).unlink()
+    with pytest.raises(DataError, match=r"main_data.hdf5 is missing\); delete the folder"):
+        dataset_info(tmp_path, "point_robot", 3, "expert")

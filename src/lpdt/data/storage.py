@@ -235,6 +235,8 @@ def dataset_info(data_dir: str | Path, family_name: str, task_id: int, quality: 
         raise _corrupt(ds_id, path, f"unreadable {META_FILE}: {e}", family_name, data_dir) from None
     if not isinstance(info, dict) or "sha256" not in info:
         raise _corrupt(ds_id, path, f"{META_FILE} has no lpdt record", family_name, data_dir)
+    if not (path / "data" / DATA_FILE).is_file():  # e.g. a copy that kept the metadata only
+        raise _corrupt(ds_id, path, f"{DATA_FILE} is missing", family_name, data_dir)
     return info
 
 
