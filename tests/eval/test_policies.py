@@ -16,8 +16,8 @@ from tests.conftest import make_episodes
 K = 6
 
 
-class StubRein(torch.nn.Module):
-    """Records every batch; predicts return = 0.1·t + 0.01·env at the state token, a fixed action."""
+class Recorder(torch.nn.Module):
+    """A stub model that records every batch it is called with; subclasses define ``predict``."""
 
     def __init__(self) -> None:
         super().__init__()
@@ -25,21 +25,21 @@ class StubRein(torch.nn.Module):
 
     def forward(self, batch: dict[str, torch.Tensor], with_reg: bool = True) -> dict[str, torch.Tensor]:
         self.calls.append({k: v.clone() for k, v in batch.items()})
-        B, L = batch["states"].shape[:2]
+        return self.predict(batch, *batch["states"].shape[:2])
+
+
+class StubRein(Recorder):
+    """Predicts return = 0.1·t + 0.01·env at the state token, a fixed action."""
+
+    def predict(self, batch: dict[str, torch.Tensor], B: int, L: int) -> dict[str, torch.Tensor]:
         ret = 0.1 * batch["timesteps"].float() + 0.01 * torch.arange(B).float()[:, None]  # [B, L]
         return {"return": ret, "action": torch.full((B, L, 2), 0.05)}
 
 
-class StubEDT(torch.nn.Module):
+class StubEDT(Recorder):
     """Predicted max return −(h − 3)² + 0.1·(env id), h = real steps in the window: length 3 is best."""
 
-    def __init__(self) -> None:
-        super().__init__()
-        self.calls: list[dict[str, torch.Tensor]] = []
-
-    def forward(self, batch: dict[str, torch.Tensor], with_reg: bool = True) -> dict[str, torch.Tensor]:
-        self.calls.append({k: v.clone() for k, v in batch.items()})
-        B, L = batch["states"].shape[:2]
+    def predict(self, batch: dict[str, torch.Tensor], B: int, L: int) -> dict[str, torch.Tensor]:
         h = batch["mask"].sum(1).float()  # [B]
         env = batch["prompt_states"][:, 0, 0]  # [B] set to the env index by the test
         ret = (-((h - 3) ** 2) + 0.1 * env)[:, None].expand(B, L)  # [B, L]

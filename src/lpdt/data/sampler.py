@@ -48,6 +48,22 @@ class StateNorm:
         return cls(np.asarray(d["mean"], np.float32), np.asarray(d["std"], np.float32))
 
 
+def model_inputs(
+    states: np.ndarray, actions: np.ndarray, rtg: np.ndarray, timesteps: np.ndarray, mask: np.ndarray,
+    norm: StateNorm, rtg_scale: float,
+) -> dict[str, np.ndarray]:
+    """Raw window arrays ``[B, L, ...]`` -> what the model reads: normalised states, scaled
+    returns-to-go ``[B, L, 1]``, zeros at padding. Shared by training batches and evaluation."""
+    m = mask.astype(np.float32)
+    return {
+        "states": (states - norm.mean) / norm.std * m[..., None],  # [B, L, obs]
+        "actions": actions * m[..., None],  # [B, L, act]
+        "rtg": (rtg / rtg_scale * m)[..., None],  # [B, L, 1]
+        "timesteps": np.where(mask.astype(bool), timesteps, 0),  # [B, L]
+        "mask": mask.astype(np.int64),  # [B, L]
+    }
+
+
 class EpisodeTable:
     """Flat arrays over every episode of a set of tasks, with per-episode offsets."""
 
@@ -101,15 +117,8 @@ class EpisodeTable:
 
     def gather(self, idx: np.ndarray, mask: np.ndarray, norm: StateNorm, rtg_scale: float) -> dict[str, np.ndarray]:
         """Normalised, masked arrays for gather indices (padding is zero everywhere)."""
-        m = mask.astype(np.float32)
-        states = (self.states[idx] - norm.mean) / norm.std  # [B, L, obs]
-        return {
-            "states": states * m[..., None],
-            "actions": self.actions[idx] * m[..., None],  # [B, L, act]
-            "rtg": (self.rtg[idx] / rtg_scale * m)[..., None],  # [B, L, 1]
-            "timesteps": np.where(mask, self.timesteps[idx], 0),  # [B, L]
-            "mask": mask.astype(np.int64),  # [B, L]
-        }
+        return model_inputs(self.states[idx], self.actions[idx], self.rtg[idx], self.timesteps[idx], mask,
+                            norm, rtg_scale)
 
 
 class PromptBatchSampler:

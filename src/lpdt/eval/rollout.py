@@ -19,7 +19,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from lpdt.data.sampler import StateNorm, returns_to_go
+from lpdt.data.sampler import StateNorm, model_inputs, returns_to_go
 from lpdt.data.storage import Episode
 from lpdt.envs.base import TaskFamily
 
@@ -161,16 +161,11 @@ class DTPolicy:
         self.model, self.norm, self.scale = model, norm, float(rtg_scale)
         self.target, self.K, self.T, self.act_dim = float(target), int(context_len), int(max_steps), act_dim
         self.device = torch.device(device)
-        stack = {k: np.stack([p[k] for p in prompts]) for k in prompts[0]}  # each [N, K*, ...]
-        m = stack["mask"].astype(np.float32)
-        self.prompt = {
-            "prompt_states": torch.from_numpy((stack["states"] - norm.mean) / norm.std * m[..., None]),
-            "prompt_actions": torch.from_numpy(stack["actions"] * m[..., None]),
-            "prompt_rtg": torch.from_numpy(stack["rtg"] / self.scale * m)[..., None],
-            "prompt_timesteps": torch.from_numpy(np.minimum(stack["timesteps"], max_steps - 1)),
-            "prompt_mask": torch.from_numpy(stack["mask"]),
-        }
-        self.prompt = {k: v.to(self.device) for k, v in self.prompt.items()}
+        s = {k: np.stack([p[k] for p in prompts]) for k in prompts[0]}  # each [N, K*, ...]
+        inputs = model_inputs(s["states"], s["actions"], s["rtg"], np.minimum(s["timesteps"], max_steps - 1),
+                              s["mask"], norm, self.scale)
+        self.prompt = {f"prompt_{k}": torch.from_numpy(np.ascontiguousarray(v)).to(self.device)
+                       for k, v in inputs.items()}
 
     def reset(self, n: int) -> None:
         obs_dim = self.norm.mean.shape[0]
