@@ -1,4 +1,4 @@
-"""Issue-3 benchmark: LPDT (SmolLM2-135M + LoRA) vs its random-init control vs Prompt-DT.
+"""LPDT (SmolLM2-135M + LoRA) vs its two random-init controls vs Prompt-DT.
 
     .venv/bin/python benchmarks/lpdt_vs_pdt.py --out bench_out [--steps 300] [--layers 1] [--seeds 0 1 2]
 
@@ -23,17 +23,20 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 from lpdt.collect.pipeline import collect  # noqa: E402
 from lpdt.config import make_config  # noqa: E402
 from lpdt.eval.evaluate import evaluate_run  # noqa: E402
+from lpdt.methods import method_overrides  # noqa: E402
 from lpdt.report.tables import group_rows, markdown_table  # noqa: E402
 from lpdt.train.loop import run_name, train  # noqa: E402
 
 
-def methods(layers: int) -> dict[str, list[str]]:
-    lm = ["model.backbone.kind=pretrained", "model.backbone.lm=smollm2-135m", f"model.backbone.n_layers_keep={layers}",
-          "model.backbone.finetune=lora"]
+def methods(layers: int, reg: str) -> dict[str, list[str]]:
+    """Prompt-DT, LPDT, and both pre-training controls (``lpdt.methods``): random weights fully
+    fine-tuned (the fair control) and LoRA on frozen random weights (the named second control)."""
+    lm = ["model.backbone.lm=smollm2-135m", f"model.backbone.n_layers_keep={layers}"]
     return {
-        "prompt-dt": ["model.backbone.kind=scratch"],
-        f"lpdt-smollm2-{layers}L": lm + ["model.backbone.init=pretrained"],
-        f"random-smollm2-{layers}L": lm + ["model.backbone.init=random"],
+        "prompt-dt": method_overrides("prompt-dt"),
+        f"lpdt-smollm2-{layers}L": method_overrides("lpdt") + lm + [f"model.reg={reg}"],
+        f"random-init-full-smollm2-{layers}L": method_overrides("random-init") + lm + [f"model.reg={reg}"],
+        f"random-init-lora-smollm2-{layers}L": method_overrides("random-init-lora") + lm + [f"model.reg={reg}"],
     }
 
 
@@ -53,12 +56,12 @@ def main() -> None:
     out = Path(a.out)
     common = [f"data_dir={a.data or out / 'data'}", f"runs_dir={out}/runs", f"train.steps={a.steps}",
               f"train.batch_per_task={a.batch_per_task}", f"train.lr={a.lr}", f"train.warmup_steps={a.steps // 10}",
-              f"train.ckpt_every={a.steps}", f"model.reg={a.reg}", "train.log_every=25",
+              f"train.ckpt_every={a.steps}", "train.log_every=25",
               "collect.backend=ensemble", "collect.sac_steps=2000"]
     collect(make_config(overrides=common))
     timings = {}
     results = []
-    for name, ov in methods(a.layers).items():
+    for name, ov in methods(a.layers, a.reg).items():
         if a.methods and name not in a.methods:
             continue
         for ratio in a.ratios:

@@ -61,3 +61,45 @@ def lm_dirs(tmp_path_factory):
     return {"gpt2": root / "gpt2", "llama": root / "llama"}
 
 
+
+
+class FakeStore:
+    """In-memory stand-in for the Minari storage of point_robot-shaped data, per quality.
+
+    It honours ``quality`` and ``ratio`` exactly as ``lpdt.data.storage.load_episodes`` does
+    (a ``ratio_count`` prefix), so configs reach the sampler as they would with real data;
+    ``tests/train/test_loop.py`` also runs ``make_sampler`` on real Minari files.
+    """
+
+    QUALITY_SEEDS = {"expert": 0, "medium": 1, "mixed": 2, "replay": 3}
+
+    def __init__(self, n_tasks: int = 50, n_eps: int = 2, T: int = 20) -> None:
+        self.by_quality = {}
+        for q, seed in self.QUALITY_SEEDS.items():
+            eps = make_episodes(list(range(n_tasks)), n_eps=n_eps, T=T, obs_dim=2, act_dim=2, seed=seed)
+            for e in (e for es in eps.values() for e in es):
+                e.actions[:] = np.clip(e.actions, -0.1, 0.1)
+            self.by_quality[q] = eps
+        self.prompts = make_episodes(list(range(n_tasks)), n_eps=2, T=T, obs_dim=2, act_dim=2, seed=9)
+        self.calls = []
+
+    def load_episodes(self, data_dir, family, quality, tasks, ratio=1.0, verify=True):
+        from lpdt.data.storage import ratio_count
+
+        self.calls.append((quality, ratio))
+        eps = self.by_quality[quality]
+        return {int(t): eps[int(t)][: ratio_count(len(eps[int(t)]), ratio)] for t in tasks}
+
+    def load_prompts(self, data_dir, family, tasks):
+        return {int(t): self.prompts[int(t)] for t in tasks}
+
+
+@pytest.fixture
+def fake_data(monkeypatch):
+    """point_robot-shaped synthetic data for every task and quality, without running collection."""
+    import lpdt.train.loop as loop
+
+    store = FakeStore()
+    monkeypatch.setattr(loop, "load_episodes", store.load_episodes)
+    monkeypatch.setattr(loop, "load_prompts", store.load_prompts)
+    return store

@@ -21,10 +21,105 @@ import yaml
 
 from lpdt.errors import ConfigError
 
+# --------------------------------------------------------------------------- allowed values
+# The one table of allowed values of every section (strings: choices; numbers: ranges). Each
+# config dataclass checks its fields against it on construction, whether it was built from YAML,
+# overrides or Python, so a bad value is one ConfigError naming the key, never a traceback later.
+
+_CHOICES: dict[str, tuple[str, ...]] = {
+    "collect.backend": ("sb3", "ensemble"),
+    "collect.executor": ("process", "serial", "ray"),
+    "collect.qualities": ("medium", "expert", "mixed", "replay"),
+    "collect.matmul_precision": ("highest", "high", "medium"),
+    "model.variant": ("dt", "reinformer", "edt"),
+    "model.prompt_embed": ("learned", "text"),
+    "model.reg": ("none", "classifier", "infonce"),
+    "model.backbone.kind": ("scratch", "pretrained"),
+    "model.backbone.init": ("pretrained", "random"),
+    "model.backbone.finetune": ("lora", "full", "frozen"),
+    "model.backbone.dtype": ("float32", "bfloat16", "float16"),
+    "train.quality": ("medium", "expert", "mixed", "replay"),
+    "train.amp": ("auto", "bf16", "none"),
+    "eval.prompt": ("random", "select"),
+    "eval.rein_inference": ("predicted", "target"),
+    "eval.vector_env": ("sync", "async"),
+    "device": ("auto", "cpu", "cuda"),
+}
+"""String fields and their allowed values (a tuple field: every element)."""
+
+_RANGES: dict[str, str] = {
+    **{f"collect.{k}": ">=1" for k in ("sac_steps", "batch_size", "hidden", "checkpoint_every",
+                                        "checkpoint_eval_episodes", "episodes", "prompt_episodes", "workers",
+                                        "buffer_size")},
+    **{f"collect.{k}": ">=0" for k in ("learning_starts", "ent_coef", "seed", "tasks")},
+    **{f"collect.{k}": "[0,1]" for k in ("gamma", "medium_fraction", "mixed_expert_share")},
+    "collect.lr": ">0", "collect.tau": "(0,1]",
+    **{f"model.backbone.{k}": ">=1" for k in ("n_layer", "n_head", "hidden", "n_layers_keep", "lora_r")},
+    "model.backbone.init_seed": ">=0", "model.backbone.lora_alpha": ">0",
+    "model.backbone.dropout": "[0,1)", "model.backbone.lora_dropout": "[0,1)",
+    **{f"model.{k}": ">=1" for k in ("context_len", "prompt_len", "reg_hidden", "text_lm_layers")},
+    "model.embed_dropout": "[0,1)", "model.reg_weight": ">=0", "model.return_weight": ">=0",
+    "model.infonce_temperature": ">0", "model.expectile": "(0,1)",
+    **{f"train.{k}": ">=1" for k in ("steps", "batch_per_task", "log_every", "ckpt_every")},
+    **{f"train.{k}": ">=0" for k in ("weight_decay", "warmup_steps", "seed")},
+    "train.ratio": "(0,1]", "train.lr": ">0", "train.lm_lr": ">0", "train.grad_clip": ">0",
+    **{f"eval.{k}": ">=1" for k in ("episodes", "select_candidates", "select_episodes", "edt_lengths",
+                                     "edt_length_step")},
+    "eval.seeds": ">=0",
+}
+"""Numeric fields and their allowed range: ``>=1``, ``>0``, ``[0,1]``, ``(0,1]`` ... (a tuple
+field: every element; None, where a field allows it, is always fine)."""
+
+
+def _in_range(value: float, rule: str) -> bool:
+    if rule.startswith(">="):
+        return value >= float(rule[2:])
+    if rule.startswith(">"):
+        return value > float(rule[1:])
+    lo, hi = (float(x) for x in rule[1:-1].split(","))
+    lo_ok = value >= lo if rule[0] == "[" else value > lo
+    hi_ok = value <= hi if rule[-1] == "]" else value < hi
+    return lo_ok and hi_ok
+
+
+def check_value(key: str, value: Any) -> None:
+    """Raise one ConfigError when ``value`` is outside what the tables allow for ``key``."""
+    if value is None:
+        return
+    items = value if isinstance(value, tuple) else (value,)
+    if key in _CHOICES:
+        bad = [v for v in items if v not in _CHOICES[key]]
+        if bad:
+            raise ConfigError(f"{key}: {bad[0]!r} is not one of {', '.join(_CHOICES[key])}")
+    if key in _RANGES:
+        rule = _RANGES[key]
+        bad = [v for v in items if isinstance(v, (int, float)) and not _in_range(float(v), rule)]
+        if bad:
+            raise ConfigError(f"{key}={bad[0]!r} is out of range: it must be {rule.replace(',', ', ')}")
+
+
+def allowed(key: str) -> str:
+    """What ``key`` accepts, for help texts (empty when any value of its type is fine)."""
+    if key in _CHOICES:
+        return "one of " + ", ".join(_CHOICES[key])
+    return _RANGES.get(key, "")
+
+
+class _Checked:
+    """Mixin: check every field against the tables on construction (``_SECTION`` is the key prefix)."""
+
+    _SECTION: typing.ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            check_value(f"{self._SECTION}{f.name}", getattr(self, f.name))
+
 
 @dataclass(frozen=True)
-class CollectConfig:
+class CollectConfig(_Checked):
     """How the behaviour data is made: SAC per task, checkpoints, rollouts (DESIGN §3)."""
+
+    _SECTION = "collect."
 
     sac_steps: int | None = None
     """Environment steps of SAC training per task; None takes the family's paper setting
@@ -78,8 +173,10 @@ class CollectConfig:
 
 
 @dataclass(frozen=True)
-class BackboneConfig:
+class BackboneConfig(_Checked):
     """The sequence model under the embeddings: scratch GPT-2 or a pre-trained LM (DESIGN §4)."""
+
+    _SECTION = "model.backbone."
 
     kind: str = "scratch"
     """``scratch`` (GPT-2 architecture from a config, Prompt-DT) or ``pretrained`` (an LM, LPDT)."""
@@ -99,8 +196,14 @@ class BackboneConfig:
     init: str = "pretrained"
     """``pretrained`` weights, or ``random``: the same architecture freshly initialised (the
     control that isolates what pre-training gives)."""
-    init_seed: int = 0
-    """Seed of every random initialisation inside the backbone, so a rebuild is identical."""
+    init_seed: int | None = None
+    """Seed of every random initialisation inside the backbone (scratch and random-control
+    weights, LoRA factors), so a rebuild is identical. None: the training seed (``train.seed``;
+    a run stores the value it used in its config.yaml), so training seeds differ in
+    initialisation too."""
+    position_embeddings: bool = False
+    """GPT-2 backbones only: keep GPT-2's learned absolute position embeddings ``wpe``. Off by
+    default, as in both reference codes (time enters through the timestep embeddings)."""
     finetune: str = "lora"
     """Pretrained only: ``lora`` (adapters on attention q, k, v), ``full`` or ``frozen``."""
     lora_r: int = 16
@@ -109,34 +212,27 @@ class BackboneConfig:
     """LoRA scaling α (the update is scaled by α / r)."""
     lora_dropout: float = 0.1
     """Dropout on the LoRA branch."""
+    lora_bias: bool = True
+    """Also train the biases of the LoRA-adapted q, k, v projections (the paper's code:
+    ``mark_only_lora_as_trainable(bias="lora_only")``; GPT-2's fused ``c_attn`` bias, Qwen's
+    q/k/v biases; Llama has none)."""
     dtype: str = "float32"
     """Weights dtype of the pretrained LM (float32, bfloat16 or float16)."""
 
     def __post_init__(self) -> None:
-        """Reject bad values with one clear message."""
-        choices = {
-            "kind": ("scratch", "pretrained"),
-            "init": ("pretrained", "random"),
-            "finetune": ("lora", "full", "frozen"),
-            "dtype": ("float32", "bfloat16", "float16"),
-        }
-        for name, allowed in choices.items():
-            if getattr(self, name) not in allowed:
-                raise ConfigError(f"backbone.{name}={getattr(self, name)!r} is not one of {list(allowed)}")
-        if self.kind == "scratch" and (self.n_layer < 1 or self.n_head < 1 or self.hidden % self.n_head):
+        """Check fields against the tables, then the one cross-field rule (n_head divides hidden)."""
+        super().__post_init__()
+        if self.kind == "scratch" and self.hidden % self.n_head:
             raise ConfigError(
-                f"backbone: scratch needs n_layer >= 1 and n_head dividing hidden "
-                f"(got n_layer={self.n_layer}, n_head={self.n_head}, hidden={self.hidden})"
+                f"model.backbone: scratch needs n_head dividing hidden (got n_head={self.n_head}, hidden={self.hidden})"
             )
-        if self.n_layers_keep is not None and self.n_layers_keep < 1:
-            raise ConfigError(f"backbone.n_layers_keep={self.n_layers_keep} must be >= 1 (or None for all)")
-        if self.lora_r < 1:
-            raise ConfigError(f"backbone.lora_r={self.lora_r} must be >= 1")
 
 
 @dataclass(frozen=True)
-class ModelConfig:
+class ModelConfig(_Checked):
     """Prompt decision transformer: tokens, embeddings, heads and prompt regulariser."""
+
+    _SECTION = "model."
 
     variant: str = "dt"
     """Sequence model: ``dt`` (tokens R, s, a; action read at the state token), ``reinformer``
@@ -148,7 +244,9 @@ class ModelConfig:
     prompt_len: int = 5
     """K*: prompt steps prepended to the context."""
     embed_dropout: float = 0.1
-    """Dropout on the summed token embeddings."""
+    """Dropout on the token embeddings entering a backbone that has no embedding dropout of its
+    own (Llama, Qwen). GPT-2 backbones drop them once with GPT-2's own ``embd_pdrop`` (scratch:
+    ``backbone.dropout``; pre-trained: the LM's config), as in the reference codes."""
     reg: str = "none"
     """Prompt regulariser: ``none``, ``classifier`` (cross-entropy over training-task ids) or
     ``infonce`` (contrastive, two prompts of one task are a positive pair)."""
@@ -176,8 +274,10 @@ class ModelConfig:
 
 
 @dataclass(frozen=True)
-class TrainConfig:
+class TrainConfig(_Checked):
     """Offline training on the training tasks (DESIGN §5)."""
+
+    _SECTION = "train."
 
     quality: str = "expert"
     """Dataset quality to train on: medium, expert, mixed or replay."""
@@ -212,8 +312,10 @@ class TrainConfig:
 
 
 @dataclass(frozen=True)
-class EvalConfig:
+class EvalConfig(_Checked):
     """Rollouts on the unseen test tasks (DESIGN §5)."""
+
+    _SECTION = "eval."
 
     episodes: int = 20
     """Episodes per test task."""
@@ -239,6 +341,12 @@ class EvalConfig:
     """edt: step s between searched history lengths when ``edt_lengths`` is empty."""
     checkpoint: str = "last"
     """Which checkpoint of the run to evaluate (``last`` or a step number)."""
+
+    def __post_init__(self) -> None:
+        """Check fields against the tables; ``checkpoint`` is ``last`` or a step number."""
+        super().__post_init__()
+        if self.checkpoint != "last" and not str(self.checkpoint).isdigit():
+            raise ConfigError(f"eval.checkpoint={self.checkpoint!r} must be 'last' or a step number (e.g. 5000)")
     vector_env: str = "sync"
     """How the tasks × episodes envs are stepped (always one model forward per step for all of
     them): ``sync`` — one after another in this process; ``async`` — in parallel subprocesses, one
@@ -247,7 +355,7 @@ class EvalConfig:
 
 
 @dataclass(frozen=True)
-class Config:
+class Config(_Checked):
     """Everything one experiment needs; sections are shared by collect, train and eval."""
 
     family: str = "point_robot"
@@ -271,25 +379,6 @@ class Config:
 
 
 # --------------------------------------------------------------------------- building
-
-_CHOICES: dict[str, tuple[str, ...]] = {
-    "collect.backend": ("sb3", "ensemble"),
-    "collect.executor": ("process", "serial", "ray"),
-    "model.variant": ("dt", "reinformer", "edt"),
-    "model.prompt_embed": ("learned", "text"),
-    "model.reg": ("none", "classifier", "infonce"),
-    "model.backbone.kind": ("scratch", "pretrained"),
-    "model.backbone.init": ("pretrained", "random"),
-    "model.backbone.finetune": ("lora", "full", "frozen"),
-    "model.backbone.dtype": ("float32", "bfloat16", "float16"),
-    "train.quality": ("medium", "expert", "mixed", "replay"),
-    "train.amp": ("auto", "bf16", "none"),
-    "eval.prompt": ("random", "select"),
-    "eval.rein_inference": ("predicted", "target"),
-    "eval.vector_env": ("sync", "async"),
-    "device": ("auto", "cpu", "cuda"),
-}
-
 
 def register_choices(key: str, values: tuple[str, ...]) -> None:
     """Allow more values for a string field (used by variants that add options)."""
@@ -339,16 +428,14 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
     if tp is str:
         if not isinstance(value, (str, int, float)) or isinstance(value, bool):
             raise ConfigError(f"{key}: expected a string, got {value!r}")
-        value = str(value)
-        if key in _CHOICES and value not in _CHOICES[key]:
-            raise ConfigError(f"{key}: {value!r} is not one of {', '.join(_CHOICES[key])}")
-        return value
+        return str(value)
     raise ConfigError(f"{key}: unsupported type {tp}")  # pragma: no cover
 
 
 def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     if not isinstance(data, dict):
-        raise ConfigError(f"{prefix.rstrip('.') or 'config'}: expected a mapping, got {data!r}")
+        where = prefix.rstrip(".") or "config"
+        raise ConfigError(f"{where} is a section, not a value (got {data!r}); set its keys as {where}.key=value")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     kwargs: dict[str, Any] = {}
@@ -405,8 +492,19 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
             value = raw
         node = out
         parts = key.strip().split(".")
-        for p in parts[:-1]:
+        for i, p in enumerate(parts[:-1]):
             node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                section = ".".join(parts[: i + 1])
+                raise ConfigError(
+                    f"override {item!r} conflicts with {section}={node!r}: {section} is a section, "
+                    f"set its keys as {section}.key=value"
+                )
+        if isinstance(node.get(parts[-1]), dict) and not isinstance(value, dict):
+            raise ConfigError(
+                f"override {item!r} conflicts with earlier {key}.* overrides: {key} is a section, "
+                f"set its keys as {key}.key=value"
+            )
         node[parts[-1]] = value
     return out
 

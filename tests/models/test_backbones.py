@@ -95,15 +95,60 @@ def test_trainable_parameters_per_mode(lm_dirs: dict[str, Path], arch: str, fine
     elif finetune == "frozen":
         assert trainable == set() and counts["trainable"] == 0
     else:
-        assert trainable and all("lora_" in n for n in trainable)
-        assert all(("lora_" in n) == (n in trainable) for n in named)
+        # LoRA factors, plus GPT-2's fused q|k|v bias (lora_bias, the paper's bias="lora_only")
+        is_qkv_bias = {n for n in named if n.endswith("c_attn.base.bias")}
+        assert trainable and all("lora_" in n for n in trainable - is_qkv_bias)
+        assert all(("lora_" in n or n in is_qkv_bias) == (n in trainable) for n in named)
         targets = {"c_attn"} if arch == "gpt2" else {"q_proj", "k_proj", "v_proj"}
         hit = {part for n in trainable for part in n.split(".") if part in targets | {"c_proj", "o_proj"}}
         assert hit == targets  # q, k, v only: not the output projection nor the MLP
         assert 0 < counts["trainable"] < counts["total"]
         n_layers = 2
-        per_layer = 16 * (HIDDEN + 3 * HIDDEN) if arch == "gpt2" else 16 * (3 * HIDDEN + HIDDEN + 8 + 8)
+        # GPT-2: independent A [r, d] and B [d, r] for each of q, k, v + the 3d bias
+        per_layer = 3 * 16 * HIDDEN * 2 + 3 * HIDDEN if arch == "gpt2" else 16 * (3 * HIDDEN + HIDDEN + 8 + 8)
         assert counts["trainable"] == n_layers * per_layer
+
+
+def test_gpt2_lora_bias_can_stay_frozen(lm_dirs: dict[str, Path]) -> None:
+    bb = build_backbone(_cfg(lm_dirs, "gpt2", lora_bias=False))
+    trainable = {n for n, p in bb.named_parameters() if p.requires_grad}
+    assert trainable and all("lora_" in n for n in trainable)
+    assert bb.param_counts()["trainable"] == 2 * 3 * 16 * HIDDEN * 2
+
+
+def test_gpt2_lora_slices_are_independent(lm_dirs: dict[str, Path]) -> None:
+    """q, k and v each get their own rank-r update (paper eq. 6), not one shared update."""
+    from lpdt.models.lora import FusedQKVLoRA
+
+    bb = build_backbone(_cfg(lm_dirs, "gpt2", lora_r=2)).eval()
+    layer = bb.model.h[0].attn.c_attn
+    assert isinstance(layer, FusedQKVLoRA)
+    x = torch.randn(4, 5, HIDDEN)
+    with torch.no_grad():
+        base = layer(x)
+        layer.lora_B[1].normal_()  # only the key slice's B
+        moved = (layer(x) - base).abs().amax(dim=(0, 1)).reshape(3, HIDDEN)  # [q|k|v, d]
+        assert moved[0].max() == 0 and moved[2].max() == 0 and moved[1].max() > 1e-4
+        for i in range(3):
+            layer.lora_B[i].normal_()
+        delta = layer.delta_weight()  # [d, 3d]
+        # one shared rank-2 factor would give rank <= 2 over the whole fused matrix; three give 6
+        assert torch.linalg.matrix_rank(delta) == 6
+        torch.testing.assert_close(layer(x), layer.base(x) + x @ delta, rtol=1e-5, atol=1e-5)
+
+
+def test_parameter_counts_match_the_paper(tmp_path: Path) -> None:
+    """Table 7: Prompt-DT's transformer 0.60M, LPDT-GPT-2's trainable transformer 0.91M."""
+    from transformers import GPT2Config
+
+    scratch = build_backbone(BackboneConfig(kind="scratch", n_layer=3, n_head=1, hidden=128))
+    assert scratch.param_counts()["total"] == 595_072  # no wpe: 3 × 198,272 + final LayerNorm 256
+    kept = build_backbone(BackboneConfig(kind="scratch", n_layer=3, n_head=1, hidden=128, position_embeddings=True))
+    assert kept.param_counts()["total"] == 595_072 + 1024 * 128
+    GPT2Config().save_pretrained(tmp_path / "gpt2-124m")  # GPT-2 124M's shape, no weights needed
+    lpdt = build_backbone(BackboneConfig(kind="pretrained", lm=str(tmp_path / "gpt2-124m"), init="random"))
+    assert lpdt.param_counts()["trainable"] == 12 * (3 * 16 * 768 + 2304 * 16 + 2304) == 912_384
+    assert not any("wpe" in n for n, _ in lpdt.named_parameters())
 
 
 def _inputs(batch: int = 2, length: int = 7, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
@@ -160,12 +205,17 @@ def test_weights_loaded_and_truncation(lm_dirs: dict[str, Path], arch: str) -> N
     from safetensors.torch import load_file
 
     source = load_file(str(lm_dirs[arch] / "model.safetensors"))
-    bb = build_backbone(_cfg(lm_dirs, arch, n_layers_keep=1, finetune="full"))
+    bb = build_backbone(_cfg(lm_dirs, arch, n_layers_keep=1, finetune="full", position_embeddings=True))
     layers = bb.model.h if arch == "gpt2" else bb.model.layers
     assert len(layers) == 1 and bb.model.config.num_hidden_layers == 1
     if arch == "gpt2":
         torch.testing.assert_close(layers[0].attn.c_attn.weight, source["transformer.h.0.attn.c_attn.weight"])
-        torch.testing.assert_close(bb.model.wpe.weight, source["transformer.wpe.weight"])  # kept
+        torch.testing.assert_close(bb.model.wpe.weight, source["transformer.wpe.weight"])  # kept on request
+        lora = build_backbone(_cfg(lm_dirs, arch, n_layers_keep=1))  # default: no learned positions
+        assert not any("wpe" in n for n in lora.state_dict())
+        torch.testing.assert_close(lora.model.h[0].attn.c_attn.base.weight,
+                                   source["transformer.h.0.attn.c_attn.weight"])
+        torch.testing.assert_close(lora.model.h[0].attn.c_attn.base.bias, source["transformer.h.0.attn.c_attn.bias"])
     else:
         torch.testing.assert_close(layers[0].mlp.down_proj.weight, source["model.layers.0.mlp.down_proj.weight"])
     full = build_backbone(_cfg(lm_dirs, arch))

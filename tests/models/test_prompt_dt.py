@@ -1,6 +1,5 @@
 import dataclasses
 
-import numpy as np
 import pytest
 import torch
 
@@ -109,4 +108,58 @@ def test_parameter_groups_partition_trainable_parameters():
 def test_config_is_frozen():
     with pytest.raises(dataclasses.FrozenInstanceError):
         tiny_model().cfg.reg = "x"
-    assert np.isfinite(0)
+
+
+def test_asymmetric_action_bounds_are_respected():
+    """tanh is mapped onto [low, high], not onto [-high, high]."""
+    bbc = BackboneConfig(kind="scratch", n_layer=1, n_head=3, hidden=24, dropout=0.0)
+    cfg = ModelConfig(context_len=K, prompt_len=KP, embed_dropout=0.0, backbone=bbc)
+    low, high = torch.tensor([0.0, -2.0, 1.0]), torch.tensor([1.0, -1.0, 3.0])
+    m = PromptDT(cfg, OBS, ACT, max_timestep=30, n_train_tasks=4, action_high=high, action_low=low).eval()
+    with torch.no_grad():
+        a = m(batch(B=5))["action"]
+        assert ((a >= low) & (a <= high)).all()
+        m.action_head.weight.zero_()
+        for bias, want in ((50.0, high), (-50.0, low), (0.0, (low + high) / 2)):
+            m.action_head.bias.fill_(bias)
+            torch.testing.assert_close(m(batch())["action"], want.expand(2, K, ACT), rtol=0, atol=1e-5)
+    with pytest.raises(ValueError, match="low < high"):
+        PromptDT(cfg, OBS, ACT, max_timestep=30, n_train_tasks=4, action_high=low, action_low=high)
+
+
+def test_embedding_order_matches_the_papers_code():
+    """Trajectory: LayerNorm(stack(E_R R, E_s s, E_a a)) + E_t(t); prompt: + E*_t(t), no LayerNorm."""
+    m = tiny_model()
+    with torch.no_grad():
+        m.traj_embed.norm.weight.uniform_(0.5, 1.5)  # a non-identity LayerNorm
+        b = batch()
+        emb = m.traj_embed
+        tok = torch.stack([emb.ret(b["rtg"]), emb.state(b["states"]), emb.action(b["actions"])], dim=2)
+        tok = tok.reshape(2, 3 * K, -1)  # [B, 3K, E]
+        t = emb.timestep(b["timesteps"]).repeat_interleave(3, dim=1)
+        got, _ = emb(b["states"], b["actions"], b["rtg"], b["timesteps"], b["mask"])
+        torch.testing.assert_close(got, torch.nn.functional.layer_norm(tok, (24,), emb.norm.weight, emb.norm.bias)
+                                   + t, rtol=0, atol=1e-6)
+        pe = m.prompt_embed
+        ptok = torch.stack([pe.ret(b["prompt_rtg"]), pe.state(b["prompt_states"]), pe.action(b["prompt_actions"])],
+                           dim=2).reshape(2, 3 * KP, -1) + pe.timestep(b["prompt_timesteps"]).repeat_interleave(3, 1)
+        pgot, _ = m.embed_prompt(b)
+        torch.testing.assert_close(pgot, ptok, rtol=0, atol=1e-6)
+        assert isinstance(pe.norm, torch.nn.Identity)
+
+
+def test_embeddings_are_dropped_once(lm_dirs):
+    """GPT-2 drops its input embeddings itself (embd_pdrop); only a backbone without one gets ours."""
+    def model(**bb):
+        cfg = ModelConfig(context_len=K, prompt_len=KP, embed_dropout=0.3, backbone=BackboneConfig(**bb))
+        return PromptDT(cfg, OBS, ACT, max_timestep=30, n_train_tasks=4)
+
+    scratch = model(kind="scratch", n_layer=1, n_head=3, hidden=24, dropout=0.2)
+    assert isinstance(scratch.embed_drop, torch.nn.Identity) and scratch.backbone.model.drop.p == 0.2
+    gpt2 = model(kind="pretrained", lm=str(lm_dirs["gpt2"]))
+    assert isinstance(gpt2.embed_drop, torch.nn.Identity) and gpt2.backbone.has_embed_dropout
+    llama = model(kind="pretrained", lm=str(lm_dirs["llama"]))
+    assert isinstance(llama.embed_drop, torch.nn.Dropout) and llama.embed_drop.p == 0.3
+    drops = [m for m in scratch.modules() if isinstance(m, torch.nn.Dropout) and m.p > 0]
+    # embd_pdrop once + per layer attn/resid dropouts; none of ours on the embeddings
+    assert sum(1 for m in drops if m is scratch.backbone.model.drop) == 1

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pytest
 import torch
 from safetensors.torch import load_file
@@ -17,7 +16,6 @@ from lpdt.models.edt import PromptEDT, expand_lengths, history_lengths, truncate
 from lpdt.models.prompt_dt import PromptDT, StepEmbedding
 from lpdt.models.reinformer import PromptReinformer
 from lpdt.train.checkpoint import checkpoint_state, find_checkpoint
-from tests.conftest import make_episodes
 from tests.models.test_prompt_dt import ACT, KP, OBS, K, batch
 
 HIDDEN = 24
@@ -33,17 +31,6 @@ def tiny_lm(tmp_path_factory: pytest.TempPathFactory) -> Path:
     GPT2LMHeadModel(GPT2Config(n_embd=18, n_head=3, n_layer=2, vocab_size=37, n_positions=64,
                                bos_token_id=0, eos_token_id=0)).save_pretrained(root)
     return root
-
-
-@pytest.fixture
-def fake_data(monkeypatch: pytest.MonkeyPatch) -> dict:
-    """point_robot-shaped synthetic data for every task, without running collection."""
-    eps = make_episodes(list(range(50)), n_eps=2, T=20, obs_dim=2, act_dim=2)
-    for e in (e for es in eps.values() for e in es):
-        e.actions[:] = np.clip(e.actions, -0.1, 0.1)
-    monkeypatch.setattr(loop, "load_episodes", lambda d, f, q, ts, r=1.0: {t: eps[t] for t in ts})
-    monkeypatch.setattr(loop, "load_prompts", lambda d, f, ts: {t: eps[t] for t in ts})
-    return eps
 
 
 def tiny(variant: str = "reinformer", reg: str = "none", **kw: object) -> torch.nn.Module:
@@ -180,7 +167,7 @@ VARIANTS = [
 
 
 @pytest.mark.parametrize(("variant", "reg", "extra"), VARIANTS)
-def test_variant_trains_and_reloads_identically(
+def test_variant_trains(
     tmp_path: Path, fake_data: dict, tiny_lm: Path, variant: str, reg: str, extra: list[str]
 ) -> None:
     cfg = make_config(overrides=[
@@ -196,15 +183,8 @@ def test_variant_trains_and_reloads_identically(
     assert len(lines) == 3 and (variant == "dt") == ("return_loss" not in lines[0])
     stored = load_file(str(find_checkpoint(run) / "model.safetensors"))
     assert not any(k.startswith("prompt_embed.lm.") for k in stored)
-    m1, cfg1, _ = loop.load_run(run)
-    m2, _, _ = loop.load_run(run)
+    m1, cfg1, info = loop.load_run(run)  # exact reload: tests/train/test_roundtrip.py
     assert type(m1).__name__ == {"dt": "PromptDT", "reinformer": "PromptReinformer", "edt": "PromptEDT"}[variant]
-    sampler, info = loop.make_sampler(cfg1)
-    b = sampler.sample_torch()
-    o1, o2 = m1(b), m2(b)
-    for k in o1:
-        torch.testing.assert_close(o1[k], o2[k], rtol=0, atol=0)
     fresh = loop.build_model(cfg1, info).eval()
-    assert not torch.equal(o1["action"], fresh(b)["action"])
     if variant != "dt":  # the return head trained too
         assert not torch.equal(m1.return_head.weight, fresh.return_head.weight)

@@ -10,19 +10,6 @@ import lpdt.train.loop as loop
 from lpdt.config import make_config
 from lpdt.errors import ConfigError, DataError
 from lpdt.train.checkpoint import find_checkpoint, save_checkpoint
-from tests.conftest import make_episodes
-
-
-@pytest.fixture
-def fake_data(monkeypatch):
-    """point_robot-shaped synthetic data for every task, without running collection."""
-    tasks = list(range(50))
-    eps = make_episodes(tasks, n_eps=2, T=20, obs_dim=2, act_dim=2)
-    for e in (e for es in eps.values() for e in es):
-        e.actions[:] = np.clip(e.actions, -0.1, 0.1)
-    monkeypatch.setattr(loop, "load_episodes", lambda d, f, q, ts, r=1.0: {t: eps[t] for t in ts})
-    monkeypatch.setattr(loop, "load_prompts", lambda d, f, ts: {t: eps[t] for t in ts})
-    return eps
 
 
 def tiny_cfg(tmp_path, *extra):
@@ -82,28 +69,112 @@ def test_same_seed_same_first_losses(tmp_path, fake_data):
     assert _losses(a) != _losses(c)
 
 
-def test_save_load_gives_identical_outputs(tmp_path, fake_data):
-    cfg = tiny_cfg(tmp_path, "model.reg=classifier")
-    run = loop.train(cfg, progress=False)
+def test_init_seed_follows_the_training_seed_and_is_stored(tmp_path, fake_data):
+    import yaml
+
+    runs = {seed: loop.train(tiny_cfg(tmp_path, f"name=s{seed}", f"train.seed={seed}", "train.steps=1"),
+                             progress=False) for seed in (0, 1)}
+    saved = {s: yaml.safe_load((r / "config.yaml").read_text())["model"]["backbone"]["init_seed"]
+             for s, r in runs.items()}
+    assert saved == {0: 0, 1: 1}  # None resolved to the training seed and written down
+    sampler, info = loop.make_sampler(tiny_cfg(tmp_path))
+    b0 = loop.build_model(tiny_cfg(tmp_path, "train.seed=0"), info).backbone.state_dict()
+    b1 = loop.build_model(tiny_cfg(tmp_path, "train.seed=1"), info).backbone.state_dict()
+    assert any(not torch.equal(b0[k], b1[k]) for k in b0), "training seeds must differ in initialisation"
+    pinned = loop.build_model(tiny_cfg(tmp_path, "train.seed=1", "model.backbone.init_seed=0"), info)
+    assert all(torch.equal(pinned.backbone.state_dict()[k], b0[k]) for k in b0)
+
+
+def test_quality_and_ratio_reach_the_sampler_from_real_minari_files(tmp_path, monkeypatch):
+    """No stub: real datasets written by the storage layer, read through make_sampler."""
+    from lpdt.data.storage import PROMPT, write_task_dataset
+    from lpdt.envs.point_robot import PointRobotFamily
+    from tests.conftest import make_episodes
+
+    class ThreeTasks(PointRobotFamily):
+        train_tasks, test_tasks = [0, 1], [2]
+
+    fam = ThreeTasks()
+    monkeypatch.setattr(loop, "get_family", lambda name, *a, **k: fam)
+    data = tmp_path / "data"
+    made = {}
+    for q, seed in (("expert", 0), ("medium", 1), (PROMPT, 2)):
+        eps = make_episodes([0, 1], n_eps=4, T=20, obs_dim=2, act_dim=2, seed=seed)
+        made[q] = eps
+        for t in (0, 1):
+            write_task_dataset(data, fam, t, q, eps[t], {})
+    cfg = tiny_cfg(tmp_path, f"data_dir={data}", "train.quality=medium", "train.ratio=0.5")
     sampler, info = loop.make_sampler(cfg)
-    batch = sampler.sample_torch()
-    m1, _, _ = loop.load_run(run)
-    m2, _, _ = loop.load_run(run)
-    # the live weights at the end of training equal the reloaded ones
-    torch.testing.assert_close(m1(batch)["action"], m2(batch)["action"], rtol=0, atol=0)
-    assert not torch.equal(m1(batch)["action"], loop.build_model(cfg, info).eval()(batch)["action"])
+    assert info.train_tasks == [0, 1]
+    table = sampler.data
+    first_obs = {float(table.states[i, 1]) for i in table.ep_start}  # first state of every loaded episode
+    want = {float(e.observations[0, 1]) for t in (0, 1) for e in made["medium"][t][:2]}
+    assert list(table.task_ep_count) == [2, 2] and first_obs == want  # medium; ratio 0.5 of 4 episodes
 
 
 def test_resume_continues_the_same_loss_curve(tmp_path, fake_data):
     full = loop.train(tiny_cfg(tmp_path, "name=full"), progress=False)
     part = loop.train(tiny_cfg(tmp_path, "name=part", "train.steps=3"), progress=False)
-    # a crash after step 3's checkpoint may leave extra metric lines: resume must drop them
+    # a crash after step 3's checkpoint may leave extra metric lines, the last one torn by a
+    # kill -9 mid-write: resume must drop them all
     with open(part / "metrics.jsonl", "a") as f:
-        f.write(json.dumps({"step": 4, "loss": 123.0}) + "\n")
+        f.write(json.dumps({"step": 4, "loss": 123.0}) + "\n" + '{"step": 5, "lo')
     cfg = loop.resume_config(part, ["train.steps=6"])
     loop.train(cfg, resume=True, progress=False)
     assert _losses(part) == pytest.approx(_losses(full), rel=1e-6, abs=1e-7)
     assert find_checkpoint(part).name == "step_00000006"
+
+
+def test_a_run_killed_before_its_first_checkpoint_restarts_cleanly(tmp_path, fake_data):
+    full = loop.train(tiny_cfg(tmp_path, "name=full"), progress=False)
+    dead = tmp_path / "runs" / "dead"
+    (dead / "checkpoints" / ".step_00000003.abc.tmp").mkdir(parents=True)  # killed mid-save
+    (dead / "checkpoints" / ".step_00000003.abc.tmp" / "model.safetensors").write_bytes(b"half")
+    (dead / "metrics.jsonl").write_text(json.dumps({"step": 1, "loss": 9.0}) + "\n" + '{"step": 2, "lo')
+    for resume in (False, True):
+        if resume:  # the same crash, then a restart through --resume
+            (dead / "checkpoints" / "last.json").unlink()
+            for p in (dead / "checkpoints").glob("step_*"):
+                import shutil
+
+                shutil.rmtree(p)
+            (dead / "metrics.jsonl").write_text(json.dumps({"step": 1, "loss": 9.0}) + "\n")
+            loop.train(loop.resume_config(dead), resume=True, progress=False)
+        else:
+            loop.train(tiny_cfg(tmp_path, "name=dead"), progress=False)
+        steps = [json.loads(ln)["step"] for ln in (dead / "metrics.jsonl").read_text().splitlines()]
+        assert steps == [1, 2, 3, 4, 5, 6]  # no duplicates, no torn line
+        assert _losses(dead) == pytest.approx(_losses(full), rel=1e-6, abs=1e-7)
+        assert not list((dead / "checkpoints").glob(".step_*"))  # the stale temporary folder is gone
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU")
+def test_cuda_resume_continues_the_same_loss_curve(tmp_path, fake_data):
+    full = loop.train(tiny_cfg(tmp_path, "name=full", "device=cuda", "train.amp=none"), progress=False)
+    part = loop.train(tiny_cfg(tmp_path, "name=part", "device=cuda", "train.amp=none", "train.steps=3"),
+                      progress=False)
+    loop.train(loop.resume_config(part, ["train.steps=6"]), resume=True, progress=False)
+    assert _losses(part) == pytest.approx(_losses(full), rel=1e-5, abs=1e-6)
+
+
+def test_cuda_rng_state_is_saved_and_restored(tmp_path, fake_data, monkeypatch):
+    """CPU-only machines: the CUDA RNG path is exercised with a stand-in torch.cuda."""
+    import lpdt.train.checkpoint as ck
+
+    cfg = tiny_cfg(tmp_path)
+    sampler, info = loop.make_sampler(cfg)
+    model = loop.build_model(cfg, info)
+    opt = loop.make_optimizer(model, cfg)
+    state = torch.arange(16, dtype=torch.uint8)
+    restored = {}
+    monkeypatch.setattr(ck.torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(ck.torch.cuda, "is_initialized", lambda: True)
+    monkeypatch.setattr(ck.torch.cuda, "get_rng_state_all", lambda: [state])
+    monkeypatch.setattr(ck.torch.cuda, "device_count", lambda: 1)
+    monkeypatch.setattr(ck.torch.cuda, "set_rng_state", lambda st, i: restored.__setitem__(i, st.clone()))
+    path = save_checkpoint(tmp_path / "r", 1, model, opt)
+    ck.load_training_state(path, opt, None, device="cuda")
+    assert 0 in restored and torch.equal(restored[0], state)
 
 
 def test_training_refuses_to_overwrite_a_run(tmp_path, fake_data):

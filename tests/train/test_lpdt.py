@@ -6,7 +6,7 @@ from safetensors.torch import load_file
 
 import lpdt.train.loop as loop
 from lpdt.train.checkpoint import find_checkpoint
-from tests.train.test_loop import fake_data, tiny_cfg  # noqa: F401  (fixture)
+from tests.train.test_loop import tiny_cfg
 
 
 def lpdt_cfg(tmp_path, lm_dirs, arch, finetune, reg, *extra):
@@ -18,20 +18,20 @@ def lpdt_cfg(tmp_path, lm_dirs, arch, finetune, reg, *extra):
 @pytest.mark.parametrize("arch", ["gpt2", "llama"])
 @pytest.mark.parametrize("finetune,reg", [("lora", "classifier"), ("lora", "infonce"), ("full", "none"),
                                           ("frozen", "classifier")])
-def test_one_step_trains_exactly_the_trainable_set(tmp_path, fake_data, lm_dirs, arch, finetune, reg):  # noqa: F811
+def test_one_step_trains_exactly_the_trainable_set(tmp_path, fake_data, lm_dirs, arch, finetune, reg):
     cfg = lpdt_cfg(tmp_path, lm_dirs, arch, finetune, reg)
     sampler, info = loop.make_sampler(cfg)
     model = loop.build_model(cfg, info)
     trainable = {n for n, p in model.named_parameters() if p.requires_grad}
     backbone_trainable = {n for n in trainable if n.startswith("backbone.")}
-    if finetune == "lora":
-        assert backbone_trainable and all("lora_" in n for n in backbone_trainable)
+    if finetune == "lora":  # adapters, plus GPT-2's fused q|k|v bias (lora_bias)
+        assert backbone_trainable and all("lora_" in n or n.endswith("c_attn.base.bias") for n in backbone_trainable)
     elif finetune == "frozen":
         assert not backbone_trainable
     else:
         assert backbone_trainable == {n for n, _ in model.named_parameters() if n.startswith("backbone.")}
     # new layers always train, regulariser heads included (the reference left them frozen)
-    for prefix in ("traj_embed.", "prompt_embed.", "action_head.", "embed_ln.") + (
+    for prefix in ("traj_embed.", "traj_embed.norm.", "prompt_embed.", "action_head.") + (
             ("prompt_encoder.",) if reg != "none" else ()) + (("classifier.",) if reg == "classifier" else ()):
         assert any(n.startswith(prefix) for n in trainable), prefix
     before = {n: p.detach().clone() for n, p in model.named_parameters()}
@@ -53,18 +53,17 @@ def test_one_step_trains_exactly_the_trainable_set(tmp_path, fake_data, lm_dirs,
 
 
 @pytest.mark.parametrize("arch", ["gpt2", "llama"])
-def test_lora_checkpoint_holds_no_frozen_weights_and_reloads_exactly(tmp_path, fake_data, lm_dirs, arch):  # noqa: F811
+def test_lora_checkpoint_holds_no_frozen_weights_and_reloads_exactly(tmp_path, fake_data, lm_dirs, arch):
     cfg = lpdt_cfg(tmp_path, lm_dirs, arch, "lora", "infonce", "model.backbone.lora_dropout=0.1")
     run = loop.train(cfg, progress=False)
     keys = load_file(str(find_checkpoint(run) / "model.safetensors")).keys()
     bb = [k for k in keys if k.startswith("backbone.")]
-    assert bb and all("lora_" in k for k in bb), "only adapters of the LM are stored"
+    assert bb and all("lora_" in k or k.endswith("c_attn.base.bias") for k in bb), "only adapters are stored"
     sampler, _ = loop.make_sampler(cfg)
     batch = sampler.sample_torch()
-    a, _, _ = loop.load_run(run)
+    a, _, _ = loop.load_run(run)  # exact reload: tests/train/test_roundtrip.py
     b, _, _ = loop.load_run(run)
-    torch.testing.assert_close(a(batch)["action"], b(batch)["action"], rtol=0, atol=0)
-    # and the trained adapters matter: zeroing them changes the output
+    # the trained adapters matter: zeroing them changes the output
     with torch.no_grad():
         for n, p in b.named_parameters():
             if "lora_B" in n:
@@ -72,7 +71,7 @@ def test_lora_checkpoint_holds_no_frozen_weights_and_reloads_exactly(tmp_path, f
     assert not torch.allclose(a(batch)["action"], b(batch)["action"])
 
 
-def test_parameter_counts_are_printed(tmp_path, fake_data, lm_dirs, capsys):  # noqa: F811
+def test_parameter_counts_are_printed(tmp_path, fake_data, lm_dirs, capsys):
     loop.train(lpdt_cfg(tmp_path, lm_dirs, "llama", "lora", "none"), progress=False)
     out = capsys.readouterr().out
-    assert "trainable" in out and "total parameters" in out
+    assert "trainable" in out and "total parameters" in out and "paper's Table 7" in out

@@ -28,29 +28,15 @@ import numpy as np
 
 from lpdt.collect.jobs import fingerprint, run_job, worker_setup
 from lpdt.config import Config
-from lpdt.data.storage import PROMPT, QUALITIES, TMP_PREFIX, dataset_info, family_dir, write_manifest
-from lpdt.errors import ConfigError, DataError
-
-_PRECISIONS = ("highest", "high", "medium")
+from lpdt.data.storage import PROMPT, TMP_PREFIX, dataset_info, family_dir, write_manifest
+from lpdt.errors import ConfigError, DataError, MissingDependency
 
 
 def _validate(cfg: Config, fam: Any) -> list[int]:
     """Check the collection settings; returns the task ids to collect."""
-    c = cfg.collect
-    bad = [q for q in c.qualities if q not in QUALITIES]
-    if bad or not c.qualities:
-        raise ConfigError(f"collect.qualities: {bad or 'empty'} not valid; choose from {', '.join(QUALITIES)}")
-    if c.matmul_precision not in _PRECISIONS:
-        raise ConfigError(f"collect.matmul_precision: {c.matmul_precision!r} is not one of {', '.join(_PRECISIONS)}")
-    for key in ("episodes", "prompt_episodes", "checkpoint_every", "checkpoint_eval_episodes", "workers",
-                "batch_size", "hidden", "buffer_size"):
-        if getattr(c, key) < 1:
-            raise ConfigError(f"collect.{key} must be at least 1, got {getattr(c, key)}")
-    if c.sac_steps is not None and c.sac_steps < 1:
-        raise ConfigError(f"collect.sac_steps must be at least 1 (or null for the family's), got {c.sac_steps}")
-    for key in ("medium_fraction", "mixed_expert_share"):
-        if not 0.0 <= getattr(c, key) <= 1.0:
-            raise ConfigError(f"collect.{key} must be in [0, 1], got {getattr(c, key)}")
+    c = cfg.collect  # value ranges and choices are checked by the config itself (lpdt.config tables)
+    if not c.qualities:
+        raise ConfigError("collect.qualities is empty; choose some of medium, expert, mixed, replay")
     tasks = [int(t) for t in (c.tasks if c.tasks else fam.all_tasks)]
     for t in tasks:
         try:
@@ -134,7 +120,7 @@ def _run_ray(jobs: list[tuple[list[int], dict]], config: dict, on_progress: Call
     try:
         import ray
     except ImportError as e:
-        raise ImportError("collect.executor=ray needs Ray: pip install lpdt[ray]") from e
+        raise MissingDependency("collect.executor=ray needs Ray: pip install 'lpdt[ray]'") from e
     if not ray.is_initialized():
         ray.init(ignore_reinit_error=True, log_to_driver=False)
     remote = ray.remote(num_cpus=1)(run_job)

@@ -40,6 +40,10 @@ class StateNorm:
         obs = np.concatenate([ep.observations for eps_ in episodes.values() for ep in eps_], axis=0)
         return cls(obs.mean(0).astype(np.float32), (obs.std(0) + eps).astype(np.float32))
 
+    def apply(self, obs: np.ndarray) -> np.ndarray:
+        """Normalised observations ``(obs - mean) / std``, any leading shape ``[..., obs_dim]``."""
+        return (obs - self.mean) / self.std
+
     def to_dict(self) -> dict[str, list[float]]:
         return {"mean": self.mean.tolist(), "std": self.std.tolist()}
 
@@ -56,7 +60,7 @@ def model_inputs(
     returns-to-go ``[B, L, 1]``, zeros at padding. Shared by training batches and evaluation."""
     m = mask.astype(np.float32)
     return {
-        "states": (states - norm.mean) / norm.std * m[..., None],  # [B, L, obs]
+        "states": norm.apply(states) * m[..., None],  # [B, L, obs]
         "actions": actions * m[..., None],  # [B, L, act]
         "rtg": (rtg / rtg_scale * m)[..., None],  # [B, L, 1]
         "timesteps": np.where(mask.astype(bool), timesteps, 0),  # [B, L]

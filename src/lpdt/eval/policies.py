@@ -36,8 +36,7 @@ class ReinformerPolicy(DTPolicy):
 
     @torch.inference_mode()
     def act(self, obs: np.ndarray, t: int) -> np.ndarray:
-        self.t = t
-        self.states[:, t] = (obs - self.norm.mean) / self.norm.std
+        self.record(obs, t)
         if self.mode == "predicted":
             # R_t's slot does not matter yet: the return is read at s_t, which precedes R_t
             ret = self.model(self.context(t), with_reg=False)["return"][:, -1]  # [N]
@@ -62,8 +61,7 @@ class EDTPolicy(DTPolicy):
 
     @torch.inference_mode()
     def act(self, obs: np.ndarray, t: int) -> np.ndarray:
-        self.t = t
-        self.states[:, t] = (obs - self.norm.mean) / self.norm.std
+        self.record(obs, t)
         batch = self.context(t)  # [N, K, ...]
         n, H = obs.shape[0], len(self.lengths)
         out = self.model(expand_lengths(batch, self.lengths), with_reg=False)  # rows n * H + j

@@ -183,10 +183,14 @@ class DTPolicy:
         out[:, ~mask] = 0
         return out, mask
 
+    def record(self, obs: np.ndarray, t: int) -> None:
+        """Store step t's observations ``[N, obs]`` (normalised with the training tasks' statistics)."""
+        self.t = t
+        self.states[:, t] = self.norm.apply(obs)
+
     @torch.inference_mode()
     def act(self, obs: np.ndarray, t: int) -> np.ndarray:
-        self.t = t
-        self.states[:, t] = (obs - self.norm.mean) / self.norm.std
+        self.record(obs, t)
         batch = self.context(t)
         action = self.model(batch, with_reg=False)["action"][:, -1].float().cpu().numpy()  # [N, act]
         self.actions[:, t] = action

@@ -9,14 +9,22 @@ Two kinds (DESIGN.md §4, paper §3.1-3.2):
   fine-tuned with LoRA on attention q, k, v (default), fully, or kept frozen. ``init="random"``
   is the control: the same architecture with fresh weights.
 
-Position ids follow the attention mask (``cumsum(mask) - 1``), so that a left-padded sequence
-sees the same positions as the unpadded one. That matters for GPT-2, which adds learned absolute
-position embeddings (kept, as in Prompt-DT's code; the caller adds its timestep embedding on
-top); rotary models are relative and see the same positions anyway.
+GPT-2 backbones (scratch and pre-trained) drop GPT-2's learned absolute position embeddings
+``wpe`` by default, as both reference codes do (Prompt-DT comments ``wpe`` out, LPDT passes
+``to_add_position_embeds=False``): time enters through the model's timestep embeddings only.
+``position_embeddings=True`` keeps them. The scratch Prompt-DT transformer (3 layers, 128 wide,
+n_inner 512) then has exactly 595,072 parameters, the paper's 0.60M (Table 7).
+Position ids follow the attention mask (``cumsum(mask) - 1``), so a left-padded sequence sees the
+same positions as the unpadded one (for kept ``wpe`` and for rotary models).
+
+LoRA: GPT-2's fused ``c_attn`` gets independent q, k, v factors and a trainable bias
+(:mod:`lpdt.models.lora`, the paper's ``MergedLinear``); Llama/Qwen use peft on ``q_proj``,
+``k_proj``, ``v_proj`` (their biases, where they have them, train with ``lora_bias``).
 
 Every random initialisation inside a backbone (scratch and random-control weights, LoRA ``A``)
-runs under a forked RNG seeded with ``init_seed``: ``build_backbone(cfg)`` twice gives identical
-parameters, so a checkpoint that stores only the trainable parameters rebuilds the exact model.
+runs under a forked RNG seeded with ``init_seed`` (a run sets it to its training seed):
+``build_backbone(cfg)`` twice gives identical parameters, so a checkpoint that stores only the
+trainable parameters rebuilds the exact model.
 """
 
 from __future__ import annotations
@@ -34,7 +42,7 @@ import torch
 from torch import Tensor, nn
 
 from lpdt.config import BackboneConfig
-from lpdt.errors import ConfigError, DataError
+from lpdt.errors import ConfigError, DataError, MissingDependency
 
 SMOLLM2_GGUF = "SmolLM2-135M-Instruct.Q4_1.gguf"
 SHORT_NAMES: dict[str, str] = {"gpt2": "gpt2", "qwen2.5-0.5b": "Qwen/Qwen2.5-0.5B", "smollm2-135m": ""}
@@ -110,6 +118,8 @@ class Backbone(nn.Module):
         self.model = model
         self.hidden_size = hidden_size
         self.kind = kind
+        self.has_embed_dropout = isinstance(getattr(model, "drop", None), nn.Dropout)
+        """True when the model drops its input embeddings itself (GPT-2's ``embd_pdrop``); Llama/Qwen do not."""
 
     def forward(self, inputs_embeds: Tensor, attention_mask: Tensor) -> Tensor:
         """``inputs_embeds [B, L, H]``, ``attention_mask [B, L]`` (1 keep, 0 left pad) -> ``[B, L, H]``.
@@ -141,11 +151,33 @@ class Backbone(nn.Module):
 
 
 @contextlib.contextmanager
-def _seeded(seed: int) -> Iterator[None]:
-    """A forked CPU RNG seeded with ``seed``: inits inside are reproducible, the global stream untouched."""
+def _seeded(seed: int | None) -> Iterator[None]:
+    """A forked CPU RNG seeded with ``seed`` (None: 0, a backbone built outside a run).
+
+    Inits inside are reproducible, the global stream is untouched.
+    """
     with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
+        torch.manual_seed(0 if seed is None else int(seed))
         yield
+
+
+class _NoPositionEmbedding(nn.Module):
+    """Stands in for GPT-2's ``wpe``: adds nothing (the reference codes drop learned positions)."""
+
+    def __init__(self, hidden: int) -> None:
+        super().__init__()
+        self.hidden = hidden
+        self.register_buffer("dtype_probe", torch.zeros(0), persistent=False)  # follows model.to(dtype)
+
+    def forward(self, position_ids: Tensor) -> Tensor:
+        """Zeros ``[..., hidden]`` in the model's dtype; GPT-2 adds them to the input embeddings."""
+        return torch.zeros(*position_ids.shape, self.hidden, device=position_ids.device, dtype=self.dtype_probe.dtype)
+
+
+def _drop_positions(model: nn.Module, cfg: BackboneConfig, hidden: int) -> None:
+    """Remove a GPT-2's learned absolute position embeddings unless ``position_embeddings`` keeps them."""
+    if not cfg.position_embeddings and isinstance(getattr(model, "wpe", None), nn.Embedding):
+        model.wpe = _NoPositionEmbedding(hidden).to(model.wpe.weight.dtype)
 
 
 def _build_scratch(cfg: BackboneConfig) -> Backbone:
@@ -170,6 +202,7 @@ def _build_scratch(cfg: BackboneConfig) -> Backbone:
     with _seeded(cfg.init_seed):
         model = GPT2Model(config)
     model.set_input_embeddings(_NoTokenEmbedding())
+    _drop_positions(model, cfg, cfg.hidden)
     model.to(_DTYPES[cfg.dtype]).requires_grad_(True)
     return Backbone(model, cfg.hidden, "scratch")
 
@@ -181,6 +214,9 @@ def _load_config(src: LMSource) -> Any:
     try:
         with _quiet_transformers():
             return AutoConfig.from_pretrained(src.path_or_id, gguf_file=src.gguf_file)
+    except ImportError as exc:  # reading GGUF needs the gguf package
+        raise MissingDependency(f"loading {src.gguf_file or src.path_or_id} needs {exc.name or 'gguf'}: "
+                                "pip install 'lpdt[lm]'") from exc
     except (OSError, ValueError) as exc:
         raise _lm_error(src, exc) from exc
 
@@ -280,27 +316,34 @@ def _lora_targets(model: nn.Module) -> tuple[list[str], bool]:
 
 
 def _apply_finetune(model: nn.Module, cfg: BackboneConfig) -> nn.Module:
-    """Set which LM parameters train: LoRA factors only, all of them, or none."""
+    """Set which LM parameters train: LoRA factors (+ q/k/v biases with ``lora_bias``), all, or none."""
     if cfg.finetune == "full":
         return model.requires_grad_(True)
     model.requires_grad_(False)
     if cfg.finetune == "frozen":
         return model
-    from peft import LoraConfig, inject_adapter_in_model
+    targets, fused = _lora_targets(model)
+    if fused:  # GPT-2: independent q, k, v factors on the fused Conv1D (paper eq. 6, its MergedLinear)
+        from lpdt.models.lora import inject_fused_qkv_lora
 
-    targets, fan_in_fan_out = _lora_targets(model)
+        with _seeded(cfg.init_seed):  # A ~ kaiming-uniform from the seed, B = 0
+            inject_fused_qkv_lora(model, cfg.lora_r, cfg.lora_alpha, cfg.lora_dropout, cfg.lora_bias)
+        return model
+    try:
+        from peft import LoraConfig, inject_adapter_in_model
+    except ImportError as e:
+        raise MissingDependency(
+            "backbone.finetune=lora on this LM needs peft: pip install 'lpdt[lm]' (or finetune=full|frozen)"
+        ) from e
     lora = LoraConfig(
-        r=cfg.lora_r,
-        lora_alpha=cfg.lora_alpha,
-        lora_dropout=cfg.lora_dropout,
-        target_modules=targets,
-        fan_in_fan_out=fan_in_fan_out,
-        bias="none",
+        r=cfg.lora_r, lora_alpha=cfg.lora_alpha, lora_dropout=cfg.lora_dropout, target_modules=targets,
+        bias="lora_only" if cfg.lora_bias else "none",
     )
     with _seeded(cfg.init_seed):  # A ~ kaiming-uniform from the seed, B = 0
         model = inject_adapter_in_model(lora, model)
     for name, param in model.named_parameters():
-        param.requires_grad_("lora_" in name)
+        is_bias = cfg.lora_bias and name.endswith(".bias") and name.rsplit(".", 2)[-2] in targets
+        param.requires_grad_("lora_" in name or is_bias)
     if not any(p.requires_grad for p in model.parameters()):
         raise ConfigError(f"LoRA found no target layers {targets} in {type(model).__name__}")
     return model
@@ -320,6 +363,7 @@ def _build_pretrained(cfg: BackboneConfig) -> Backbone:
         with _seeded(cfg.init_seed), _quiet_transformers():
             model = AutoModel.from_config(config, dtype=_DTYPES[cfg.dtype], attn_implementation="sdpa")
     model.set_input_embeddings(_NoTokenEmbedding())  # frees the vocab x hidden matrix
+    _drop_positions(model, cfg, int(config.hidden_size))
     model = _apply_finetune(model, cfg)
     return Backbone(model, int(config.hidden_size), "pretrained")
 

@@ -6,9 +6,33 @@ their own linear embeddings and their own learned timestep embeddings. The
 token sequence ``[prompt tokens | trajectory tokens]`` goes through the
 backbone (scratch GPT-2 = Prompt-DT, pre-trained LM = LPDT) via
 ``inputs_embeds``; the action of step t is read at step t's *state* token, so
-it sees R_t and s_t but never a_t. With ``model.prompt_embed=text`` the prompt
-embedding is a frozen pre-trained LM's (``models/text_embed.py``, paper Table 4);
-Reinformer and EDT live in ``models/reinformer.py`` and ``models/edt.py``.
+it sees R_t and s_t but never a_t, and is squashed into the action box
+``[low, high]`` by ``low + (tanh(x) + 1) / 2 · (high − low)``.
+
+Embedding order, as in the paper's code (panxulab/LPDT) for Prompt-DT and LPDT
+alike, so the two differ only in the backbone's initialisation:
+
+- trajectory tokens: ``LayerNorm(stack(E_R R, E_s s, E_a a)) + E_t(t)`` (LPDT normalises
+  before adding the timestep embedding; Prompt-DT's own code adds it before);
+- prompt tokens: ``stack(...) + E*_t(t)``, no LayerNorm (both reference codes);
+- one embedding dropout: GPT-2's own ``embd_pdrop`` inside the backbone; a backbone
+  without one (Llama, Qwen) gets ``model.embed_dropout`` here instead.
+
+With ``model.prompt_embed=text`` the prompt embedding is a frozen pre-trained LM's
+(``models/text_embed.py``, paper Table 4); Reinformer and EDT live in
+``models/reinformer.py`` and ``models/edt.py``.
+
+The whole method, in reading order:
+
+- sampler inputs: ``data/sampler.py`` — ``PromptBatchSampler.sample`` (prompt + K-step
+  windows per training task, left-padded), ``model_inputs`` (state normalisation,
+  return-to-go scaling, shared with evaluation);
+- model: this file — :class:`StepEmbedding`, :meth:`PromptDT.forward`, :meth:`PromptDT.heads`;
+  backbones in ``models/backbones.py`` (LoRA in ``models/lora.py``), regulariser g in
+  ``models/regularizers.py``;
+- loss: ``train/losses.py`` — ``total_loss`` = masked action MSE + λ·(classifier | InfoNCE);
+- acting: ``eval/rollout.py`` — ``DTPolicy.act`` (one batched forward per env step) and
+  ``DTPolicy.observe`` (the return-to-go update R_{t+1} = R_t − r_t / scale).
 """
 
 from __future__ import annotations
@@ -26,9 +50,14 @@ class StepEmbedding(nn.Module):
     """Embeds steps into interleaved tokens ``[B, 3L, E]`` plus their mask.
 
     ``order`` is the token order within a step: ``Rsa`` (DT) or ``sRa`` (Reinformer, EDT).
+    ``layer_norm``: normalise the stacked tokens before the timestep embedding is added
+    (the trajectory, as in LPDT's code); the prompt has none.
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, embed_dim: int, max_timestep: int, order: str = "Rsa") -> None:
+    def __init__(
+        self, obs_dim: int, act_dim: int, embed_dim: int, max_timestep: int, order: str = "Rsa",
+        layer_norm: bool = False,
+    ) -> None:
         super().__init__()
         if sorted(order) != sorted("Rsa"):
             raise ValueError(f"token order {order!r} must be a permutation of 'Rsa'")
@@ -37,17 +66,18 @@ class StepEmbedding(nn.Module):
         self.state = nn.Linear(obs_dim, embed_dim)
         self.action = nn.Linear(act_dim, embed_dim)
         self.timestep = nn.Embedding(max_timestep, embed_dim)
+        self.norm = nn.LayerNorm(embed_dim) if layer_norm else nn.Identity()
 
     def forward(
         self, states: torch.Tensor, actions: torch.Tensor, rtg: torch.Tensor, timesteps: torch.Tensor,
         mask: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         B, L = states.shape[:2]
-        t = self.timestep(timesteps)  # [B, L, E]
-        tok = {"R": self.ret(rtg) + t, "s": self.state(states) + t, "a": self.action(actions) + t}  # each [B, L, E]
+        tok = {"R": self.ret(rtg), "s": self.state(states), "a": self.action(actions)}  # each [B, L, E]
         tokens = torch.stack([tok[c] for c in self.order], dim=2).reshape(B, 3 * L, -1)  # [B, 3L, E] in self.order
+        t = self.timestep(timesteps).repeat_interleave(3, dim=1)  # [B, 3L, E]: step t's time on its 3 tokens
         tok_mask = mask.repeat_interleave(3, dim=1)  # [B, 3L]
-        return tokens, tok_mask
+        return self.norm(tokens) + t, tok_mask
 
 
 def prompt_embedding(
@@ -72,20 +102,25 @@ class PromptDT(nn.Module):
 
     def __init__(
         self, cfg: ModelConfig, obs_dim: int, act_dim: int, max_timestep: int,
-        n_train_tasks: int, action_high: torch.Tensor | None = None,
+        n_train_tasks: int, action_high: torch.Tensor | None = None, action_low: torch.Tensor | None = None,
     ) -> None:
+        """``action_low``/``action_high`` ``[act]``: the action box (default [-1, 1]; low defaults to -high)."""
         super().__init__()
         self.cfg = cfg
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.backbone = build_backbone(cfg.backbone)
         E = self.backbone.hidden_size
         self.embed_dim = E
-        self.traj_embed = StepEmbedding(obs_dim, act_dim, E, max_timestep, self.TOKEN_ORDER)
+        self.traj_embed = StepEmbedding(obs_dim, act_dim, E, max_timestep, self.TOKEN_ORDER, layer_norm=True)
         self.prompt_embed = prompt_embedding(cfg, obs_dim, act_dim, E, max_timestep, self.TOKEN_ORDER)
-        self.embed_ln = nn.LayerNorm(E)
-        self.embed_drop = nn.Dropout(cfg.embed_dropout)
+        # one embedding dropout: GPT-2's own embd_pdrop, or this one for backbones without (Llama, Qwen)
+        self.embed_drop = nn.Identity() if self.backbone.has_embed_dropout else nn.Dropout(cfg.embed_dropout)
         self.action_head = nn.Linear(E, act_dim)
         high = torch.ones(act_dim) if action_high is None else torch.as_tensor(action_high, dtype=torch.float32)
+        low = -high if action_low is None else torch.as_tensor(action_low, dtype=torch.float32)
+        if low.shape != high.shape or not bool((low < high).all()):
+            raise ValueError(f"action bounds need low < high elementwise, got low {low.tolist()}, high {high.tolist()}")
+        self.register_buffer("action_low", low.clone(), persistent=True)
         self.register_buffer("action_high", high.clone(), persistent=True)
         self.prompt_encoder: PromptEncoder | None = None
         self.classifier: nn.Linear | None = None
@@ -108,15 +143,19 @@ class PromptDT(nn.Module):
     def embed_prompt(
         self, batch: dict[str, torch.Tensor], prefix: str = "prompt_"
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Prompt tokens ``[B, 3K*, E]`` and mask ``[B, 3K*]`` (before layer norm)."""
+        """Prompt tokens ``[B, 3K*, E]`` (embeddings + timestep, no layer norm) and mask ``[B, 3K*]``."""
         return self.prompt_embed(
             batch[f"{prefix}states"], batch[f"{prefix}actions"], batch[f"{prefix}rtg"],
             batch[f"{prefix}timesteps"], batch[f"{prefix}mask"],
         )
 
+    def squash(self, x: torch.Tensor) -> torch.Tensor:
+        """Unbounded head output ``[..., act]`` -> an action in ``[low, high]`` (tanh, rescaled)."""
+        return self.action_low + (torch.tanh(x) + 1.0) * 0.5 * (self.action_high - self.action_low)
+
     def heads(self, h: torch.Tensor) -> dict[str, torch.Tensor]:
         """Read-outs from trajectory hidden states ``[B, K, 3, E]`` (tokens R, s, a)."""
-        return {"action": torch.tanh(self.action_head(h[:, :, 1])) * self.action_high}  # at the state token
+        return {"action": self.squash(self.action_head(h[:, :, 1]))}  # [B, K, act] at the state token
 
     def forward(self, batch: dict[str, torch.Tensor], with_reg: bool = True) -> dict[str, torch.Tensor]:
         """Predictions per trajectory step (``action [B, K, act]``, ...) and the regulariser's outputs."""
@@ -126,7 +165,7 @@ class PromptDT(nn.Module):
         )  # [B, 3K, E], [B, 3K]
         x = torch.cat([p_tok, t_tok], dim=1)  # [B, 3(K*+K), E]
         attn = torch.cat([p_mask, t_mask], dim=1)  # [B, 3(K*+K)]
-        h = self.backbone(self.embed_drop(self.embed_ln(x)), attn)  # [B, 3(K*+K), E]
+        h = self.backbone(self.embed_drop(x), attn)  # [B, 3(K*+K), E]
         B, K = batch["states"].shape[:2]
         h = h[:, p_tok.shape[1]:].reshape(B, K, 3, self.embed_dim)  # [B, K, 3, E] in TOKEN_ORDER
         out = self.heads(h)

@@ -41,13 +41,13 @@ class PromptReinformer(PromptDT):
 
     def __init__(
         self, cfg: ModelConfig, obs_dim: int, act_dim: int, max_timestep: int,
-        n_train_tasks: int, action_high: torch.Tensor | None = None,
+        n_train_tasks: int, action_high: torch.Tensor | None = None, action_low: torch.Tensor | None = None,
     ) -> None:
-        super().__init__(cfg, obs_dim, act_dim, max_timestep, n_train_tasks, action_high)
+        super().__init__(cfg, obs_dim, act_dim, max_timestep, n_train_tasks, action_high, action_low)
         self.return_head = nn.Linear(self.embed_dim, 1)
 
     def heads(self, h: torch.Tensor) -> dict[str, torch.Tensor]:
         """Returns ``[B, K]`` read at s_t and actions ``[B, K, act]`` read at R_t (h: ``[B, K, 3, E]``, s R a)."""
         ret = self.return_head(h[:, :, 0]).squeeze(-1)  # [B, K] at the state token: sees s_t, not R_t
-        action = torch.tanh(self.action_head(h[:, :, 1])) * self.action_high  # [B, K, act] at the return token
+        action = self.squash(self.action_head(h[:, :, 1]))  # [B, K, act] at the return token
         return {"action": action, "return": ret}

@@ -10,13 +10,17 @@ that exactly the frozen tensors were left to the rebuild.
 Layout of ``runs/<name>/checkpoints/step_00000100/``::
 
     model.safetensors    trainable parameters + non-backbone buffers
-    optim.safetensors    AdamW state tensors and the torch RNG state
+    optim.safetensors    AdamW state tensors and the torch RNG states (CPU, and each CUDA device)
     meta.json            step, optimiser param groups, scheduler and sampler RNG state
+
+A run killed mid-save leaves a hidden ``.step_*.tmp`` folder (never read); the next start or
+resume of the run removes it (:func:`remove_stale_tmp`).
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -83,6 +87,9 @@ def save_checkpoint(
         if optimizer is not None:
             tensors, ometa = _flatten_optim(optimizer)
             tensors["rng.torch_cpu"] = torch.get_rng_state()
+            if torch.cuda.is_available() and torch.cuda.is_initialized():
+                for i, st in enumerate(torch.cuda.get_rng_state_all()):
+                    tensors[f"rng.torch_cuda{i}"] = st
             save_file(tensors, str(tmp / "optim.safetensors"))
             meta["optimizer"] = ometa
         if scheduler is not None:
@@ -131,11 +138,35 @@ def load_model_state(model: nn.Module, ckpt: Path) -> None:
         )
 
 
-def load_training_state(ckpt: Path, optimizer: torch.optim.Optimizer, scheduler: Any) -> dict[str, Any]:
-    """Restore optimiser, scheduler and torch RNG; return the checkpoint's metadata."""
+def remove_stale_tmp(run_dir: Path) -> list[Path]:
+    """Delete half-written checkpoint folders (``.step_*.tmp``, ``.step_*.old``) a kill left behind.
+
+    Call only from the process that owns the run (a start or resume of it). Returns what was removed.
+    """
+    ck = Path(run_dir) / "checkpoints"
+    stale = sorted([*ck.glob(".step_*.tmp"), *ck.glob(".step_*.old"), *ck.glob(".last.json.*.tmp")]) \
+        if ck.is_dir() else []
+    for p in stale:
+        if p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
+    return stale
+
+
+def load_training_state(
+    ckpt: Path, optimizer: torch.optim.Optimizer, scheduler: Any, device: torch.device | str | None = None
+) -> dict[str, Any]:
+    """Restore optimiser, scheduler and torch RNGs (CPU; CUDA when training on CUDA); return the metadata."""
     meta = json.loads((Path(ckpt) / "meta.json").read_text())
     tensors = load_file(str(Path(ckpt) / "optim.safetensors"))
     torch.set_rng_state(tensors.pop("rng.torch_cpu"))
+    cuda = {int(k.removeprefix("rng.torch_cuda")): tensors.pop(k)
+            for k in list(tensors) if k.startswith("rng.torch_cuda")}
+    if cuda and device is not None and torch.device(device).type == "cuda" and torch.cuda.is_available():
+        for i, st in sorted(cuda.items()):
+            if i < torch.cuda.device_count():
+                torch.cuda.set_rng_state(st, i)
     optimizer.load_state_dict(_unflatten_optim(tensors, meta["optimizer"]))
     if scheduler is not None and "scheduler" in meta:
         scheduler.load_state_dict(meta["scheduler"])

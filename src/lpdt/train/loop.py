@@ -21,11 +21,11 @@ import torch
 import yaml
 from tqdm.auto import tqdm
 
-from lpdt.config import Config, config_from_dict, to_dict
+from lpdt.config import Config, config_from_dict, replace, to_dict
 from lpdt.data.sampler import PromptBatchSampler, StateNorm
 from lpdt.data.storage import load_episodes, load_prompts
 from lpdt.envs import get_family
-from lpdt.errors import ConfigError, DataError
+from lpdt.errors import ConfigError, DataError, MissingDependency
 from lpdt.models.edt import PromptEDT
 from lpdt.models.prompt_dt import PromptDT
 from lpdt.models.reinformer import PromptReinformer
@@ -33,6 +33,7 @@ from lpdt.train.checkpoint import (
     find_checkpoint,
     load_model_state,
     load_training_state,
+    remove_stale_tmp,
     save_checkpoint,
 )
 from lpdt.train.losses import total_loss
@@ -51,6 +52,8 @@ class RunInfo:
     rtg_scale: float
     action_high: list[float]
     norm: dict[str, list[float]]
+    action_low: list[float] | None = None
+    """None (run.json of older versions): ``-action_high``."""
 
     def to_json(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -70,13 +73,44 @@ def run_name(cfg: Config) -> str:
     return f"{cfg.family.replace('/', '-')}_{model}_{cfg.model.reg}_{t.quality}-r{t.ratio}_s{t.seed}"
 
 
+def resolve_seeds(cfg: Config) -> Config:
+    """``model.backbone.init_seed=None`` -> the training seed; a run stores the resolved config."""
+    if cfg.model.backbone.init_seed is None:
+        return replace(cfg, **{"model.backbone.init_seed": cfg.train.seed})
+    return cfg
+
+
 def build_model(cfg: Config, info: RunInfo) -> PromptDT:
-    """The model of a run (``model.variant``: dt, reinformer, edt), freshly initialised under the training seed."""
+    """The model of a run (``model.variant``: dt, reinformer, edt), freshly initialised under the training seed.
+
+    The new layers draw from the training seed; the backbone from ``model.backbone.init_seed``
+    (None: the training seed too).
+    """
+    cfg = resolve_seeds(cfg)
     torch.manual_seed(cfg.train.seed)
     cls = {"dt": PromptDT, "reinformer": PromptReinformer, "edt": PromptEDT}[cfg.model.variant]
+    high = torch.tensor(info.action_high)
+    low = -high if info.action_low is None else torch.tensor(info.action_low)
     return cls(
         cfg.model, info.obs_dim, info.act_dim, info.max_timestep, len(info.train_tasks),
-        action_high=torch.tensor(info.action_high),
+        action_high=high, action_low=low,
+    )
+
+
+PAPER_TRANSFORMER_PARAMS = {"Prompt-DT": 595_072, "LPDT (GPT-2, LoRA r=16)": 912_384}
+"""Trainable transformer parameters of the paper's two architectures (Table 7: 0.60M, 0.91M)."""
+
+
+def describe_params(model: PromptDT) -> str:
+    """Trainable / total parameter counts, with the transformer's beside the paper's Table 7."""
+    counts = model.backbone.param_counts()
+    n_new = sum(p.numel() for p in model.new_parameters())
+    n_train = sum(p.numel() for p in model.parameters() if p.requires_grad)
+    n_total = sum(p.numel() for p in model.parameters())
+    paper = ", ".join(f"{k} {v:,}" for k, v in PAPER_TRANSFORMER_PARAMS.items())
+    return (
+        f"model: {n_train:,} trainable / {n_total:,} total parameters; transformer {counts['trainable']:,} "
+        f"trainable / {counts['total']:,} (paper's Table 7: {paper}); new layers {n_new:,}"
     )
 
 
@@ -114,11 +148,11 @@ def make_sampler(cfg: Config) -> tuple[PromptBatchSampler, RunInfo]:
         batch_per_task=cfg.train.batch_per_task, rtg_scale=fam.rtg_scale, norm=norm,
         max_timestep=fam.max_episode_steps, second_prompt=cfg.model.reg == "infonce", seed=cfg.train.seed,
     )
-    _, high = fam.action_bounds()
+    low, high = fam.action_bounds()
     info = RunInfo(
         family=fam.name, obs_dim=fam.obs_dim, act_dim=fam.act_dim, max_timestep=fam.max_episode_steps,
         train_tasks=list(tasks), rtg_scale=fam.rtg_scale, action_high=[float(x) for x in high],
-        norm=norm.to_dict(),
+        norm=norm.to_dict(), action_low=[float(x) for x in low],
     )
     return sampler, info
 
@@ -145,6 +179,11 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
 
     To resume, pass the run's own config (:func:`resume_config`).
     """
+    return fit(cfg, resume, progress)[0]
+
+
+def fit(cfg: Config, resume: bool = False, progress: bool = True) -> tuple[Path, PromptDT]:
+    """:func:`train`, also returning the trained model as it is in memory (in training mode)."""
     run_dir = Path(cfg.runs_dir) / run_name(cfg)
     if resume:
         if not (run_dir / "config.yaml").is_file():
@@ -154,41 +193,54 @@ def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
             f"run {str(run_dir)!r} already has checkpoints; continue it with `lpdt train --resume {run_dir}` "
             "or choose another name=..."
         )
+    cfg = resolve_seeds(cfg)
     seed_everything(cfg.train.seed)
     device = resolve_device(cfg.device)
     sampler, info = make_sampler(cfg)
     model = build_model(cfg, info).to(device)
-    counts = model.backbone.param_counts()
-    n_new = sum(p.numel() for p in model.new_parameters())
-    n_train = sum(p.numel() for p in model.parameters() if p.requires_grad)
-    n_total = sum(p.numel() for p in model.parameters())
-    print(
-        f"model: {n_train:,} trainable / {n_total:,} total parameters "
-        f"(backbone {counts['trainable']:,} / {counts['total']:,}; new layers {n_new:,})"
-    )
+    print(describe_params(model))
     optimizer = make_optimizer(model, cfg)
     scheduler = warmup_schedule(optimizer, cfg.train.warmup_steps)
     start = 0
+    remove_stale_tmp(run_dir)
     if resume and (run_dir / "checkpoints" / "last.json").is_file():
         ckpt = find_checkpoint(run_dir, "last")
         load_model_state(model, ckpt)
-        meta = load_training_state(ckpt, optimizer, scheduler)
+        meta = load_training_state(ckpt, optimizer, scheduler, device)
         sampler.set_rng_state(meta["sampler_rng"])
         start = int(meta["step"])
-        _truncate_metrics(run_dir / "metrics.jsonl", start)
         print(f"resuming {run_dir} from step {start}")
+    # metrics past the restart point (a crash after the last checkpoint, or before the first
+    # one) would be logged twice; a torn last line (killed mid-write) is dropped too
+    _truncate_metrics(run_dir / "metrics.jsonl", start)
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
     atomic_write_json(run_dir / "run.json", info.to_json())
     train_steps(cfg, model, sampler, optimizer, scheduler, run_dir, start, device, progress)
-    return run_dir
+    return run_dir, model
+
+
+def read_metrics(path: str | Path) -> list[dict[str, Any]]:
+    """The records of a ``metrics.jsonl``; a torn or garbled line (a kill mid-write) is skipped."""
+    out = []
+    p = Path(path)
+    if not p.is_file():
+        return out
+    for ln in p.read_text().splitlines():
+        try:
+            rec = json.loads(ln)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(rec, dict) and isinstance(rec.get("step"), int):
+            out.append(rec)
+    return out
 
 
 def _truncate_metrics(path: Path, step: int) -> None:
-    """Drop metric lines logged after ``step`` (a crash may have left some)."""
+    """Keep only the well-formed metric lines of steps ``<= step`` (none when ``step`` is 0)."""
     if path.is_file():
-        keep = [ln for ln in path.read_text().splitlines() if ln.strip() and json.loads(ln)["step"] <= step]
-        atomic_write_text(path, "".join(ln + "\n" for ln in keep))
+        keep = [rec for rec in read_metrics(path) if rec["step"] <= step]
+        atomic_write_text(path, "".join(json.dumps(rec) + "\n" for rec in keep))
 
 
 def train_steps(
@@ -245,7 +297,7 @@ def _tensorboard(run_dir: Path) -> Any:
     try:
         from torch.utils.tensorboard import SummaryWriter
     except ImportError as e:
-        raise ConfigError("train.tensorboard=true needs TensorBoard: pip install 'lpdt[viz]'") from e
+        raise MissingDependency("train.tensorboard=true needs TensorBoard: pip install 'lpdt[viz]'") from e
     return SummaryWriter(str(run_dir / "tb"))
 
 

@@ -1,0 +1,42 @@
+"""Named methods: the override sets that turn one preset into each compared method.
+
+One table for benchmarks, sweeps and docs, so "Prompt-DT vs LPDT vs its control" means the same
+thing everywhere. Each method is a list of ``section.key=value`` overrides applied on top of a
+preset; the LM (``model.backbone.lm``), its truncation and the training budget come from the preset.
+
+The pre-training control comes in two forms (docs/fidelity.md):
+
+- ``random-init``: the same architecture from random weights, **fully fine-tuned**. The fair
+  "same model without pre-training": every weight can adapt, as a scratch transformer's does.
+- ``random-init-lora``: LoRA adapters on frozen random weights. Weaker by construction (a random
+  frozen transformer with low-rank updates), kept as a named second control because it isolates
+  "pre-trained frozen weights" from "any frozen weights" under the same trainable budget.
+"""
+
+from __future__ import annotations
+
+from lpdt.errors import ConfigError
+
+_LM = ["model.backbone.kind=pretrained"]
+
+METHODS: dict[str, list[str]] = {
+    "prompt-dt": ["model.backbone.kind=scratch", "model.reg=none"],
+    "lpdt": _LM + ["model.backbone.init=pretrained", "model.backbone.finetune=lora", "model.reg=none"],
+    "lpdt-classifier": _LM + ["model.backbone.init=pretrained", "model.backbone.finetune=lora",
+                              "model.reg=classifier"],
+    "lpdt-infonce": _LM + ["model.backbone.init=pretrained", "model.backbone.finetune=lora", "model.reg=infonce"],
+    "random-init": _LM + ["model.backbone.init=random", "model.backbone.finetune=full", "model.reg=classifier"],
+    "random-init-lora": _LM + ["model.backbone.init=random", "model.backbone.finetune=lora",
+                               "model.reg=classifier"],
+    "prompt-rein": ["model.backbone.kind=scratch", "model.variant=reinformer", "model.reg=none"],
+    "lpdt-rein": _LM + ["model.backbone.init=pretrained", "model.backbone.finetune=lora",
+                        "model.variant=reinformer", "model.reg=classifier"],
+}
+"""Method name -> overrides."""
+
+
+def method_overrides(name: str) -> list[str]:
+    """The overrides of method ``name``; an unknown name is a ConfigError listing the known ones."""
+    if name not in METHODS:
+        raise ConfigError(f"unknown method {name!r}; known methods: {', '.join(METHODS)}")
+    return list(METHODS[name])
