@@ -14,8 +14,6 @@ Checkpoint files are safetensors (no pickle): ``<slug>/sac/task-07.safetensors``
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +24,7 @@ import torch
 
 from lpdt.data.storage import Episode
 from lpdt.errors import DataError
+from lpdt.utils import atomic_path
 
 ACTOR_KEYS = ("l0.weight", "l0.bias", "l1.weight", "l1.bias", "mu.weight", "mu.bias", "log_std.weight", "log_std.bias")
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
@@ -149,16 +148,8 @@ def save_task_checkpoints(
             tensors[f"replay/{k}"] = torch.from_numpy(np.ascontiguousarray(v))
     info = {**meta, "task_id": int(task_id), "steps": sorted(int(s) for s in actor),
             "low": np.asarray(low).tolist(), "high": np.asarray(high).tolist()}
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        save_file(tensors, tmp, metadata={"lpdt": json.dumps(info)})
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp:
+        save_file(tensors, str(tmp), metadata={"lpdt": json.dumps(info)})
 
 
 @dataclass

@@ -43,7 +43,6 @@ from lpdt.data.layout import (  # noqa: F401  (re-exported: the storage API)
     PROMPT,
     QUALITIES,
     TMP_PREFIX,
-    _atomic_json,
     _check_quality,
     _code_version,
     _jsonable,
@@ -150,6 +149,8 @@ def write_task_dataset(
     """
     import minari
 
+    from lpdt.utils import atomic_write_json
+
     fam = _as_family(family)
     fam.check_task(task_id)
     ds_id = dataset_id(fam.name, task_id, quality)
@@ -203,7 +204,7 @@ def write_task_dataset(
         for ns in (NAMESPACE, f"{NAMESPACE}/{family_slug(fam.name)}"):
             ns_file = root / ns / "namespace_metadata.json"
             if not ns_file.exists():
-                _atomic_json(ns_file, {"description": f"lpdt datasets ({ns})"})
+                atomic_write_json(ns_file, {"description": f"lpdt datasets ({ns})"})
         if final.exists():
             os.replace(final, tmp_root / "replaced")
         os.replace(built, final)
@@ -367,6 +368,8 @@ def write_manifest(
     version, creation time and, per dataset: sha256 of the data file (re-hashed now and
     checked against the dataset's own record), episodes, steps, mean return, checkpoint.
     """
+    from lpdt.utils import atomic_write_json
+
     fam = _as_family(family)
     datasets = _scan(data_dir, fam.name)
     fdir = family_dir(data_dir, fam.name)
@@ -384,7 +387,7 @@ def write_manifest(
         **(extra or {}),
     }
     path = fdir / MANIFEST_FILE
-    _atomic_json(path, _jsonable(manifest))
+    atomic_write_json(path, _jsonable(manifest))
     return path
 
 
