@@ -252,6 +252,10 @@ class Config:
 
     family: str = "point_robot"
     """Task family (``lpdt families`` lists them)."""
+    family_tasks: str = ""
+    """Path to a task-parameter file — Meta-DT's task_goals.npy / task_goals.pkl / task_info.json, or a
+    JSON list of our own task-param dicts (``[{"velocity": 1.2}, ...]``), one entry per task of the
+    family; empty = the family's seeded tasks."""
     data_dir: str = "data"
     """Where collected datasets live (one folder per family, Minari datasets inside)."""
     runs_dir: str = "runs"

@@ -40,13 +40,13 @@ def demo_config(out: str | Path, preset: str | None = None, overrides: list[str]
 def run_demo(out: str | Path = "demo_out", preset: str | None = None, overrides: list[str] | None = None) -> dict:
     """Run the demo; returns the table's numbers."""
     from lpdt.collect.pipeline import collect
-    from lpdt.envs import get_family
+    from lpdt.envs import family_from_config
     from lpdt.eval.evaluate import behaviour_reference, evaluate_run, random_reference
     from lpdt.train.loop import run_name, train
     from lpdt.utils import atomic_write_json
 
     cfg = demo_config(out, preset, overrides)
-    fam = get_family(cfg.family)
+    fam = family_from_config(cfg)
     t0 = time.perf_counter()
     sac = cfg.collect.sac_steps or fam.sac_steps
     print(f"lpdt demo — {fam.name}: collect → train → evaluate on unseen tasks {fam.test_tasks}")
@@ -71,8 +71,8 @@ def run_demo(out: str | Path = "demo_out", preset: str | None = None, overrides:
 
     print("\n[3/3] evaluating on the unseen tasks")
     res = evaluate_run(run_dir, cfg.eval)
-    rnd = random_reference(fam.name, cfg.eval.episodes, cfg.eval.seeds)
-    beh = behaviour_reference(cfg.data_dir, fam.name, cfg.train.quality)
+    rnd = random_reference(fam, cfg.eval.episodes, cfg.eval.seeds)
+    beh = behaviour_reference(cfg.data_dir, fam, cfg.train.quality)
     t3 = time.perf_counter()
 
     rows = [

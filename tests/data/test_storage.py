@@ -14,6 +14,7 @@ from lpdt.config import CollectConfig, to_dict
 from lpdt.data import storage as st
 from lpdt.data.metadt import import_metadt_pickle
 from lpdt.envs import get_family
+from lpdt.envs.point_robot import point_robot_goals
 from lpdt.errors import ConfigError, DataError
 
 FAM = "point_robot"
@@ -223,6 +224,7 @@ def test_import_metadt_pickle(tmp_path: Path, fam, layout: str) -> None:
         data = {k: np.stack([getattr(e, k) for e in eps]) for k in ("observations", "actions", "rewards")}
     src = tmp_path / "task6.pkl"
     src.write_bytes(pickle.dumps(data))
+    np.save(tmp_path / "task_goals.npy", point_robot_goals())  # Meta-DT's task file beside the pickle
     with pytest.warns(UserWarning, match="pickle.*only import files you trust"):
         import_metadt_pickle(src, tmp_path / "data", fam, 6, "expert")
     got = st.load_episodes(tmp_path / "data", FAM, "expert", [6])[6]

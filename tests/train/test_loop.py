@@ -143,3 +143,52 @@ def test_tensorboard_is_opt_in(tmp_path, fake_data):
     assert list((run / "tb").glob("events.out.tfevents.*"))
     run = loop.train(tiny_cfg(tmp_path, "name=notb"), progress=False)
     assert not (run / "tb").exists()
+
+
+def test_runs_record_their_task_params_and_old_run_json_still_loads(tmp_path, fake_data):
+    from lpdt.envs import get_family
+
+    run = loop.train(tiny_cfg(tmp_path), progress=False)
+    saved = json.loads((run / "run.json").read_text())
+    assert saved["task_params"]["45"] == get_family("point_robot").task_params(45) and saved["tasks_file"] is None
+    old = {k: v for k, v in saved.items() if k not in ("task_params", "tasks_file")}  # a run.json of before
+    (run / "run.json").write_text(json.dumps(old))
+    _, _, info = loop.load_run(run)
+    assert info.task_params == {} and info.tasks_file is None
+
+
+def test_eval_of_a_run_whose_family_tasks_changed_is_a_data_error(tmp_path, fake_data):
+    import yaml
+
+    from lpdt.eval.evaluate import evaluate_run
+
+    run = loop.train(tiny_cfg(tmp_path), progress=False)
+    np.save(tmp_path / "task_goals.npy", np.full((50, 2), 0.5))
+    saved = yaml.safe_load((run / "config.yaml").read_text())
+    (run / "config.yaml").write_text(yaml.safe_dump({**saved, "family_tasks": str(tmp_path / "task_goals.npy")}))
+    with pytest.raises(DataError, match=r"was trained for other task parameters .*task 0"):
+        evaluate_run(run, save=False)
+
+
+def test_training_on_data_of_other_task_params_is_a_data_error(tmp_path, monkeypatch):
+    import copy
+
+    import lpdt.envs
+    from lpdt.data.storage import write_task_dataset
+    from lpdt.envs import get_family
+
+    small = copy.copy(get_family("point_robot"))
+    small.train_tasks, small.test_tasks = [0, 1], [45]
+    monkeypatch.setitem(lpdt.envs._CACHE, "point_robot", small)
+    goals = tmp_path / "task_goals.npy"
+    np.save(goals, np.random.default_rng(1).uniform(-1, 1, (50, 2)))
+    filed = get_family("point_robot", tasks_file=goals)
+    eps = make_episodes([0, 1], n_eps=2, T=20, obs_dim=2, act_dim=2)
+    for t in (0, 1):
+        for q in ("expert", "prompt"):
+            write_task_dataset(tmp_path / "data", filed, t, q, eps[t])
+    with pytest.raises(DataError, match="collected for other task parameters"):
+        loop.make_sampler(tiny_cfg(tmp_path, f"data_dir={tmp_path}/data"))
+    _, info = loop.make_sampler(tiny_cfg(tmp_path, f"data_dir={tmp_path}/data", f"family_tasks={goals}"))
+    assert info.tasks_file == {"path": str(goals), "sha256": filed.tasks_sha256}
+    assert info.task_params["1"] == filed.task_params(1)

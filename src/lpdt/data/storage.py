@@ -188,6 +188,7 @@ def write_task_dataset(
                     "family": fam.name,
                     "task_id": int(task_id),
                     "task_params": fam.task_params(task_id),
+                    "tasks_file": fam.tasks_source(),
                     "quality": quality,
                     "n_episodes": len(buffers),
                     "n_steps": int(sum(len(b.rewards) for b in buffers)),
@@ -288,9 +289,44 @@ def ratio_count(n_episodes: int, ratio: float) -> int:
     return min(int(n_episodes), max(1, int(np.floor(n_episodes * float(ratio) + 0.5))))
 
 
+def _other_tasks_error(where: str, fam: TaskFamily, task: int, recorded: Any, source: Any,
+                       data_dir: str | Path) -> DataError:
+    """The error for data collected with other task parameters than the family now has."""
+    if isinstance(source, dict) and source.get("path"):
+        was = f"family_tasks={source['path']}"
+    elif source is None:
+        was = "the family's seeded tasks: family_tasks=''"
+    else:
+        was = "its task file is not recorded"
+    return DataError(
+        f"{where} was collected for other task parameters than family {fam.name!r} now has (task {task}: data "
+        f"{recorded}, family {fam.task_params(task)}); use the task file of the collection ({was}), or re-collect "
+        f"into another data_dir with `{collect_command(fam.name, data_dir)}`"
+    )
+
+
+def check_task_params(data_dir: str | Path, family: TaskFamily, tasks: Sequence[int] | None = None) -> None:
+    """Compare the manifest's task parameters (when a manifest exists) with ``family``'s; a mismatch is a DataError.
+
+    Tolerance 1e-6 per number. Datasets without a manifest are checked one by one in
+    :func:`load_episodes`.
+    """
+    from lpdt.envs.tasks_file import first_mismatch
+
+    path = family_dir(data_dir, family.name) / MANIFEST_FILE
+    if not path.is_file():
+        return
+    manifest = read_manifest(data_dir, family.name)
+    fam_rec = manifest.get("family") or {}
+    bad = first_mismatch(fam_rec.get("task_params") or {}, family, None if tasks is None else list(tasks))
+    if bad is not None:
+        raise _other_tasks_error(f"the data in {path.parent}", family, bad[0], bad[1], fam_rec.get("tasks_file"),
+                                 data_dir)
+
+
 def load_episodes(
     data_dir: str | Path,
-    family_name: str,
+    family: TaskFamily | str,
     quality: str,
     tasks: Sequence[int],
     ratio: float = 1.0,
@@ -300,8 +336,13 @@ def load_episodes(
 
     A missing dataset raises :class:`DataError` with the command that makes it; a corrupt one
     (sha256 mismatch with its record, unreadable HDF5) says to delete it and re-collect.
-    ``verify=False`` skips the checksum.
+    ``verify=False`` skips the checksum. Given a family object (not only its name), each
+    dataset's recorded task parameters must match the family's (else a DataError).
     """
+    from lpdt.envs.tasks_file import same_params
+
+    fam = None if isinstance(family, str) else family
+    family_name = family if isinstance(family, str) else family.name
     _check_quality(quality)
     ratio_count(1, ratio)  # validate before reading
     out: dict[int, list[Episode]] = {}
@@ -315,6 +356,9 @@ def load_episodes(
                 f"no {quality} dataset for task {t} of family {family_name!r} (looked for {path}); "
                 f"make it with `{collect_command(family_name, data_dir, quality)}`"
             )
+        if fam is not None and "task_params" in info and not same_params(info["task_params"], fam.task_params(t)):
+            raise _other_tasks_error(f"dataset {ds_id}", fam, t, info["task_params"], info.get("tasks_file", "?"),
+                                     data_dir)
         file = path / "data" / DATA_FILE
         if not file.is_file():
             raise _corrupt(ds_id, path, f"{DATA_FILE} is missing", family_name, data_dir)
@@ -328,9 +372,9 @@ def load_episodes(
     return out
 
 
-def load_prompts(data_dir: str | Path, family_name: str, tasks: Sequence[int]) -> dict[int, list[Episode]]:
-    """The prompt sets (expert episodes kept apart from training data) of ``tasks``."""
-    return load_episodes(data_dir, family_name, PROMPT, tasks)
+def load_prompts(data_dir: str | Path, family: TaskFamily | str, tasks: Sequence[int]) -> dict[int, list[Episode]]:
+    """The prompt sets (expert episodes kept apart from training data) of ``tasks`` (see :func:`load_episodes`)."""
+    return load_episodes(data_dir, family, PROMPT, tasks)
 
 
 # --------------------------------------------------------------------------- manifest

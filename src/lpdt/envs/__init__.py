@@ -3,6 +3,7 @@
 >>> from lpdt.envs import get_family, list_families
 >>> fam = get_family("point_robot")
 >>> env = fam.make_env(fam.test_tasks[0])
+>>> fam = get_family("point_robot", tasks_file="datasets/PointRobot-v0/task_goals.npy")  # doctest: +SKIP
 
 Families are looked up lazily, so a family whose optional dependency (MuJoCo,
 Meta-World) is missing fails only when it is asked for, with the install
@@ -13,6 +14,8 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 
@@ -72,10 +75,27 @@ def _load(spec: str) -> Callable[..., TaskFamily]:
     return getattr(importlib.import_module(module), attr)
 
 
-def get_family(name: str) -> TaskFamily:
-    """The family called ``name``; an unknown name raises ``ConfigError`` (a ``ValueError``) listing the known ones."""
-    if name in _CACHE:
-        return _CACHE[name]
+def get_family(name: str, tasks_file: str | Path = "") -> TaskFamily:
+    """The family called ``name``; an unknown name raises ``ConfigError`` (a ``ValueError``) listing the known ones.
+
+    ``tasks_file`` (config ``family_tasks``) takes the task parameters from a file — Meta-DT's
+    ``task_goals.npy`` / ``task_goals.pkl`` / ``task_info.json`` or a JSON list of lpdt
+    task-parameter dicts (:mod:`lpdt.envs.tasks_file`) — instead of the family's seed; the
+    file is read on every call, and a wrong number of tasks is a ``ConfigError``.
+    """
+    fam = _CACHE.get(name) or _build(name)
+    return fam.with_tasks_file(tasks_file) if str(tasks_file) else fam
+
+
+def family_from_config(cfg: Any) -> TaskFamily:
+    """The family of a :class:`lpdt.config.Config`: ``cfg.family`` with tasks from ``cfg.family_tasks``.
+
+    Every command that has a config (collect, train, eval, demo) builds its family here.
+    """
+    return get_family(cfg.family, tasks_file=getattr(cfg, "family_tasks", "") or "")
+
+
+def _build(name: str) -> TaskFamily:
     _register_gym_ids()
     if name.startswith("ml1/") and "ml1/*" in _FAMILIES:
         factory, args = _FAMILIES["ml1/*"], (name.split("/", 1)[1],)
@@ -94,4 +114,4 @@ def get_family(name: str) -> TaskFamily:
 
 _register_gym_ids()
 
-__all__ = ["TaskFamily", "get_family", "list_families", "register_family"]
+__all__ = ["TaskFamily", "family_from_config", "get_family", "list_families", "register_family"]

@@ -120,11 +120,13 @@ class AntDirFamily(TaskFamily):
     train_tasks = list(range(45))
     test_tasks = list(range(45, 50))
     sac_steps = 500_000
+    n_tasks = N_TASKS
+    param_name, param_size = "angle", 0
+    metadt_key = "goal"  # Meta-DT's task_goals.pkl: [{"goal": θ}, ...]
 
     def __init__(self) -> None:
         self._angles = ant_angles()
 
-    def task_params(self, task_id: int) -> dict[str, Any]:
+    def seeded_task_params(self, task_id: int) -> dict[str, Any]:
         """``{"angle": θ}`` in radians."""
-        self.check_task(task_id)
         return {"angle": float(self._angles[int(task_id)])}

@@ -3,12 +3,16 @@
 A :class:`TaskFamily` describes a distribution of tasks that share dynamics
 and spaces but differ in one parameter (a goal, a velocity, a direction ...).
 Task parameters are generated from a fixed seed so that every run and every
-dataset sees the same tasks; they are also stored in dataset manifests.
+dataset sees the same tasks, or read from a file (:meth:`TaskFamily.with_tasks_file`,
+config ``family_tasks``: Meta-DT's task files); they are stored in dataset manifests
+and passed to every env as keyword arguments, so a recovered env is the same task.
 """
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
+import copy
+from abc import ABC
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -33,15 +37,68 @@ class TaskFamily(ABC):
     test_tasks: list[int]
     #: default SAC steps per task used by the paper's protocol
     sac_steps: int = 2000
+    #: name of the one task parameter (the key of :meth:`task_params`), e.g. ``"goal"``
+    param_name: str = ""
+    #: numbers in that parameter: 0 for a scalar, k for a list of k numbers
+    param_size: int = 0
+    #: Meta-DT's name for the parameter in its ``task_goals.pkl`` (default: ``param_name``)
+    metadt_key: str = ""
+    #: absolute path of the task-parameter file, "" for the seeded tasks
+    tasks_file: str = ""
+    #: sha256 of that file
+    tasks_sha256: str = ""
+    _file_params: dict[int, dict[str, Any]] | None = None
 
-    @abstractmethod
+    @property
+    def n_tasks(self) -> int:
+        """How many task ids the family defines (ids ``0 .. n_tasks - 1``; families set it)."""
+        return max(self.all_tasks) + 1
+
+    def seeded_task_params(self, task_id: int) -> dict[str, Any]:
+        """The family's own parameters of one task (from its fixed seed); families override this."""
+        raise NotImplementedError(f"family {self.name!r} defines neither task_params nor seeded_task_params")
+
     def task_params(self, task_id: int) -> dict[str, Any]:
-        """JSON-serialisable parameters of one task (goal, velocity, ...)."""
+        """JSON-serialisable parameters of one task (goal, velocity, ...): the file's, else the seeded ones."""
+        self.check_task(task_id)
+        if self._file_params is not None:
+            return copy.deepcopy(self._file_params[int(task_id)])
+        return self.seeded_task_params(task_id)
+
+    def env_kwargs(self, task_id: int) -> dict[str, Any]:
+        """Keyword arguments that fix the task in the env (its parameters; stored in the env's spec)."""
+        return self.task_params(task_id)
 
     def make_env(self, task_id: int, **kwargs: Any) -> gym.Env:
-        """A fresh Gymnasium env of task ``task_id`` with the time limit applied."""
+        """A fresh Gymnasium env of task ``task_id`` with the time limit applied and the task's parameters."""
         self.check_task(task_id)
-        return gym.make(self.env_id, task_id=task_id, **kwargs)
+        return gym.make(self.env_id, task_id=task_id, **{**self.env_kwargs(task_id), **kwargs})
+
+    def with_tasks_file(self, path: str | Path) -> TaskFamily:
+        """A copy of the family whose task parameters come from ``path`` (see :mod:`lpdt.envs.tasks_file`).
+
+        The file needs one entry per task id (``n_tasks``), else :class:`lpdt.errors.ConfigError`.
+        """
+        from lpdt.data.layout import sha256_file
+        from lpdt.envs.tasks_file import read_tasks_file
+
+        if not self.param_name:
+            from lpdt.errors import ConfigError
+
+            raise ConfigError(f"family {self.name!r} cannot read its tasks from a file (family_tasks); "
+                              "leave family_tasks empty")
+        params = read_tasks_file(path, self)
+        fam = copy.copy(self)
+        fam._file_params = dict(enumerate(params))
+        fam.tasks_file = str(Path(path).absolute())
+        fam.tasks_sha256 = sha256_file(path)
+        return fam
+
+    def tasks_source(self) -> dict[str, str] | None:
+        """``{"path", "sha256"}`` of the task-parameter file, or None for the seeded tasks."""
+        if self._file_params is None:
+            return None
+        return {"path": self.tasks_file, "sha256": self.tasks_sha256}
 
     @property
     def all_tasks(self) -> list[int]:
@@ -78,4 +135,5 @@ class TaskFamily(ABC):
             "train_tasks": list(self.train_tasks),
             "test_tasks": list(self.test_tasks),
             "task_params": {str(t): self.task_params(t) for t in self.all_tasks},
+            "tasks_file": self.tasks_source(),
         }

@@ -154,13 +154,14 @@ class CheetahVelFamily(TaskFamily):
     train_tasks = list(range(45))
     test_tasks = list(range(45, 50))
     sac_steps = 500_000
+    n_tasks = N_VEL_TASKS
+    param_name, param_size = "velocity", 0
 
     def __init__(self) -> None:
         self._velocities = cheetah_velocities()
 
-    def task_params(self, task_id: int) -> dict[str, Any]:
+    def seeded_task_params(self, task_id: int) -> dict[str, Any]:
         """``{"velocity": v*}``."""
-        self.check_task(task_id)
         return {"velocity": float(self._velocities[int(task_id)])}
 
 
@@ -177,8 +178,9 @@ class CheetahDirFamily(TaskFamily):
     train_tasks = [0, 1]
     test_tasks = [0, 1]
     sac_steps = 500_000
+    n_tasks = len(DIRECTIONS)
+    param_name, param_size = "direction", 0
 
-    def task_params(self, task_id: int) -> dict[str, Any]:
+    def seeded_task_params(self, task_id: int) -> dict[str, Any]:
         """``{"direction": ±1.0}``."""
-        self.check_task(task_id)
         return {"direction": float(DIRECTIONS[int(task_id)])}

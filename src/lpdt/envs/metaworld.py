@@ -20,6 +20,7 @@ Episodes last 500 steps (``max_path_length``) and never terminate early.
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -121,6 +122,7 @@ class ML1Family(TaskFamily):
     test_tasks = list(range(45, 50))
     #: Meta-DT's configs give no clear SAC budget for Meta-World; 1M is the usual per-task figure
     sac_steps = 1_000_000
+    n_tasks = N_TASKS
 
     def __init__(self, task_name: str) -> None:
         check_task_name(task_name)
@@ -147,10 +149,16 @@ class ML1Family(TaskFamily):
             self._goals = goals
         return self._goals
 
-    def task_params(self, task_id: int) -> dict[str, Any]:
+    def seeded_task_params(self, task_id: int) -> dict[str, Any]:
         """``{"goal": [x, y, z]}``, the task's target position."""
-        self.check_task(task_id)
         return {"goal": list(self._all_goals()[int(task_id)])}
+
+    def with_tasks_file(self, path: str | Path) -> TaskFamily:
+        """Not supported: an ML1 task is a whole Meta-World ``Task`` (object and goal), fixed by ML1's seed."""
+        raise ConfigError(
+            f"family {self.name!r} takes its tasks from metaworld.ML1({self.task_name!r}, seed={ML1_SEED}), "
+            f"not from a file; leave family_tasks empty (got {str(path)!r})"
+        )
 
     def describe(self) -> dict[str, Any]:
         """The base description plus the ML1 task name and seed."""
@@ -163,6 +171,7 @@ class ReachFamily(ML1Family):
     env_id = "lpdt/Reach-v0"
     train_tasks = list(range(15))
     test_tasks = list(range(15, 20))
+    n_tasks = 20
 
     def __init__(self) -> None:
         super().__init__("reach-v3")

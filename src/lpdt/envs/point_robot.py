@@ -71,10 +71,12 @@ class PointRobotFamily(TaskFamily):
     train_tasks = list(range(45))
     test_tasks = list(range(45, 50))
     sac_steps = 2000
+    n_tasks = N_TASKS
+    param_name, param_size = "goal", 2
 
     def __init__(self) -> None:
         self._goals = point_robot_goals()
 
-    def task_params(self, task_id: int) -> dict[str, Any]:
-        self.check_task(task_id)
+    def seeded_task_params(self, task_id: int) -> dict[str, Any]:
+        """``{"goal": [x, y]}`` from :func:`point_robot_goals`."""
         return {"goal": [float(x) for x in self._goals[int(task_id)]]}

@@ -19,8 +19,11 @@ import numpy as np
 
 from lpdt.config import EvalConfig
 from lpdt.data.sampler import StateNorm
-from lpdt.data.storage import load_episodes, load_prompts
-from lpdt.envs import get_family
+from lpdt.data.storage import check_task_params, load_episodes, load_prompts
+from lpdt.envs import family_from_config, get_family
+from lpdt.envs.base import TaskFamily
+from lpdt.envs.tasks_file import first_mismatch
+from lpdt.errors import DataError
 from lpdt.eval.policies import make_policy
 from lpdt.eval.prompt_selection import draw_candidates, select_prompts
 from lpdt.eval.rollout import Policy, RandomPolicy, prompt_window, run_batched
@@ -37,9 +40,17 @@ def evaluate_run(
     dev = resolve_device(device)
     model, cfg, info = load_run(run_dir, ecfg.checkpoint if ecfg else "last", device=str(dev))
     ecfg = ecfg or cfg.eval
-    fam = get_family(info.family)
+    fam = family_from_config(cfg)
+    bad = first_mismatch(info.task_params, fam)
+    if bad is not None:
+        raise DataError(
+            f"run {run_dir} was trained for other task parameters than family {fam.name!r} now has (task {bad[0]}: "
+            f"run {bad[1]}, family {bad[2]}); its task file was {info.tasks_file or 'none (seeded tasks)'} — restore "
+            "that file, or retrain"
+        )
     tasks = list(tasks if tasks is not None else fam.test_tasks)
-    prompts = load_prompts(data_dir or cfg.data_dir, fam.name, tasks)
+    check_task_params(data_dir or cfg.data_dir, fam, tasks)
+    prompts = load_prompts(data_dir or cfg.data_dir, fam, tasks)
     norm = StateNorm.from_dict(info.norm)
     target = fam.eval_target if ecfg.target is None else ecfg.target
 
@@ -86,21 +97,22 @@ def evaluate_run(
 
 
 def random_reference(
-    family: str, episodes: int, seeds: tuple[int, ...], tasks: list[int] | None = None
+    family: str | TaskFamily, episodes: int, seeds: tuple[int, ...], tasks: list[int] | None = None
 ) -> dict[str, Any]:
     """Score of a uniform random policy on the test tasks (same protocol as a run)."""
-    fam = get_family(family)
+    fam = get_family(family) if isinstance(family, str) else family
     tasks = list(tasks if tasks is not None else fam.test_tasks)
     low, high = fam.action_bounds()
     scores = [run_batched(fam, tasks, episodes, RandomPolicy(low, high, s), s).score for s in seeds]
     return {"mean": float(np.mean(scores)), "std": float(np.std(scores)), "seeds": list(seeds)}
 
 
-def behaviour_reference(data_dir: str, family: str, quality: str, tasks: list[int] | None = None) -> dict[str, Any]:
+def behaviour_reference(data_dir: str, family: str | TaskFamily, quality: str,
+                        tasks: list[int] | None = None) -> dict[str, Any]:
     """Mean episode return of the behaviour data itself on the given (default: test) tasks."""
-    fam = get_family(family)
+    fam = get_family(family) if isinstance(family, str) else family
     tasks = list(tasks if tasks is not None else fam.test_tasks)
-    eps = load_episodes(data_dir, fam.name, quality, tasks)
+    eps = load_episodes(data_dir, fam, quality, tasks)
     per_task = {t: float(np.mean([e.rewards.sum() for e in eps[t]])) for t in tasks}
     vals = list(per_task.values())
     return {"mean": float(np.mean(vals)), "std": float(np.std(vals)), "per_task": per_task, "quality": quality}

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -23,8 +23,8 @@ from tqdm.auto import tqdm
 
 from lpdt.config import Config, config_from_dict, to_dict
 from lpdt.data.sampler import PromptBatchSampler, StateNorm
-from lpdt.data.storage import load_episodes, load_prompts
-from lpdt.envs import get_family
+from lpdt.data.storage import check_task_params, load_episodes, load_prompts
+from lpdt.envs import family_from_config
 from lpdt.errors import ConfigError, DataError
 from lpdt.models.edt import PromptEDT
 from lpdt.models.prompt_dt import PromptDT
@@ -51,6 +51,10 @@ class RunInfo:
     rtg_scale: float
     action_high: list[float]
     norm: dict[str, list[float]]
+    task_params: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Task id (str) -> parameters of every task of the family at training time (empty in old runs)."""
+    tasks_file: dict[str, str] | None = None
+    """``{"path", "sha256"}`` of the task-parameter file (``family_tasks``), None for seeded tasks."""
 
     def to_json(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -98,10 +102,11 @@ def warmup_schedule(optimizer: torch.optim.Optimizer, warmup_steps: int) -> torc
 
 def make_sampler(cfg: Config) -> tuple[PromptBatchSampler, RunInfo]:
     """Load the training tasks' data and build the batch sampler."""
-    fam = get_family(cfg.family)
+    fam = family_from_config(cfg)
     tasks = fam.train_tasks
-    episodes = load_episodes(cfg.data_dir, fam.name, cfg.train.quality, tasks, cfg.train.ratio)
-    prompts = load_prompts(cfg.data_dir, fam.name, tasks)
+    check_task_params(cfg.data_dir, fam)
+    episodes = load_episodes(cfg.data_dir, fam, cfg.train.quality, tasks, cfg.train.ratio)
+    prompts = load_prompts(cfg.data_dir, fam, tasks)
     some = next(iter(episodes.values()))[0]
     if some.observations.shape[1] != fam.obs_dim or some.actions.shape[1] != fam.act_dim:
         raise DataError(
@@ -118,7 +123,8 @@ def make_sampler(cfg: Config) -> tuple[PromptBatchSampler, RunInfo]:
     info = RunInfo(
         family=fam.name, obs_dim=fam.obs_dim, act_dim=fam.act_dim, max_timestep=fam.max_episode_steps,
         train_tasks=list(tasks), rtg_scale=fam.rtg_scale, action_high=[float(x) for x in high],
-        norm=norm.to_dict(),
+        norm=norm.to_dict(), task_params={str(t): fam.task_params(t) for t in fam.all_tasks},
+        tasks_file=fam.tasks_source(),
     )
     return sampler, info
 
