@@ -30,6 +30,7 @@ import torch
 
 from lpdt.collect.policy import Policy, TaskCheckpoints, load_task_checkpoints, rollout, save_task_checkpoints
 from lpdt.data.storage import PROMPT, Episode, family_dir, write_task_dataset
+from lpdt.errors import DataError
 
 #: CollectConfig keys that do not change a task's data (resume ignores them)
 NON_DATA_KEYS = ("tasks", "workers", "executor", "qualities")
@@ -108,15 +109,46 @@ def _tune_malloc() -> None:
         pass
 
 
-def _load_valid(path: Path, fp: dict[str, Any]) -> TaskCheckpoints | None:
-    """Reuse a checkpoint file only when it was made with the same data settings."""
+def _say(line: str) -> None:
+    """One line on stdout that does not break progress bars."""
+    from tqdm.auto import tqdm
+
+    tqdm.write(line, file=sys.stdout)
+
+
+def settings_diff(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """``["episodes: 4 -> 5", ...]``: the keys whose values differ between two fingerprints."""
+    return [f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
+
+
+def _load_valid(path: Path, fp: dict[str, Any], task_params: dict[str, Any] | None = None,
+                report: Callable[[str], None] = _say) -> TaskCheckpoints | None:
+    """Reuse a checkpoint file only when it was made with the same data settings (and task parameters).
+
+    A file that is unreadable (a :class:`DataError`), made with other settings or for other task
+    parameters is dropped, and ``report`` says which and why; the task is then retrained (and the
+    file overwritten). Any other exception is a bug and propagates.
+    """
+    from lpdt.envs.tasks_file import same_params
+
     if not path.is_file():
         return None
     try:
         ck = load_task_checkpoints(path)
-    except Exception:  # an unreadable file is simply retrained (and overwritten)
+    except DataError as e:
+        report(f"dropping SAC checkpoint {path}: {e}; retraining this task")
         return None
-    return ck if ck.meta.get("fingerprint") == fp else None
+    old = ck.meta.get("fingerprint")
+    if old != fp:
+        diff = settings_diff(old if isinstance(old, dict) else {}, fp)
+        report(f"dropping SAC checkpoint {path}: made with other settings ({'; '.join(diff)}); retraining this task")
+        return None
+    made_for = ck.meta.get("task_params")
+    if task_params is not None and made_for is not None and not same_params(made_for, task_params):
+        report(f"dropping SAC checkpoint {path}: made for task parameters {made_for}, the family now has "
+               f"{task_params}; retraining this task")
+        return None
+    return ck
 
 
 def _train(cfg: Any, fam: Any, tasks: list[int], steps: int, fp: dict[str, Any],
@@ -136,14 +168,16 @@ def _train(cfg: Any, fam: Any, tasks: list[int], steps: int, fp: dict[str, Any],
             res = train_ensemble(fam, tasks, steps, c, seed, resolve_device(cfg.device), keep, prog)
             for i, t in enumerate(tasks):
                 save_task_checkpoints(checkpoint_path(cfg.data_dir, fam.name, t), t, res.task_slice(i),
-                                      res.episodes.get(t, []), res.low, res.high, {**meta, "train_seed": seed})
+                                      res.episodes.get(t, []), res.low, res.high,
+                                      {**meta, "train_seed": seed, "task_params": fam.task_params(t)})
         else:
             prog = None if progress is None else (lambda n: progress("sac", n))
             for t in tasks:
                 seed = task_seed(c.seed, t, "train")
                 res = train_sb3(fam, t, steps, c, seed, keep, prog)
                 save_task_checkpoints(checkpoint_path(cfg.data_dir, fam.name, t), t, res.actor,
-                                      res.episodes.get(t, []), res.low, res.high, {**meta, "train_seed": seed})
+                                      res.episodes.get(t, []), res.low, res.high,
+                                      {**meta, "train_seed": seed, "task_params": fam.task_params(t)})
 
 
 def _roll(fam: Any, cks: dict[int, TaskCheckpoints], choice: dict[int, int], tasks: list[int], n: int,
@@ -157,57 +191,71 @@ def _roll(fam: Any, cks: dict[int, TaskCheckpoints], choice: dict[int, int], tas
     return dict(zip(tasks, out, strict=True))
 
 
-def run_job(
-    config: dict[str, Any],
-    task_ids: Sequence[int],
-    needed: dict[int, list[str]],
-    progress: Callable[[str, int], None] | None = None,
-    setup_worker: bool = False,
-) -> list[dict[str, Any]]:
-    """Collect the ``needed`` datasets (qualities and/or ``prompt``) of ``task_ids``.
+# --------------------------------------------------------------------------- the stages of a job
 
-    ``config`` is ``lpdt.config.to_dict(cfg)``. Checkpoint files made with the same data
-    settings are reused (no retraining). ``progress(kind, n)`` reports ``("sac", env steps
-    summed over tasks)`` and ``("data", datasets written)``. ``setup_worker`` runs
-    :func:`worker_setup` first (for Ray tasks). Returns one summary per task.
+
+def train_sac(cfg: Any, fam: Any, tasks: list[int], steps: int, fp: dict[str, Any], needed: dict[int, list[str]],
+              progress: Callable[[str, int], None] | None = None) -> dict[int, TaskCheckpoints]:
+    """Stage 1: every task's SAC checkpoints — valid files are reused, the other tasks are trained.
+
+    A task is (re)trained when it has no valid checkpoint file, or when it needs the ``replay``
+    quality and its file kept no training episodes. Reused files count as done in ``progress``.
     """
-    if setup_worker:
-        worker_setup()
-    from lpdt.config import config_from_dict, to_dict
-    from lpdt.envs import get_family
-
-    cfg = config_from_dict(config)
-    c = cfg.collect
-    fam = get_family(cfg.family)
-    tasks = [int(t) for t in task_ids]
-    steps = int(c.sac_steps or fam.sac_steps)
-    fp = fingerprint(to_dict(c), steps)
-    cks = {t: _load_valid(checkpoint_path(cfg.data_dir, fam.name, t), fp) for t in tasks}
+    path = {t: checkpoint_path(cfg.data_dir, fam.name, t) for t in tasks}
+    cks = {t: _load_valid(path[t], fp, fam.task_params(t)) for t in tasks}
     to_train = [t for t in tasks if cks[t] is None or ("replay" in needed.get(t, []) and not cks[t].episodes)]
     if progress is not None and len(to_train) < len(tasks):
         progress("sac", steps * (len(tasks) - len(to_train)))  # reused checkpoints count as done
     if to_train:
         _train(cfg, fam, to_train, steps, fp, progress)
         for t in to_train:
-            cks[t] = load_task_checkpoints(checkpoint_path(cfg.data_dir, fam.name, t))
+            cks[t] = load_task_checkpoints(path[t])
+    return cks
 
-    envs: dict[int, list[Any]] = {}
-    # score every checkpoint of every task: deterministic episodes, same reset seeds per task
+
+def score_checkpoints(fam: Any, cks: dict[int, TaskCheckpoints], tasks: list[int], episodes: int, seed: int,
+                      envs: dict[int, list[Any]]) -> dict[int, dict[int, float]]:
+    """Stage 2: ``{task: {step: mean return}}`` of every checkpoint, from ``episodes`` deterministic episodes.
+
+    All tasks that have a checkpoint at a step are rolled out together; a task's reset seeds are
+    the same for each of its checkpoints (purpose ``eval``).
+    """
     scores: dict[int, dict[int, float]] = {t: {} for t in tasks}
-    all_steps = sorted({s for t in tasks for s in cks[t].steps})
-    for s in all_steps:
+    for s in sorted({s for t in tasks for s in cks[t].steps}):
         rows = [t for t in tasks if s in cks[t].actor]
-        eps = _roll(fam, cks, {t: s for t in rows}, rows, c.checkpoint_eval_episodes, "eval", c.seed, envs, True)
+        eps = _roll(fam, cks, {t: s for t in rows}, rows, episodes, "eval", seed, envs, True)
         for t in rows:
             scores[t][s] = float(np.mean([e.ret for e in eps[t]]))
-    med, exp = {}, {}
-    for t in tasks:
-        st = cks[t].steps
-        med[t], exp[t] = choose_checkpoints(st, [scores[t][s] for s in st], c.medium_fraction)
+    return scores
 
+
+def choose_medium_expert(scores: dict[int, dict[int, float]], medium_fraction: float,
+                         report: Callable[[str], None] | None = _say) -> tuple[dict[int, int], dict[int, int]]:
+    """Stage 3: ``(medium step, expert step)`` per task (:func:`choose_checkpoints`), one report line per task.
+
+    The line reads ``task 07: medium step 800 (-9.1), expert step 2000 (-5.2)`` (scores in brackets).
+    """
+    med, exp = {}, {}
+    for t, by_step in scores.items():
+        st = sorted(by_step)
+        med[t], exp[t] = choose_checkpoints(st, [by_step[s] for s in st], medium_fraction)
+        if report is not None:
+            report(f"task {t:02d}: medium step {med[t]} ({by_step[med[t]]:.1f}), "
+                   f"expert step {exp[t]} ({by_step[exp[t]]:.1f})")
+    return med, exp
+
+
+def roll_out(fam: Any, cks: dict[int, TaskCheckpoints], med: dict[int, int], exp: dict[int, int], tasks: list[int],
+             needed: dict[int, list[str]], c: Any, envs: dict[int, list[Any]]) -> dict[str, dict[int, list[Episode]]]:
+    """Stage 4: ``{quality: {task: episodes}}`` for the ``needed`` qualities and the prompt set.
+
+    medium / expert / prompt: stochastic episodes of the chosen checkpoint; mixed: fresh
+    episodes of both, interleaved by :func:`mixed_order`; replay: the last kept training episodes.
+    """
     want = {q: [t for t in tasks if q in needed.get(t, [])] for q in ("medium", "expert", "mixed", "replay", PROMPT)}
     n = c.episodes
-    n_exp = int(mixed_order(n, c.mixed_expert_share).sum())
+    order = mixed_order(n, c.mixed_expert_share)
+    n_exp = int(order.sum())
     got: dict[str, dict[int, list[Episode]]] = {
         "medium": _roll(fam, cks, med, want["medium"], n, "medium", c.seed, envs),
         "expert": _roll(fam, cks, exp, want["expert"], n, "expert", c.seed, envs),
@@ -215,16 +263,20 @@ def run_job(
     }
     mix_m = _roll(fam, cks, med, want["mixed"], n - n_exp, "mixed-medium", c.seed, envs)
     mix_e = _roll(fam, cks, exp, want["mixed"], n_exp, "mixed-expert", c.seed, envs)
-    order = mixed_order(n, c.mixed_expert_share)
     got["mixed"] = {}
     for t in want["mixed"]:
         it_m, it_e = iter(mix_m[t]), iter(mix_e[t])
         got["mixed"][t] = [next(it_e) if is_e else next(it_m) for is_e in order]
     got["replay"] = {t: cks[t].episodes[-n:] for t in want["replay"]}
-    for group in envs.values():
-        for env in group:
-            env.close()
+    return got
 
+
+def write_datasets(cfg: Any, fam: Any, tasks: list[int], cks: dict[int, TaskCheckpoints],
+                   scores: dict[int, dict[int, float]], med: dict[int, int], exp: dict[int, int],
+                   got: dict[str, dict[int, list[Episode]]], fp: dict[str, Any], steps: int,
+                   progress: Callable[[str, int], None] | None = None) -> list[dict[str, Any]]:
+    """Stage 5: one Minari dataset per (task, quality) in ``got``, with its provenance; one summary per task."""
+    c = cfg.collect
     summaries = []
     for t in tasks:
         sc = {str(s): scores[t][s] for s in cks[t].steps}
@@ -251,3 +303,43 @@ def run_job(
         summaries.append({"task_id": t, "medium_step": med[t], "expert_step": exp[t],
                           "medium_score": scores[t][med[t]], "expert_score": scores[t][exp[t]], "written": written})
     return summaries
+
+
+def run_job(
+    config: dict[str, Any],
+    task_ids: Sequence[int],
+    needed: dict[int, list[str]],
+    progress: Callable[[str, int], None] | None = None,
+    setup_worker: bool = False,
+) -> list[dict[str, Any]]:
+    """Collect the ``needed`` datasets (qualities and/or ``prompt``) of ``task_ids``.
+
+    ``config`` is ``lpdt.config.to_dict(cfg)``. The stages: :func:`train_sac` (checkpoint files
+    made with the same data settings are reused, no retraining), :func:`score_checkpoints`,
+    :func:`choose_medium_expert` (prints the choice per task), :func:`roll_out`,
+    :func:`write_datasets`. ``progress(kind, n)`` reports ``("sac", env steps summed over
+    tasks)`` and ``("data", datasets written)``. ``setup_worker`` runs :func:`worker_setup`
+    first (for Ray tasks). Returns one summary per task.
+    """
+    if setup_worker:
+        worker_setup()
+    from lpdt.config import config_from_dict, to_dict
+    from lpdt.envs import family_from_config
+
+    cfg = config_from_dict(config)
+    c = cfg.collect
+    fam = family_from_config(cfg)
+    tasks = [int(t) for t in task_ids]
+    steps = int(c.sac_steps or fam.sac_steps)
+    fp = fingerprint(to_dict(c), steps)
+    cks = train_sac(cfg, fam, tasks, steps, fp, needed, progress)
+    envs: dict[int, list[Any]] = {}
+    try:
+        scores = score_checkpoints(fam, cks, tasks, c.checkpoint_eval_episodes, c.seed, envs)
+        med, exp = choose_medium_expert(scores, c.medium_fraction)
+        got = roll_out(fam, cks, med, exp, tasks, needed, c, envs)
+    finally:
+        for group in envs.values():
+            for env in group:
+                env.close()
+    return write_datasets(cfg, fam, tasks, cks, scores, med, exp, got, fp, steps, progress)

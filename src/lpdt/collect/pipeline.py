@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from lpdt.collect.jobs import fingerprint, run_job, worker_setup
+from lpdt.collect.jobs import fingerprint, run_job, settings_diff, worker_setup
 from lpdt.config import Config
 from lpdt.data.storage import PROMPT, QUALITIES, TMP_PREFIX, dataset_info, family_dir, write_manifest
 from lpdt.errors import ConfigError, DataError
@@ -63,6 +63,7 @@ def _validate(cfg: Config, fam: Any) -> list[int]:
 def _pending(cfg: Config, fam: Any, tasks: list[int], fp: dict[str, Any]) -> dict[int, list[str]]:
     """Datasets still missing per task; existing ones made with other settings are an error."""
     from lpdt.config import to_dict
+    from lpdt.envs.tasks_file import same_params
 
     needed: dict[int, list[str]] = {}
     for t in tasks:
@@ -71,12 +72,18 @@ def _pending(cfg: Config, fam: Any, tasks: list[int], fp: dict[str, Any]) -> dic
             info = dataset_info(cfg.data_dir, fam.name, t, q)
             if info is None:
                 missing.append(q)
+            elif "task_params" in info and not same_params(info["task_params"], fam.task_params(t)):
+                raise DataError(
+                    f"the {q} dataset of task {t} in {family_dir(cfg.data_dir, fam.name)} was collected for task "
+                    f"parameters {info['task_params']}, but the family now has {fam.task_params(t)} (family_tasks="
+                    f"{cfg.family_tasks!r}); delete that folder to re-collect, or use another data_dir=..."
+                )
             elif info.get("fingerprint") != fp:
                 old = info.get("fingerprint") or {}
-                diff = sorted(k for k in set(old) | set(fp) if old.get(k) != fp.get(k))
+                diff = settings_diff(old, fp)
                 raise DataError(
                     f"the {q} dataset of task {t} in {family_dir(cfg.data_dir, fam.name)} was collected with other "
-                    f"settings (differ: {', '.join(diff) or 'unknown'}); delete that folder to re-collect, or use "
+                    f"settings (differ: {'; '.join(diff) or 'unknown'}); delete that folder to re-collect, or use "
                     f"another data_dir=... (current collect config: {to_dict(cfg.collect)})"
                 )
         if missing:
@@ -155,10 +162,10 @@ def collect(cfg: Config, progress: bool = True) -> Path:
     from tqdm.auto import tqdm
 
     from lpdt.config import to_dict
-    from lpdt.envs import get_family
+    from lpdt.envs import family_from_config
 
     try:
-        fam = get_family(cfg.family)
+        fam = family_from_config(cfg)
     except ValueError as e:
         raise ConfigError(str(e)) from None
     c = cfg.collect

@@ -170,7 +170,7 @@ class TaskCheckpoints:
 
 
 def load_task_checkpoints(path: str | Path) -> TaskCheckpoints:
-    """Read a file written by :func:`save_task_checkpoints`; unreadable -> DataError."""
+    """Read a file written by :func:`save_task_checkpoints`; unreadable or incomplete -> DataError."""
     from safetensors import SafetensorError
     from safetensors.torch import load_file, safe_open
 
@@ -179,19 +179,22 @@ def load_task_checkpoints(path: str | Path) -> TaskCheckpoints:
         with safe_open(str(path), "pt") as f:
             info = json.loads((f.metadata() or {})["lpdt"])
         tensors = load_file(str(path))
-    except (OSError, SafetensorError, KeyError, ValueError) as e:
-        raise DataError(f"SAC checkpoint file {path} is unreadable ({e}); delete it to retrain that task") from None
-    actor = {s: {k: tensors[f"step-{s:08d}/{k}"] for k in ACTOR_KEYS} for s in info["steps"]}
-    episodes: list[Episode] = []
-    if "replay/lengths" in tensors:
+        steps = [int(s) for s in info["steps"]]
+        actor = {s: {k: tensors[f"step-{s:08d}/{k}"] for k in ACTOR_KEYS} for s in steps}
+        task_id = int(info["task_id"])
+        low, high = np.asarray(info["low"], np.float32), np.asarray(info["high"], np.float32)
         r = {k.split("/", 1)[1]: v.numpy() for k, v in tensors.items() if k.startswith("replay/")}
-        for i, n in enumerate(r["lengths"]):
-            episodes.append(Episode(r["observations"][i, :n].copy(), r["actions"][i, :n].copy(),
-                                    r["rewards"][i, :n].copy(), int(info["task_id"]),
-                                    last_observation=r["last_observations"][i].copy(),
-                                    terminated=bool(r["terminated"][i])))
-    return TaskCheckpoints(int(info["task_id"]), list(info["steps"]), actor, episodes,
-                           np.asarray(info["low"], np.float32), np.asarray(info["high"], np.float32), info)
+        if r and not {"observations", "actions", "rewards", "last_observations", "lengths", "terminated"} <= set(r):
+            raise KeyError(f"replay tensors {sorted(r)} are incomplete")
+    except (OSError, SafetensorError, KeyError, ValueError, TypeError) as e:
+        raise DataError(f"SAC checkpoint file {path} is unreadable ({e}); delete it to retrain that task") from None
+    episodes: list[Episode] = []
+    for i, n in enumerate(r.get("lengths", [])):
+        episodes.append(Episode(r["observations"][i, :n].copy(), r["actions"][i, :n].copy(),
+                                r["rewards"][i, :n].copy(), task_id,
+                                last_observation=r["last_observations"][i].copy(),
+                                terminated=bool(r["terminated"][i])))
+    return TaskCheckpoints(task_id, steps, actor, episodes, low, high, info)
 
 
 # --------------------------------------------------------------------------- rollouts
