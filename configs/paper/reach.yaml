@@ -7,6 +7,16 @@ collect:
   backend: ensemble
   sac_steps: null          # the family's setting: 1M per task for Meta-World (Meta-DT's configs give none)
   checkpoint_every: 20000  # 50 checkpoints, each scored to pick medium/expert
+  # Meta-DT's SAC settings (its configs/args_reach.py; docs/fidelity.md lists what still differs)
+  learning_starts: 100     # Meta-DT's start_steps: uniform random actions for the first steps
+  buffer_size: 10000       # Meta-DT's replay_size (capped at sac_steps)
+  hidden: 128
+  lr: 3.0e-5
+  batch_size: 256
+  gamma: 0.99
+  tau: 0.005
+  ent_coef: 0.2            # fixed α
+  checkpoint_eval_episodes: 5  # Meta-DT's num_eval_episodes (deterministic episodes per checkpoint)
   episodes: 100
   prompt_episodes: 5
 model:

@@ -177,3 +177,47 @@ def test_rollout_rows_of_the_same_task_get_their_own_envs(fam) -> None:
     assert out[0][0].ret == pytest.approx(out[1][1].ret)  # deterministic: same policy, same return
     again = rollout(pol, fam, [3], 2, False, [7], envs)[0]
     assert [len(e) for e in again] == [20, 20]
+
+
+def test_a_tiny_buffer_size_caps_the_ensemble_replay_and_updates_start_after_learning_starts(fam, monkeypatch) -> None:
+    from lpdt.collect import sac_ensemble
+
+    made: list = []
+
+    class Recording(sac_ensemble.EnsembleSAC):
+        def __init__(self, *a, **k) -> None:
+            super().__init__(*a, **k)
+            self.n_updates = 0
+            made.append(self)
+
+        def update(self):
+            self.n_updates += 1
+            return super().update()
+
+    monkeypatch.setattr(sac_ensemble, "EnsembleSAC", Recording)
+    cfg = CollectConfig(learning_starts=10, batch_size=8, hidden=16, checkpoint_every=20, buffer_size=16)
+    train_ensemble(fam, [3, 7], 50, cfg, seed=0, keep_episodes=0)
+    agent = made[0]
+    assert agent.capacity == 16 and agent.size == 16 and tuple(agent.buf_obs.shape) == (2, 16, 2)  # [T, cap, obs]
+    assert agent.pos == 50 % 16  # the ring wrapped: the oldest transitions were overwritten
+    assert agent.n_updates == 40  # one gradient step per env step after the 10 random ones
+
+
+def test_sb3_honours_buffer_size_and_learning_starts(fam, monkeypatch) -> None:
+    import stable_baselines3
+
+    from lpdt.collect.sac_sb3 import train_sb3
+
+    made: list = []
+
+    class Recording(stable_baselines3.SAC):
+        def __init__(self, *a, **k) -> None:
+            super().__init__(*a, **k)
+            made.append(self)
+
+    monkeypatch.setattr(stable_baselines3, "SAC", Recording)
+    cfg = CollectConfig(learning_starts=20, batch_size=8, hidden=16, checkpoint_every=20, buffer_size=16)
+    train_sb3(fam, 2, 60, cfg, seed=0, keep_episodes=0)
+    model = made[0]
+    assert model.replay_buffer.buffer_size == 16 and model.replay_buffer.full
+    assert model.learning_starts == 20 and model._n_updates == 40
