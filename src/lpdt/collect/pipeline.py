@@ -195,6 +195,8 @@ def collect(cfg: Config, progress: bool = True) -> Path:
             chunks = [[t] for t in todo]
         jobs = [(ch, {t: needed[t] for t in ch}) for ch in chunks]
         config = to_dict(cfg)
+        if fam.tasks_file:  # workers (pool, Ray) may run elsewhere than this folder
+            config["family_tasks"] = fam.tasks_file
         bar_sac = tqdm(total=steps * len(todo), desc="SAC env steps (all tasks)", unit="step",
                        disable=not progress, dynamic_ncols=True, smoothing=0.05)
         bar_data = tqdm(total=sum(len(v) for v in needed.values()), desc="datasets written", unit="ds",
