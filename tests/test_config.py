@@ -1,21 +1,12 @@
 """The config system: one table of allowed values, clear errors, every shipped preset loads."""
 
-from pathlib import Path
-
 import pytest
 
 from lpdt.cli import main
-from lpdt.config import _CHOICES, _RANGES, BackboneConfig, Config, TrainConfig, describe_fields, make_config
+from lpdt.config import _CHOICES, _RANGES, BackboneConfig, TrainConfig, describe_fields, make_config
 from lpdt.errors import ConfigError
 
-ROOT = Path(__file__).resolve().parents[1]
-PRESETS = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "configs").rglob("*.yaml"))
-
-
-@pytest.mark.parametrize("preset", PRESETS)
-def test_every_shipped_preset_loads(preset):
-    cfg = make_config(ROOT / preset)
-    assert isinstance(cfg, Config)
+# every shipped preset loading: tests/test_presets.py
 
 
 @pytest.mark.parametrize(

@@ -14,8 +14,6 @@ Checkpoint files are safetensors (no pickle): ``<slug>/sac/task-07.safetensors``
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +24,7 @@ import torch
 
 from lpdt.data.storage import Episode
 from lpdt.errors import DataError
+from lpdt.utils import atomic_path
 
 ACTOR_KEYS = ("l0.weight", "l0.bias", "l1.weight", "l1.bias", "mu.weight", "mu.bias", "log_std.weight", "log_std.bias")
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
@@ -149,16 +148,8 @@ def save_task_checkpoints(
             tensors[f"replay/{k}"] = torch.from_numpy(np.ascontiguousarray(v))
     info = {**meta, "task_id": int(task_id), "steps": sorted(int(s) for s in actor),
             "low": np.asarray(low).tolist(), "high": np.asarray(high).tolist()}
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        save_file(tensors, tmp, metadata={"lpdt": json.dumps(info)})
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp:
+        save_file(tensors, str(tmp), metadata={"lpdt": json.dumps(info)})
 
 
 @dataclass
@@ -179,7 +170,7 @@ class TaskCheckpoints:
 
 
 def load_task_checkpoints(path: str | Path) -> TaskCheckpoints:
-    """Read a file written by :func:`save_task_checkpoints`; unreadable -> DataError."""
+    """Read a file written by :func:`save_task_checkpoints`; unreadable or incomplete -> DataError."""
     from safetensors import SafetensorError
     from safetensors.torch import load_file, safe_open
 
@@ -188,19 +179,22 @@ def load_task_checkpoints(path: str | Path) -> TaskCheckpoints:
         with safe_open(str(path), "pt") as f:
             info = json.loads((f.metadata() or {})["lpdt"])
         tensors = load_file(str(path))
-    except (OSError, SafetensorError, KeyError, ValueError) as e:
-        raise DataError(f"SAC checkpoint file {path} is unreadable ({e}); delete it to retrain that task") from None
-    actor = {s: {k: tensors[f"step-{s:08d}/{k}"] for k in ACTOR_KEYS} for s in info["steps"]}
-    episodes: list[Episode] = []
-    if "replay/lengths" in tensors:
+        steps = [int(s) for s in info["steps"]]
+        actor = {s: {k: tensors[f"step-{s:08d}/{k}"] for k in ACTOR_KEYS} for s in steps}
+        task_id = int(info["task_id"])
+        low, high = np.asarray(info["low"], np.float32), np.asarray(info["high"], np.float32)
         r = {k.split("/", 1)[1]: v.numpy() for k, v in tensors.items() if k.startswith("replay/")}
-        for i, n in enumerate(r["lengths"]):
-            episodes.append(Episode(r["observations"][i, :n].copy(), r["actions"][i, :n].copy(),
-                                    r["rewards"][i, :n].copy(), int(info["task_id"]),
-                                    last_observation=r["last_observations"][i].copy(),
-                                    terminated=bool(r["terminated"][i])))
-    return TaskCheckpoints(int(info["task_id"]), list(info["steps"]), actor, episodes,
-                           np.asarray(info["low"], np.float32), np.asarray(info["high"], np.float32), info)
+        if r and not {"observations", "actions", "rewards", "last_observations", "lengths", "terminated"} <= set(r):
+            raise KeyError(f"replay tensors {sorted(r)} are incomplete")
+    except (OSError, SafetensorError, KeyError, ValueError, TypeError) as e:
+        raise DataError(f"SAC checkpoint file {path} is unreadable ({e}); delete it to retrain that task") from None
+    episodes: list[Episode] = []
+    for i, n in enumerate(r.get("lengths", [])):
+        episodes.append(Episode(r["observations"][i, :n].copy(), r["actions"][i, :n].copy(),
+                                r["rewards"][i, :n].copy(), task_id,
+                                last_observation=r["last_observations"][i].copy(),
+                                terminated=bool(r["terminated"][i])))
+    return TaskCheckpoints(task_id, steps, actor, episodes, low, high, info)
 
 
 # --------------------------------------------------------------------------- rollouts
