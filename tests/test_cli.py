@@ -67,4 +67,8 @@ def test_demo_runs_offline_with_tiny_budgets(tmp_path, capsys):
         assert row in out
     assert "paper: 2000" in out and "smaller than the paper's" in out
     summary = json.loads((tmp_path / "runs" / "demo_summary.json").read_text())
-    assert summary["random"]["mean"] < 0
+    # the printed table is the saved summary, and the Prompt-DT row is the run's own eval file
+    for key in ("prompt_dt", "random", "behaviour"):
+        assert f"{summary[key]['mean']:.2f} ± {summary[key]['std']:.2f}" in out
+    saved = json.loads((tmp_path / "runs" / "demo_prompt-dt" / "eval" / "last.json").read_text())
+    assert saved["mean"] == pytest.approx(summary["prompt_dt"]["mean"])

@@ -11,7 +11,7 @@ from lpdt.collect.jobs import checkpoint_path, choose_checkpoints, mixed_order
 from lpdt.collect.pipeline import collect
 from lpdt.config import make_config
 from lpdt.data import storage as st
-from lpdt.errors import ConfigError, DataError
+from lpdt.errors import ConfigError, DataError, MissingDependency
 
 FAM = "point_robot"
 TINY = ["collect.sac_steps=60", "collect.checkpoint_every=20", "collect.episodes=4", "collect.prompt_episodes=2",
@@ -124,7 +124,7 @@ def test_ray_missing_gives_the_install_hint(tmp_path: Path) -> None:
     try:
         import ray  # noqa: F401
     except ImportError:
-        with pytest.raises(ImportError, match=r"pip install lpdt\[ray\]"):
+        with pytest.raises(MissingDependency, match=r"pip install 'lpdt\[ray\]'"):
             collect(tiny(tmp_path, "collect.executor=ray"), progress=False)
     else:
         pytest.skip("ray is installed")
