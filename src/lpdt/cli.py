@@ -60,12 +60,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run", help="run folder (runs/<name>)")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="eval.* overrides, e.g. eval.episodes=5")
 
-    p = sub.add_parser("report", help="print a table of every evaluated run",
-                       description="Collect RUNS_DIR/*/eval/<checkpoint>.json into one table; runs that differ "
-                       "only by training seed form one row (mean ± std over seeds).")
-    p.add_argument("--runs-dir", default="runs", help="folder of runs (default: runs)")
-    p.add_argument("--checkpoint", default="last", help="which evaluation to report (default: last)")
+    p = sub.add_parser("report", help="tables, statistics and plots of every evaluated run",
+                       description="Collect RUNS_DIR/*/eval/<checkpoint>.json. Runs equal but for the training "
+                       "seed form one cell: mean ± std and a 95%% bootstrap CI over training seeds. Tables: every "
+                       "cell, the paper's Table 1 (families x methods) and Table 3 (data ratios x methods), "
+                       "rliable aggregates of normalised scores (IQM, mean, probability of improvement over "
+                       "Prompt-DT) and the compute table (Table 7). Files that cannot be used are listed on "
+                       "stderr; the exit status is non-zero only when nothing is reportable.")
+    p.add_argument("--runs-dir", nargs="+", default=["runs"], metavar="DIR",
+                   help="folders of runs (or run folders) to report (default: runs)")
+    p.add_argument("--checkpoint", default="last", help="which evaluation to report (default: last; e.g. last_select)")
     p.add_argument("--format", choices=("markdown", "latex"), default="markdown")
+    p.add_argument("--table", choices=("1", "3", "7", "agg", "cells", "all"), default="all",
+                   help="1: families x methods; 3: data ratios x methods; 7: compute; agg: rliable aggregates; "
+                   "cells: every cell; all (default)")
+    p.add_argument("--plots", metavar="DIR", help="also write PNG plots into DIR")
+    p.add_argument("--json", action="store_true", help="print the whole report as JSON instead of tables")
+    p.add_argument("--reps", type=int, default=2000, help="bootstrap resamples (default: 2000)")
+    p.add_argument("--bootstrap-seed", type=int, default=0, help="RNG seed of every bootstrap (default: 0)")
+    p.add_argument("--target", action="append", default=[], metavar="FAMILY=SCORE",
+                   help="score whose training time the compute table reports (default: Prompt-DT's final score)")
 
     p = sub.add_parser("demo", help="the whole pipeline on Point-robot, offline, in minutes",
                        description="Collect Point-robot data, train Prompt-DT, evaluate on the 5 unseen tasks "
@@ -145,12 +159,7 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "eval":
             _eval(Path(args.run), args.overrides)
         elif args.command == "report":
-            from lpdt.report.tables import collect_results, group_rows, latex_table, markdown_table
-
-            rows = group_rows(collect_results(args.runs_dir, args.checkpoint))
-            if not rows:
-                raise LpdtError(f"no evaluated runs under {args.runs_dir!r}; run `lpdt eval RUN` first")
-            print(markdown_table(rows) if args.format == "markdown" else latex_table(rows))
+            _report(args)
         elif args.command == "demo":
             from lpdt.demo import run_demo
 
@@ -162,6 +171,23 @@ def main(argv: list[str] | None = None) -> int:
         print("interrupted", file=sys.stderr)
         return 130
     return 0
+
+
+def _report(args: argparse.Namespace) -> None:
+    import json
+
+    from lpdt.report.build import NothingToReport, build_report, parse_targets, render, to_json
+
+    try:
+        rep = build_report(args.runs_dir, args.checkpoint, reps=args.reps, seed=args.bootstrap_seed,
+                           targets=parse_targets(args.target), plots=args.plots)
+    except NothingToReport as e:
+        for line in e.skipped:
+            print(f"skipped: {line}", file=sys.stderr)
+        raise
+    for line in rep.skipped:
+        print(f"skipped: {line}", file=sys.stderr)
+    print(json.dumps(to_json(rep), indent=1) if args.json else render(rep, args.format, args.table), end="")
 
 
 def _eval(run_dir: Path, overrides: list[str]) -> None:

@@ -1,0 +1,144 @@
+"""``lpdt report`` end to end: load runs, build cells, aggregate, render tables, JSON and plots."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from lpdt.errors import ConfigError, DataError, MissingDependency
+from lpdt.report import tables as T
+from lpdt.report.aggregate import Aggregates, aggregate
+from lpdt.report.cells import Cell, build_cells
+from lpdt.report.compute import ComputeRow, compute_rows, rows_to_json
+from lpdt.report.load import Loaded, load_runs
+from lpdt.report.stats import DEFAULT_REPS, DEFAULT_SEED
+
+TABLES = ("cells", "1", "3", "7", "agg", "all")
+"""What ``--table`` can ask for (``7`` is the compute table, ``agg`` the rliable aggregates)."""
+
+
+class NothingToReport(DataError):
+    """No run could be reported; ``skipped`` says, file by file, why."""
+
+    def __init__(self, message: str, skipped: list[str]) -> None:
+        super().__init__(message)
+        self.skipped = skipped
+
+
+@dataclass
+class Report:
+    """Everything ``lpdt report`` computed."""
+
+    loaded: Loaded
+    cells: list[Cell]
+    agg: Aggregates | None
+    compute: list[ComputeRow]
+    reps: int
+    seed: int
+    notes: list[str] = field(default_factory=list)
+    plots: list[Path] = field(default_factory=list)
+
+    @property
+    def skipped(self) -> list[str]:
+        return self.loaded.skipped
+
+
+def parse_targets(items: Sequence[str]) -> dict[str, float]:
+    """``["ant_dir=650", ...]`` -> ``{"ant_dir": 650.0}`` (a bad item is one ConfigError)."""
+    out = {}
+    for it in items:
+        fam, sep, val = it.partition("=")
+        try:
+            if not sep or not fam:
+                raise ValueError
+            out[fam] = float(val)
+        except ValueError:
+            raise ConfigError(f"--target {it!r} must look like FAMILY=SCORE, e.g. ant_dir=650") from None
+    return out
+
+
+def build_report(
+    runs_dirs: Sequence[str | Path], checkpoint: str = "last", reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED,
+    targets: Mapping[str, float] | None = None, aggregates: bool = True, plots: str | Path | None = None,
+) -> Report:
+    """Read every evaluated run under ``runs_dirs`` and compute the report; DataError when nothing is reportable."""
+    if reps < 1:
+        raise ConfigError(f"--reps must be >= 1, got {reps}")
+    loaded = load_runs(runs_dirs, checkpoint)
+    if not loaded.runs:
+        where = ", ".join(map(str, runs_dirs))
+        detail = f"; {len(loaded.skipped)} file(s) or run(s) could not be used (listed above)" if loaded.skipped \
+            else ""
+        raise NothingToReport(f"nothing to report under {where} (no readable eval/{checkpoint}.json){detail}; "
+                              "evaluate runs with `lpdt eval RUN`", loaded.skipped)
+    cells = build_cells(loaded.runs, reps=reps, seed=seed)
+    notes = list(loaded.notes)
+    agg = None
+    if aggregates:
+        try:
+            agg = aggregate(cells, reps=reps, seed=seed)
+        except MissingDependency as e:
+            notes.append(f"no aggregates: {e}")
+    rep = Report(loaded, cells, agg, compute_rows(cells, targets), reps, seed, notes)
+    if plots is not None:
+        from lpdt.report.plots import write_plots
+
+        rep.plots = write_plots(plots, cells, agg, rep.notes, reps, seed)
+    return rep
+
+
+def tables_of(rep: Report, which: str = "all") -> list[T.Table]:
+    """The tables ``--table which`` asks for."""
+    if which not in TABLES:
+        raise ConfigError(f"--table {which!r} is not one of {', '.join(TABLES)}")
+    out: list[T.Table] = []
+    if which == "all":
+        out.append(T.methods_table(rep.cells))
+    if which in ("cells", "all"):
+        out.append(T.cells_table(rep.cells))
+    if which in ("1", "all"):
+        t1 = T.table1(rep.cells)
+        if not t1:
+            rep.notes.append("Table 1: no cell on the full data (train.ratio=1.0)")
+        out += t1
+    if which in ("3", "all"):
+        out += T.table3(rep.cells)
+    if which in ("agg", "all"):
+        if rep.agg is None:
+            if which == "agg":
+                raise MissingDependency("aggregate scores need rliable: pip install 'lpdt[report]'")
+        elif rep.agg.rows:
+            out.append(T.aggregates_table(rep.agg))
+        else:
+            rep.notes.append("aggregates: no cell has normalised scores (no references in the eval files)")
+            rep.notes.extend(rep.agg.notes)
+    if which in ("7", "all"):
+        out.append(T.compute_table(rep.compute))
+    return out
+
+
+def render(rep: Report, fmt: str = "markdown", which: str = "all") -> str:
+    """The asked tables in ``markdown`` or ``latex``, then the report's notes and plots."""
+    if fmt not in ("markdown", "latex"):
+        raise ConfigError(f"--format {fmt!r} must be markdown or latex")
+    tabs = tables_of(rep, which)
+    extra = [*rep.notes, *(f"plot: {p}" for p in rep.plots)]
+    if fmt == "markdown":
+        text = T.markdown(tabs)
+        return text + ("\n**Notes**\n\n" + "\n".join(f"- {n}" for n in extra) + "\n" if extra else "")
+    return T.latex(tabs) + ("\n" + "\n".join(f"% {n}" for n in extra) + "\n" if extra else "")
+
+
+def to_json(rep: Report) -> dict[str, Any]:
+    """Machine-readable report: runs, cells, aggregates, compute rows, skipped files, notes, plots."""
+    return {
+        "bootstrap": {"reps": rep.reps, "seed": rep.seed, "level": 0.95, "method": "percentile"},
+        "runs": [{"name": r.name, "path": str(r.path), "eval": str(r.eval_path), "train_seed": r.train_seed,
+                  "per_task": r.per_task, "score": r.score} for r in rep.loaded.runs],
+        "cells": [c.to_json() for c in rep.cells],
+        "aggregates": None if rep.agg is None else rep.agg.to_json(),
+        "compute": rows_to_json(rep.compute),
+        "skipped": rep.skipped, "notes": rep.notes, "plots": [str(p) for p in rep.plots],
+    }
