@@ -411,12 +411,22 @@ def write_manifest(
     Holds the family description (task parameters), splits, the collection config, code
     version, creation time and, per dataset: sha256 of the data file (re-hashed now and
     checked against the dataset's own record), episodes, steps, mean return, checkpoint.
+    The previous manifest's ``"references"`` (:mod:`lpdt.data.references`) are kept unless
+    ``extra`` gives new ones; stale numbers are recomputed when read.
     """
     from lpdt.utils import atomic_write_json
 
     fam = _as_family(family)
     datasets = _scan(data_dir, fam.name)
     fdir = family_dir(data_dir, fam.name)
+    kept = {}
+    if (fdir / MANIFEST_FILE).is_file():
+        try:
+            old = json.loads((fdir / MANIFEST_FILE).read_text())
+            if isinstance(old, dict) and isinstance(old.get("references"), dict):
+                kept["references"] = old["references"]
+        except (OSError, ValueError):
+            pass  # an unreadable old manifest is replaced; its references are recomputed when asked for
     for ds_id, info in datasets.items():
         if sha256_file(fdir / info["path"]) != info["sha256"]:
             raise _corrupt(ds_id, (fdir / info["path"]).parent.parent, "checksum mismatch", fam.name, data_dir)
@@ -428,6 +438,7 @@ def write_manifest(
         "code": dict(_code_version()),
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "datasets": datasets,
+        **kept,
         **(extra or {}),
     }
     path = fdir / MANIFEST_FILE
