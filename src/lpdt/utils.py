@@ -37,6 +37,15 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def device_name(device: torch.device | str) -> str:
+    """``cpu``, or ``cuda:0 (NVIDIA H100 80GB HBM3)``: the device and, for a GPU, its model (for reports)."""
+    dev = torch.device(device)
+    if dev.type == "cuda" and torch.cuda.is_available():
+        idx = dev.index if dev.index is not None else torch.cuda.current_device()
+        return f"cuda:{idx} ({torch.cuda.get_device_name(idx)})"
+    return str(dev)
+
+
 @contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary file path beside ``path``; on success it is synced and renamed onto ``path``.

@@ -1,22 +1,71 @@
-import json
+"""Paper-shaped tables: best bold / second underlined, Table 1 and Table 3 shapes, markdown and LaTeX."""
 
-from lpdt.report.tables import collect_results, group_rows, latex_table, markdown_table
+from __future__ import annotations
+
+from pathlib import Path
+
+from lpdt.report.cells import build_cells
+from lpdt.report.load import load_runs
+from lpdt.report.tables import Entry, cells_table, latex, latex_escape, mark_best, markdown, table1, table3
+from tests.report.helpers import LPDT_CLS, make_run
 
 
-def _write(runs, name, mean, std=0.5, seeds=3):
-    d = runs / name / "eval"
-    d.mkdir(parents=True)
-    (d / "last.json").write_text(json.dumps({"run": name, "family": "point_robot", "mean": mean, "std": std,
-                                             "seeds": [{}] * seeds}))
+def test_mark_best_and_second_with_ties() -> None:
+    es = [Entry(mean=3.0), Entry(mean=5.0), Entry(mean=5.0), Entry(mean=1.0), Entry(text="–")]
+    mark_best(es)
+    assert [e.mark for e in es] == ["second", "best", "best", "", ""]
+    one = [Entry(mean=-2.0)]
+    mark_best(one)
+    assert one[0].mark == "best"
 
 
-def test_rows_group_training_seeds(tmp_path):
-    _write(tmp_path, "pr_pdt_s0", -10.0)
-    _write(tmp_path, "pr_pdt_s1", -12.0)
-    _write(tmp_path, "pr_lpdt_s0", -8.0, std=0.25)
-    rows = {r["name"]: r for r in group_rows(collect_results(tmp_path))}
-    assert rows["pr_pdt"]["mean"] == -11.0 and rows["pr_pdt"]["std"] == 1.0 and rows["pr_pdt"]["over"] == "train seeds"
-    assert rows["pr_lpdt"]["std"] == 0.25 and rows["pr_lpdt"]["over"] == "eval seeds"
-    md = markdown_table(list(rows.values()))
-    assert "| pr_pdt | point_robot | -11.00 ± 1.00 | 2 (train seeds) |" in md
-    assert r"pr\_pdt & point\_robot & $-11.00 \pm 1.00$" in latex_table(list(rows.values()))
+def _grid(runs: Path) -> list:
+    # point_robot: prompt-dt -8 / lpdt-classifier -6 (3 seeds each); cheetah_vel: prompt-dt -50 (one seed),
+    # lpdt-classifier -60, plus a ratio-0.5 cell of prompt-dt on point_robot
+    for s in range(3):
+        make_run(runs, f"pr_pdt_{s}", {"45": -8.0 - s + 1}, seed=s)
+        make_run(runs, f"pr_lpdt_{s}", {"45": -6.0}, *LPDT_CLS, seed=s)
+        make_run(runs, f"cv_lpdt_{s}", {"45": -60.0}, "family=cheetah_vel", *LPDT_CLS, seed=s)
+        make_run(runs, f"pr_pdt_half_{s}", {"45": -9.0}, "train.ratio=0.5", seed=s)
+    make_run(runs, "cv_pdt_0", {"45": -50.0}, "family=cheetah_vel", seed=0)
+    return build_cells(load_runs([runs]).runs, reps=300)
+
+
+def test_table1_is_methods_by_families_on_full_data(tmp_path: Path) -> None:
+    (t,) = table1(_grid(tmp_path))
+    assert t.header == ["method", "cheetah_vel", "point_robot"]  # the paper's column order
+    assert [row[0].text for row in t.rows] == ["prompt-dt", "lpdt-classifier"]  # Prompt-DT first
+    (pdt_cv, pdt_pr), (lpdt_cv, lpdt_pr) = [row[1:] for row in t.rows]
+    assert (pdt_cv.mean, pdt_cv.mark, pdt_cv.few) == (-50.0, "best", True)
+    assert (lpdt_cv.mean, lpdt_cv.mark) == (-60.0, "second")
+    assert (pdt_pr.mean, pdt_pr.mark, lpdt_pr.mark) == (-8.0, "second", "best")
+    md = markdown([t])
+    assert "| prompt-dt | **-50.00 ± 0.00** [-50.00, -50.00]† | <u>-8.00 ± 0.82</u> [" in md
+    assert "† fewer than 3 training seeds" in md
+    tex = latex([t])
+    assert r"\textbf{-50.00 $\pm$ 0.00} {\scriptsize [-50.00, -50.00]}$^\dagger$" in tex
+    assert r"\underline{-60.00 $\pm$ 0.00}" in tex and r"method & cheetah\_vel & point\_robot \\" in tex
+    assert tex.count(r"\begin{tabular}{lcc}") == 1
+
+
+def test_table3_is_methods_by_ratios_per_family(tmp_path: Path) -> None:
+    tabs = {t.title: t for t in table3(_grid(tmp_path))}
+    t = tabs["Table 3: return by data ratio (point_robot, expert data)"]
+    assert t.header == ["method", "ratio 1", "ratio 0.5"]
+    rows = {row[0].text: row[1:] for row in t.rows}
+    assert rows["prompt-dt"][0].mean == -8.0 and rows["prompt-dt"][1].mean == -9.0
+    assert rows["lpdt-classifier"][1].text == "–" and rows["prompt-dt"][1].mark == "best"
+    assert "Table 3: return by data ratio (cheetah_vel, expert data)" in tabs
+
+
+def test_cells_table_lists_every_cell_with_seeds_and_notes(tmp_path: Path) -> None:
+    t = cells_table(_grid(tmp_path))
+    assert len(t.rows) == 5
+    md = markdown([t])
+    assert "| prompt-dt | point_robot | expert, 0.5 | 3 (0, 1, 2) | -9.00 ± 0.00 [-9.00, -9.00] | n/a |" in md
+    assert "prompt-dt on cheetah_vel (expert, 1): only 1 training seed (< 3)" in md
+    assert "no reference returns in its eval file" in md
+
+
+def test_latex_escape() -> None:
+    assert latex_escape("a_b & 5% #1 ±") == r"a\_b \& 5\% \#1 $\pm$"

@@ -8,16 +8,25 @@ score for a seed is the mean return over test tasks; results are saved as
 (``eval/policies.py``). With ``eval.prompt=select`` each task's prompt is instead the
 best of several candidates by online return (``eval/prompt_selection.py``); the label
 is then ``<checkpoint>_select`` and the result reports ``online_episodes_used``.
+
+The result also carries, for ``lpdt report``: ``references`` — the test tasks' random-policy and
+expert-data returns (:func:`lpdt.data.references.reference_returns`, ``{"random": {task: float},
+"expert": {task: float}}``; None with a ``references_note`` when the data cannot give them), so
+normalised scores need only the eval file; and ``timing`` — the wall time of each seed's batched
+rollout (``rollout_s``, one trajectory per task × episode, prompt selection excluded), the batch
+size and the device.
 """
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from lpdt.config import EvalConfig
+from lpdt.data.references import reference_returns
 from lpdt.data.sampler import StateNorm
 from lpdt.data.storage import check_task_params, load_episodes, load_prompts
 from lpdt.envs import family_from_config, get_family
@@ -28,7 +37,7 @@ from lpdt.eval.policies import make_policy
 from lpdt.eval.prompt_selection import draw_candidates, select_prompts
 from lpdt.eval.rollout import Policy, RandomPolicy, prompt_window, run_batched
 from lpdt.train.loop import load_run
-from lpdt.utils import atomic_write_json, resolve_device
+from lpdt.utils import atomic_write_json, device_name, resolve_device
 
 
 def evaluate_run(
@@ -70,9 +79,12 @@ def evaluate_run(
             windows = {t: prompt_window(prompts[t][int(rng.integers(len(prompts[t])))], cfg.model.prompt_len, rng)
                        for t in tasks}
         env_prompts = [windows[t] for t in tasks for _ in range(ecfg.episodes)]
-        res = run_batched(fam, tasks, ecfg.episodes, policy(env_prompts), seed, vector_env=ecfg.vector_env)
+        pol = policy(env_prompts)
+        tic = time.perf_counter()
+        res = run_batched(fam, tasks, ecfg.episodes, pol, seed, vector_env=ecfg.vector_env)
         entry = {"seed": seed, "score": res.score, "per_task": res.per_task(),
-                 "online_episodes_used": sel.online_episodes if sel else 0}
+                 "online_episodes_used": sel.online_episodes if sel else 0,
+                 "rollout_s": time.perf_counter() - tic}
         if sel:
             entry.update(selected=sel.index, candidate_scores=sel.scores)
         per_seed.append(entry)
@@ -88,6 +100,12 @@ def evaluate_run(
         "online_episodes_used": int(sum(s["online_episodes_used"] for s in per_seed)),
         "online_episodes_per_task": ecfg.select_candidates * ecfg.select_episodes if ecfg.prompt == "select" else 0,
     }
+    result["timing"] = {"rollout_s": [s["rollout_s"] for s in per_seed], "batch": len(tasks) * ecfg.episodes,
+                        "device": device_name(dev)}
+    try:
+        result["references"] = reference_returns(data_dir or cfg.data_dir, fam, tasks)
+    except DataError as e:  # e.g. no expert data collected: the report says the run has no normalised score
+        result.update(references=None, references_note=str(e))
     if ecfg.prompt == "select":
         result.update(select_candidates=ecfg.select_candidates, select_episodes=ecfg.select_episodes)
     if save:

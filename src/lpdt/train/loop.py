@@ -107,15 +107,36 @@ PAPER_TRANSFORMER_PARAMS = {"Prompt-DT": 595_072, "LPDT (GPT-2, LoRA r=16)": 912
 
 def describe_params(model: PromptDT) -> str:
     """Trainable / total parameter counts, with the transformer's beside the paper's Table 7."""
-    counts = model.backbone.param_counts()
-    n_new = sum(p.numel() for p in model.new_parameters())
-    n_train = sum(p.numel() for p in model.parameters() if p.requires_grad)
-    n_total = sum(p.numel() for p in model.parameters())
+    c = param_counts(model)
     paper = ", ".join(f"{k} {v:,}" for k, v in PAPER_TRANSFORMER_PARAMS.items())
     return (
-        f"model: {n_train:,} trainable / {n_total:,} total parameters; transformer {counts['trainable']:,} "
-        f"trainable / {counts['total']:,} (paper's Table 7: {paper}); new layers {n_new:,}"
+        f"model: {c['trainable']:,} trainable / {c['total']:,} total parameters; transformer "
+        f"{c['transformer_trainable']:,} trainable / {c['transformer_total']:,} (paper's Table 7: {paper}); "
+        f"new layers {c['new_layers']:,}"
     )
+
+
+def param_counts(model: PromptDT) -> dict[str, int]:
+    """Trainable / total parameters of the model and of its transformer backbone, and of the new layers."""
+    counts = model.backbone.param_counts()
+    return {
+        "transformer_trainable": int(counts["trainable"]), "transformer_total": int(counts["total"]),
+        "trainable": sum(p.numel() for p in model.parameters() if p.requires_grad),
+        "total": sum(p.numel() for p in model.parameters()),
+        "new_layers": sum(p.numel() for p in model.new_parameters()),
+    }
+
+
+def write_params(run_dir: str | Path, model: PromptDT, device: torch.device | str | None = None) -> Path:
+    """Write ``run_dir/params.json``: :func:`param_counts` and the training device (the compute table's input)."""
+    from lpdt.utils import device_name
+
+    path = Path(run_dir) / "params.json"
+    rec: dict[str, Any] = dict(param_counts(model))
+    if device is not None:
+        rec["device"] = device_name(device)
+    atomic_write_json(path, rec)
+    return path
 
 
 def make_optimizer(model: PromptDT, cfg: Config) -> torch.optim.AdamW:
@@ -222,6 +243,7 @@ def fit(cfg: Config, resume: bool = False, progress: bool = True) -> tuple[Path,
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
     atomic_write_json(run_dir / "run.json", info.to_json())
+    write_params(run_dir, model, device)
     train_steps(cfg, model, sampler, optimizer, scheduler, run_dir, start, device, progress)
     return run_dir, model
 
