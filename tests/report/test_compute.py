@@ -58,7 +58,7 @@ def test_compute_table_text(tmp_path: Path) -> None:
     md = render(build_report([tmp_path], reps=10), "markdown", "7")
     assert ("| prompt-dt | point_robot, expert data, ratio 1 | 0.60M | 4.0s (target -7.00, 1/1 seeds) | "
             "1.50s (1 tasks x 2 episodes) | cuda:0 (H100) / cpu |") in md
-    assert "| lpdt-classifier | point_robot, expert data, ratio 1 | 0.60M | n/a (target not reached) |" in md
+    assert "| lpdt-classifier | point_robot, expert data, ratio 1 | 0.60M | n/a: target not reached |" in md
 
 
 def test_fmt_duration_and_targets() -> None:

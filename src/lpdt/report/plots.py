@@ -37,7 +37,7 @@ def _figure(w: float = 6.0, h: float = 4.0) -> Any:
 
 
 def _slug(s: str) -> str:
-    return re.sub(r"[^A-Za-z0-9.]+", "-", s).strip("-")
+    return re.sub(r"[^A-Za-z0-9._]+", "-", s).strip("-")
 
 
 def _save(fig: Any, path: Path) -> Path:
@@ -81,7 +81,8 @@ def learning_curves(cells: Sequence[Cell], out: Path, notes: list[str], reps: in
         for m, v in sorted(drawn.items()):
             (line,) = ax.plot(v["step"], v["mean"], label=m)
             ax.fill_between(v["step"], v["lo"], v["hi"], color=line.get_color(), alpha=0.2)
-        ax.set(xlabel="training step", ylabel="return on test tasks", title=f"{fam} ({setting})")
+        ax.set(xlabel="training step", ylabel="return on test tasks (band: 95% CI over seeds)",
+               title=f"{fam} ({setting})")
         ax.legend(fontsize=8)
         paths.append(_save(fig, out / f"curve_{_slug(fam)}_{_slug(setting)}.png"))
     return paths

@@ -151,12 +151,13 @@ def compute_table(rows: Sequence[ComputeRow]) -> Table:
     for r in rows:
         params = "n/a" if r.transformer_trainable is None else f"{r.transformer_trainable / 1e6:.2f}M"
         tgt = "" if r.target is None else f" (target {r.target:.2f}, {r.reached}/{r.n} seeds)"
-        train = fmt_duration(r.train_s) + (tgt if r.train_s is not None else f" ({r.train_note})")
+        train = fmt_duration(r.train_s) + (tgt if r.train_s is not None else f": {r.train_note}")
         infer = "n/a" if r.inference_s is None else f"{r.inference_s:.2f}s ({r.inference_batch})"
         body.append([Entry(text=r.method), Entry(text=f"{r.family}, {r.setting}"), Entry(text=params),
                      Entry(text=train), Entry(text=infer), Entry(text=f"{r.train_device} / {r.eval_device}")])
         if r.transformer_trainable is None:
-            notes.append(f"{r.method} on {r.family}: no params.json (trained before parameter counts were recorded)")
+            notes.append(f"{r.method} on {r.family} ({r.setting}): no params.json (trained before parameter counts "
+                         "were recorded)")
     notes.insert(0, "training time: wall time of the training steps until the first eval-during-training return at "
                     "or above the target (default: Prompt-DT's final score there), mean over the seeds that reached "
                     "it; inference: one batched rollout of every test task x eval episodes, mean over seeds.")
@@ -173,7 +174,8 @@ def methods_table(cells: Sequence[Cell]) -> Table:
     rows = []
     for label, c in sorted(seen.items(), key=lambda kv: method_key(cells, kv[0])):
         m, bb = c.runs[0].cfg.model, c.runs[0].cfg.model.backbone
-        what = (f"scratch GPT-2 ({bb.n_layer} layers, {bb.n_head} heads, {bb.hidden} wide)" if bb.kind == "scratch"
+        heads = f"{bb.n_head} head{'s' if bb.n_head != 1 else ''}"
+        what = (f"scratch GPT-2 ({bb.n_layer} layers, {heads}, {bb.hidden} wide)" if bb.kind == "scratch"
                 else f"{bb.lm}{'' if bb.n_layers_keep is None else f' (first {bb.n_layers_keep} layers)'}, "
                      f"{bb.init} init, {bb.finetune}")
         rows.append([Entry(text=label), Entry(text=what), Entry(text=m.reg), Entry(text=m.variant)])

@@ -1,0 +1,78 @@
+"""Corrupt, partial or missing files: one line naming the file, never a traceback; nothing skipped silently."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from lpdt.cli import main
+from lpdt.report.load import load_runs
+from tests.report.helpers import make_run
+
+
+def test_each_unusable_file_is_one_line_naming_it(tmp_path: Path) -> None:
+    make_run(tmp_path, "good", {"45": -8.0})
+    bad = make_run(tmp_path, "torn", {"45": -8.0})
+    (bad / "eval" / "last.json").write_text('{"run": "torn", "seeds": [')
+    part = make_run(tmp_path, "partial", {"45": -8.0})
+    (part / "eval" / "last.json").write_text(json.dumps({"run": "partial", "family": "point_robot"}))
+    nan = make_run(tmp_path, "nan", {"45": -8.0})
+    ev = json.loads((nan / "eval" / "last.json").read_text())
+    ev["seeds"][0]["per_task"]["45"] = None
+    (nan / "eval" / "last.json").write_text(json.dumps(ev))
+    cfg = make_run(tmp_path, "badcfg", {"45": -8.0})
+    (cfg / "config.yaml").write_text("train: [unclosed\n")
+    key = make_run(tmp_path, "oldcfg", {"45": -8.0})
+    (key / "config.yaml").write_text("train:\n  stepz: 3\n")
+    nocfg = make_run(tmp_path, "nocfg", {"45": -8.0})
+    (nocfg / "config.yaml").unlink()
+    unev = make_run(tmp_path, "unevaluated", {"45": -8.0})
+    (unev / "eval" / "last.json").rename(unev / "eval" / "last_select.json")
+    met = make_run(tmp_path, "torn_metrics", {"45": -8.0}, seed=1)
+    (met / "metrics.jsonl").write_text('{"step": 1, "loss": 1.0, "steps_per_s": 2.0}\n{"step": 2, "lo')
+    (met / "params.json").write_text("{")
+
+    got = load_runs([tmp_path, tmp_path / "missing"])
+    assert sorted(r.name for r in got.runs) == ["good", "torn_metrics"]
+    assert len(got.skipped) == 8 and all("\n" not in s for s in got.skipped)
+    by = {next(n for n in ("torn", "partial", "nan", "badcfg", "oldcfg", "nocfg", "unevaluated", "missing")
+               if f"/{n}" in s.split(":")[0]): s for s in got.skipped}
+    assert by["torn"].startswith(f"{bad}/eval/last.json: not valid JSON") and "lpdt eval" in by["torn"]
+    assert by["partial"].startswith(f"{part}/eval/last.json: key 'seeds' is missing")
+    assert "seeds[0].per_task['45'] is not a finite number" in by["nan"]
+    assert by["badcfg"].startswith(f"{cfg}/config.yaml: not valid YAML")
+    assert by["oldcfg"].startswith(f"{key}/config.yaml: unknown config key 'train.stepz'")
+    assert by["nocfg"].startswith(f"{nocfg}/config.yaml: missing")
+    assert "not evaluated at checkpoint 'last' (it has last_select: pass --checkpoint)" in by["unevaluated"]
+    assert by["missing"] == f"{tmp_path / 'missing'}: no such folder of runs"
+    assert any("metrics.jsonl: 1 of 2 line(s) are not metric records" in n for n in got.notes)
+    assert any("params.json: not valid JSON" in n for n in got.notes)
+    rec = next(r for r in got.runs if r.name == "torn_metrics")
+    assert [m["step"] for m in rec.metrics] == [1] and rec.params is None
+
+
+def test_cli_lists_skipped_files_and_fails_only_when_nothing_is_reportable(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = make_run(tmp_path, "torn", {"45": -8.0})
+    (bad / "eval" / "last.json").write_text("{")
+    assert main(["report", "--runs-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and err[0].startswith(f"skipped: {bad}/eval/last.json: not valid JSON")
+    assert err[1].startswith("error: nothing to report under") and "Traceback" not in "".join(err)
+
+    make_run(tmp_path, "good", {"45": -8.0})
+    assert main(["report", "--runs-dir", str(tmp_path), "--table", "cells"]) == 0
+    out, err = capsys.readouterr()
+    assert err.strip() == f"skipped: {bad}/eval/last.json: not valid JSON (Expecting property name enclosed in " \
+                          "double quotes at line 1, column 2); re-run `lpdt eval " + f"{bad}`"
+    assert "| prompt-dt | point_robot | expert, 1 | 1 (0) | -8.00 ± 0.00 [-8.00, -8.00]† | n/a |" in out
+
+    assert main(["report", "--runs-dir", str(tmp_path), "--json", "--reps", "50"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["cells"][0]["method"] == "prompt-dt" and rep["skipped"][0].startswith(str(bad))
+    assert rep["bootstrap"] == {"reps": 50, "seed": 0, "level": 0.95, "method": "percentile"}
+    assert main(["report", "--runs-dir", str(tmp_path), "--target", "nonsense"]) == 2
+    assert "FAMILY=SCORE" in capsys.readouterr().err
