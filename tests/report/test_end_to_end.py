@@ -28,7 +28,8 @@ def test_train_eval_report_two_seeds(tmp_path: Path, fake_data, monkeypatch: pyt
     ecfg = make_config(overrides=["eval.episodes=2", "eval.seeds=[0,1]"]).eval
     trained = []
     for seed in (0, 1):
-        cfg = make_config(overrides=[f"runs_dir={runs}", f"data_dir={tmp_path}/data", f"name=pr-{'ab'[seed]}", f"train.seed={seed}", *TINY])
+        cfg = make_config(overrides=[f"runs_dir={runs}", f"data_dir={tmp_path}/data", f"name=pr-{'ab'[seed]}",
+                                     f"train.seed={seed}", *TINY])
         trained.append(loop.train(cfg, progress=False))
         params = json.loads((trained[-1] / "params.json").read_text())
         model, _, _ = loop.load_run(trained[-1])
