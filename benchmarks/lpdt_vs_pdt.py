@@ -24,7 +24,8 @@ from lpdt.collect.pipeline import collect  # noqa: E402
 from lpdt.config import make_config  # noqa: E402
 from lpdt.eval.evaluate import evaluate_run  # noqa: E402
 from lpdt.methods import method_overrides  # noqa: E402
-from lpdt.report.tables import group_rows, markdown_table  # noqa: E402
+from lpdt.report.build import build_report  # noqa: E402
+from lpdt.report.tables import cells_table, markdown  # noqa: E402
 from lpdt.train.loop import run_name, train  # noqa: E402
 
 
@@ -60,7 +61,7 @@ def main() -> None:
               "collect.backend=ensemble", "collect.sac_steps=2000"]
     collect(make_config(overrides=common))
     timings = {}
-    results = []
+    run_dirs = []
     for name, ov in methods(a.layers, a.reg).items():
         if a.methods and name not in a.methods:
             continue
@@ -77,9 +78,8 @@ def main() -> None:
                     t_train = time.perf_counter() - t
                     evaluate_run(run, cfg.eval)
                     timings[run.name] = {"train_s": t_train, "total_s": time.perf_counter() - t}
-                results.append(json.loads(ev.read_text()))
-    rows = group_rows(results)
-    table = markdown_table(rows)
+                run_dirs.append(run)
+    table = markdown([cells_table(build_report(run_dirs, aggregates=False).cells)])
     print(table)
     (out / "results.md").write_text(
         f"budget: {a.steps} steps, batch {a.batch_per_task}/task, lr {a.lr}, reg {a.reg}, SmolLM2 layers {a.layers}\n\n"

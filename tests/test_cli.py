@@ -33,7 +33,9 @@ def test_whole_pipeline_through_the_cli(tmp_path, capsys):
     assert res["tasks"] == [45, 46, 47, 48, 49] and len(res["seeds"]) == 2
     capsys.readouterr()
     assert main(["report", "--runs-dir", str(tmp_path / "runs")]) == 0
-    assert "| r | point_robot |" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "| prompt-dt-classifier | point_robot | expert, 1 | 1 (0) |" in out  # a cell of one training seed
+    assert "**Table 1: return on the test tasks (expert data, ratio 1.0)**" in out
 
 
 def test_bad_input_is_one_error_line(tmp_path, capsys):
