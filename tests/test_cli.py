@@ -72,3 +72,26 @@ def test_demo_runs_offline_with_tiny_budgets(tmp_path, capsys):
         assert f"{summary[key]['mean']:.2f} ± {summary[key]['std']:.2f}" in out
     saved = json.loads((tmp_path / "runs" / "demo_prompt-dt" / "eval" / "last.json").read_text())
     assert saved["mean"] == pytest.approx(summary["prompt_dt"]["mean"])
+
+
+def test_help_lists_the_config_keys_a_command_reads(capsys):
+    from lpdt.cli import keys_help
+
+    text = keys_help("train")
+    assert "[train]" in text and "train.lr = 0.0001  [>0]" in text and "[model.backbone]" in text
+    assert "model.backbone.finetune = 'lora'  [one of lora, full, frozen]" in text
+    assert "[collect]" not in text  # train does not read the collect section
+    collect = keys_help("collect")
+    assert "collect.sac_steps" in collect and "train.lr" not in collect
+    with pytest.raises(SystemExit):
+        main(["eval", "--help"])
+    out = capsys.readouterr().out
+    assert "eval.episodes = 20" in out and "train.lr" not in out
+
+
+def test_dashed_config_keys_get_a_hint(capsys):
+    assert main(["train", "--train.steps", "100"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "error: config keys are set as KEY=VALUE: write train.steps=100 (not --train.steps ...)"
+    assert main(["collect", "--family=cheetah_vel"]) == 2
+    assert "family=cheetah_vel" in capsys.readouterr().err

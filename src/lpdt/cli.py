@@ -1,4 +1,4 @@
-"""The ``lpdt`` command: collect | train | eval | report | demo | families | config.
+"""The ``lpdt`` command: collect | train | eval | sweep | report | demo | families | config.
 
 Every command takes the same configuration: ``--config PRESET.yaml`` and then
 ``section.key=value`` overrides, e.g.::
@@ -23,6 +23,55 @@ EPILOG = """config keys are documented by `lpdt config --fields`; presets live i
 laptop CPU) and configs/paper/ (the paper's settings, for a GPU)."""
 
 
+#: which config sections each command reads (its --help lists their keys)
+COMMAND_SECTIONS: dict[str, tuple[str, ...]] = {
+    "collect": ("", "collect"),
+    "train": ("", "model", "train", "eval"),
+    "eval": ("eval",),
+    "sweep": ("", "collect", "model", "train", "eval"),
+    "demo": ("", "collect", "model", "train", "eval"),
+    "config": ("", "collect", "model", "train", "eval"),
+}
+_TOP_KEYS_READ = {"collect": ("family", "family_tasks", "data_dir", "device"),
+                  "eval": ("device",)}
+
+
+def keys_help(command: str) -> str:
+    """The config keys ``command`` reads, grouped by section, with defaults, allowed values and docs."""
+    from lpdt.config import allowed, describe_fields
+
+    sections = COMMAND_SECTIONS.get(command, ())
+    groups: dict[str, list[str]] = {}
+    for key, default, doc in describe_fields():
+        section = key.rsplit(".", 1)[0] if "." in key else ""
+        top = section.split(".")[0] if section else ""
+        if top not in sections and key not in _TOP_KEYS_READ.get(command, ()):
+            continue
+        if not section and command in _TOP_KEYS_READ and key not in _TOP_KEYS_READ[command]:
+            continue
+        rule = allowed(key)
+        groups.setdefault(section or "top level", []).append(
+            f"  {key} = {default}" + (f"  [{rule}]" if rule else "") + f"\n      {doc}")
+    lines = [f"config keys read by `lpdt {command}` (set as KEY=VALUE):"]
+    for section, rows in groups.items():
+        lines += [f"\n[{section}]", *rows]
+    return "\n".join(lines) + "\n\n" + EPILOG
+
+
+def _hint_dashed_keys(argv: list[str]) -> str | None:
+    """A ``--train.steps 100`` style argument -> the hint toward ``train.steps=100``."""
+    from lpdt.config import describe_fields
+
+    keys = {k for k, _, _ in describe_fields()}
+    for i, tok in enumerate(argv):
+        if tok.startswith("--"):
+            key, _, val = tok[2:].partition("=")
+            if key in keys or key.split(".")[0] in ("collect", "model", "train", "eval", "sweep"):
+                val = val or (argv[i + 1] if i + 1 < len(argv) and "=" not in argv[i + 1] else "VALUE")
+                return f"config keys are set as KEY=VALUE: write {key}={val} (not {tok} ...)"
+    return None
+
+
 def _add_config_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", "-c", metavar="PRESET", help="YAML preset (e.g. configs/cpu/point_robot.yaml)")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
@@ -43,12 +92,14 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Train one Soft Actor-Critic agent per task (collect.backend=ensemble: all "
                        "tasks in one batched network; sb3: Stable-Baselines3 per task), roll out chosen "
                        "checkpoints into Minari datasets under DATA_DIR/<family>/ with a manifest. Re-running "
-                       "skips finished tasks.", epilog=EPILOG)
+                       "skips finished tasks.", epilog=keys_help("collect"),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     _add_config_args(p)
 
     p = sub.add_parser("train", help="train Prompt-DT / LPDT on the training tasks of a family",
                        description="Train on the family's training tasks from collected data. The run folder "
-                       "runs/<name>/ holds the resolved config, metrics.jsonl and checkpoints.", epilog=EPILOG)
+                       "runs/<name>/ holds the resolved config, metrics.jsonl and checkpoints.",
+                       epilog=keys_help("train"), formatter_class=argparse.RawDescriptionHelpFormatter)
     _add_config_args(p)
     p.add_argument("--resume", metavar="RUN", help="continue the run folder RUN from its last checkpoint "
                    "(overrides may extend train.steps)")
@@ -56,9 +107,22 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("eval", help="evaluate a trained run on the unseen test tasks",
                        description="Batched rollouts of all test tasks x episodes, for each seed in eval.seeds; "
-                       "results go to RUN/eval/<checkpoint>.json.", epilog=EPILOG)
+                       "results go to RUN/eval/<checkpoint>.json.", epilog=keys_help("eval"),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run", help="run folder (runs/<name>)")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="eval.* overrides, e.g. eval.episodes=5")
+
+    p = sub.add_parser("sweep", help="run a grid of train + eval cells from a sweep file (resumable)",
+                       description="Every combination of the sweep file's grid (methods × families × ratios × "
+                       "qualities × seeds) is one run: train, then evaluate, under RUNS_DIR/<sweep name>/. "
+                       "Re-running skips finished cells and resumes stopped ones; a cell whose saved config "
+                       "differs is refused. sweep.executor=process|serial|ray, sweep.workers=N, "
+                       "sweep.ray_address=ADDR set how cells run; other KEY=VALUE apply to every cell. "
+                       "Sweep files: configs/sweeps/.", epilog=keys_help("sweep"),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", "-c", metavar="SWEEP", required=True, help="sweep file (configs/sweeps/*.yaml)")
+    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="sweep.* keys, or config keys for every cell")
+    p.add_argument("--list", action="store_true", help="print the cells and their state, run nothing")
 
     p = sub.add_parser("report", help="print a table of every evaluated run",
                        description="Collect RUNS_DIR/*/eval/<checkpoint>.json into one table; runs that differ "
@@ -70,7 +134,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="the whole pipeline on Point-robot, offline, in minutes",
                        description="Collect Point-robot data, train Prompt-DT, evaluate on the 5 unseen tasks "
                        "and print Prompt-DT beside a random policy and the behaviour data's own return.",
-                       epilog=EPILOG)
+                       epilog=keys_help("demo"), formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="demo_out", help="folder for the demo's data and runs (default: demo_out)")
     _add_config_args(p)
 
@@ -110,6 +174,10 @@ def _cmd_families() -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
+    hint = _hint_dashed_keys(list(sys.argv[1:] if argv is None else argv))
+    if hint:
+        print(f"error: {hint}", file=sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     if args.version:
         import lpdt
@@ -144,6 +212,15 @@ def main(argv: list[str] | None = None) -> int:
                 _eval(run_dir, [])
         elif args.command == "eval":
             _eval(Path(args.run), args.overrides)
+        elif args.command == "sweep":
+            from lpdt.sweep import cell_state, load_sweep, run_sweep
+
+            sweep = load_sweep(args.config, args.overrides)
+            if args.list:
+                for c in sweep.cells:
+                    print(f"{cell_state(c):8s} {c.run_dir}")
+            else:
+                run_sweep(sweep)
         elif args.command == "report":
             from lpdt.report.tables import collect_results, group_rows, latex_table, markdown_table
 

@@ -40,6 +40,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "model.backbone.dtype": ("float32", "bfloat16", "float16"),
     "train.quality": ("medium", "expert", "mixed", "replay"),
     "train.amp": ("auto", "bf16", "none"),
+    "train.wandb_mode": ("offline", "online", "disabled"),
     "eval.prompt": ("random", "select"),
     "eval.rein_inference": ("predicted", "target"),
     "eval.vector_env": ("sync", "async"),
@@ -61,9 +62,9 @@ _RANGES: dict[str, str] = {
     "model.embed_dropout": "[0,1)", "model.reg_weight": ">=0", "model.return_weight": ">=0",
     "model.infonce_temperature": ">0", "model.expectile": "(0,1)",
     **{f"train.{k}": ">=1" for k in ("steps", "batch_per_task", "log_every", "ckpt_every")},
-    **{f"train.{k}": ">=0" for k in ("weight_decay", "warmup_steps", "seed")},
+    **{f"train.{k}": ">=0" for k in ("weight_decay", "warmup_steps", "seed", "eval_every")},
     "train.ratio": "(0,1]", "train.lr": ">0", "train.lm_lr": ">0", "train.grad_clip": ">0",
-    **{f"eval.{k}": ">=1" for k in ("episodes", "select_candidates", "select_episodes", "edt_lengths",
+    **{f"eval.{k}": ">=1" for k in ("episodes", "curve_episodes", "select_candidates", "select_episodes", "edt_lengths",
                                      "edt_length_step")},
     "eval.seeds": ">=0",
 }
@@ -309,6 +310,18 @@ class TrainConfig(_Checked):
     """Mixed precision: ``auto`` (bf16 autocast on CUDA, none on CPU), ``bf16`` or ``none``."""
     compile: bool = False
     """Wrap the model in ``torch.compile``."""
+    eval_every: int = 0
+    """Every this many steps (and at the last step), evaluate on the test tasks with the cheap
+    settings ``eval.curve_episodes`` × the first of ``eval.seeds`` and log ``eval_return`` to the
+    metrics: the learning curves of the paper's Figure 3. 0: off."""
+    wandb: bool = False
+    """Also log to Weights & Biases (needs ``pip install 'lpdt[wandb]'``); the resolved config is
+    logged as the run's hyperparameters."""
+    wandb_project: str = "lpdt"
+    """W&B project name (the run name is the lpdt run's name)."""
+    wandb_mode: str = "offline"
+    """W&B mode: ``offline`` (writes under the run folder, no network; ``wandb sync`` uploads
+    later), ``online`` or ``disabled``."""
 
 
 @dataclass(frozen=True)
@@ -319,6 +332,8 @@ class EvalConfig(_Checked):
 
     episodes: int = 20
     """Episodes per test task."""
+    curve_episodes: int = 5
+    """Episodes per test task of each evaluation during training (``train.eval_every``)."""
     seeds: tuple[int, ...] = (0, 1, 2)
     """Evaluation seeds; the score is reported as mean ± std over them."""
     target: float | None = None

@@ -22,7 +22,7 @@ def tiny_cfg(tmp_path, *extra):
 
 
 def _losses(run_dir):
-    return [json.loads(ln)["loss"] for ln in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    return [r["loss"] for r in loop.read_metrics(run_dir / "metrics.jsonl") if "loss" in r]
 
 
 @pytest.mark.parametrize("reg", ["none", "classifier", "infonce"])
@@ -264,3 +264,30 @@ def test_training_on_data_of_other_task_params_is_a_data_error(tmp_path, monkeyp
     _, info = loop.make_sampler(tiny_cfg(tmp_path, f"data_dir={tmp_path}/data", f"family_tasks={goals}"))
     assert info.tasks_file == {"path": str(goals), "sha256": filed.tasks_sha256}
     assert info.task_params["1"] == filed.task_params(1)
+
+
+def test_eval_every_logs_learning_curves_without_changing_training(tmp_path, fake_data, monkeypatch):
+    import lpdt.eval.evaluate as ev
+
+    monkeypatch.setattr(ev, "load_prompts", fake_data.load_prompts)
+    plain = loop.train(tiny_cfg(tmp_path, "name=plain"), progress=False)
+    curved = loop.train(tiny_cfg(tmp_path, "name=curved", "train.eval_every=4", "eval.curve_episodes=2",
+                                 "eval.seeds=[3,4]"), progress=False)
+    recs = loop.read_metrics(curved / "metrics.jsonl")
+    evals = [r for r in recs if "eval_return" in r]
+    assert [r["step"] for r in evals] == [4, 6]  # every 4 steps and at the last one
+    assert all(r["eval_episodes"] == 2 and r["eval_seed"] == 3 for r in evals)
+    assert set(evals[0]["eval_per_task"]) == {"45", "46", "47", "48", "49"}
+    assert np.isclose(evals[-1]["eval_return"], np.mean(list(evals[-1]["eval_per_task"].values())))
+    assert _losses(plain) == [r["loss"] for r in recs if "loss" in r]  # the curve does not perturb training
+
+
+def test_default_run_names_are_unique_per_config(tmp_path):
+    base = ["runs_dir=x"]
+    a = loop.run_name(make_config(overrides=base + ["train.lr=1e-4"]))
+    b = loop.run_name(make_config(overrides=base + ["train.lr=3e-4"]))
+    s1 = loop.run_name(make_config(overrides=base + ["train.lr=1e-4", "train.seed=1"]))
+    longer = loop.run_name(make_config(overrides=base + ["train.lr=1e-4", "train.steps=99"]))
+    assert a != b  # differ only in lr: two folders
+    assert a.rsplit("_s", 1)[0] == s1.rsplit("_s", 1)[0] and a.endswith("_s0") and s1.endswith("_s1")
+    assert a == longer  # a longer budget continues the same run

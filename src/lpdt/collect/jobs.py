@@ -310,7 +310,6 @@ def run_job(
     task_ids: Sequence[int],
     needed: dict[int, list[str]],
     progress: Callable[[str, int], None] | None = None,
-    setup_worker: bool = False,
 ) -> list[dict[str, Any]]:
     """Collect the ``needed`` datasets (qualities and/or ``prompt``) of ``task_ids``.
 
@@ -318,11 +317,9 @@ def run_job(
     made with the same data settings are reused, no retraining), :func:`score_checkpoints`,
     :func:`choose_medium_expert` (prints the choice per task), :func:`roll_out`,
     :func:`write_datasets`. ``progress(kind, n)`` reports ``("sac", env steps summed over
-    tasks)`` and ``("data", datasets written)``. ``setup_worker`` runs :func:`worker_setup`
-    first (for Ray tasks). Returns one summary per task.
+    tasks)`` and ``("data", datasets written)``. Executors (``lpdt.executors``) run
+    :func:`worker_setup` first in pool and Ray workers. Returns one summary per task.
     """
-    if setup_worker:
-        worker_setup()
     from lpdt.config import config_from_dict, to_dict
     from lpdt.envs import family_from_config
 

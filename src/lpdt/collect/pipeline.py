@@ -16,11 +16,8 @@ out again. Existing data made with different settings is an error, not silently 
 
 from __future__ import annotations
 
-import queue as queue_mod
 import shutil
 import time
-from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +26,8 @@ import numpy as np
 from lpdt.collect.jobs import fingerprint, run_job, settings_diff, worker_setup
 from lpdt.config import Config
 from lpdt.data.storage import PROMPT, TMP_PREFIX, dataset_info, family_dir, write_manifest
-from lpdt.errors import ConfigError, DataError, MissingDependency
+from lpdt.errors import ConfigError, DataError
+from lpdt.executors import run_jobs
 
 
 def _validate(cfg: Config, fam: Any) -> list[int]:
@@ -75,72 +73,6 @@ def _pending(cfg: Config, fam: Any, tasks: list[int], fp: dict[str, Any]) -> dic
         if missing:
             needed[t] = missing
     return needed
-
-
-class _QueueProgress:
-    """Picklable progress callback for pool workers: puts ``(kind, n)`` on a manager queue."""
-
-    def __init__(self, q: Any) -> None:
-        self.q = q
-
-    def __call__(self, kind: str, n: int) -> None:
-        self.q.put((kind, int(n)))
-
-
-def _run_process(jobs: list[tuple[list[int], dict]], config: dict, workers: int,
-                 on_progress: Callable[[str, int], None]) -> list[dict]:
-    import multiprocessing as mp
-
-    ctx = mp.get_context("spawn")
-    out: list[dict] = []
-    with ctx.Manager() as manager:
-        q = manager.Queue()
-        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx,
-                                 initializer=worker_setup) as pool:
-            futures: set[Future] = {pool.submit(run_job, config, tasks, needed, _QueueProgress(q))
-                                    for tasks, needed in jobs}
-            try:
-                while futures:
-                    done, futures = wait(futures, timeout=0.2, return_when=FIRST_COMPLETED)
-                    _drain(q, on_progress)
-                    for f in done:
-                        out.extend(f.result())
-            except BaseException:
-                for f in futures:
-                    f.cancel()
-                raise
-            _drain(q, on_progress)
-    return out
-
-
-def _drain(q: Any, on_progress: Callable[[str, int], None]) -> None:
-    while True:
-        try:
-            kind, n = q.get_nowait()
-        except queue_mod.Empty:
-            return
-        on_progress(kind, n)
-
-
-def _run_ray(jobs: list[tuple[list[int], dict]], config: dict, on_progress: Callable[[str, int], None],
-             sac_steps: int) -> list[dict]:
-    try:
-        import ray
-    except ImportError as e:
-        raise MissingDependency("collect.executor=ray needs Ray: pip install 'lpdt[ray]'") from e
-    if not ray.is_initialized():
-        ray.init(ignore_reinit_error=True, log_to_driver=False)
-    remote = ray.remote(num_cpus=1)(run_job)
-    refs = {remote.remote(config, tasks, needed, None, True): (tasks, needed) for tasks, needed in jobs}
-    out: list[dict] = []
-    while refs:
-        done, _ = ray.wait(list(refs), num_returns=1)
-        for ref in done:
-            tasks, needed = refs.pop(ref)
-            out.extend(ray.get(ref))
-            on_progress("sac", sac_steps * len(tasks))
-            on_progress("data", sum(len(needed[t]) for t in tasks))
-    return out
 
 
 def collect(cfg: Config, progress: bool = True) -> Path:
@@ -191,14 +123,15 @@ def collect(cfg: Config, progress: bool = True) -> Path:
         def on_progress(kind: str, n: int) -> None:
             (bar_sac if kind == "sac" else bar_data).update(n)
 
+        def on_result(i: int, _: Any) -> None:
+            if c.executor == "ray":  # Ray tasks report when they finish, not as they go
+                tasks, nd = jobs[i]
+                on_progress("sac", steps * len(tasks))
+                on_progress("data", sum(len(nd[t]) for t in tasks))
+
         try:
-            if c.executor == "serial":
-                for ch, nd in jobs:
-                    run_job(config, ch, nd, on_progress)
-            elif c.executor == "process":
-                _run_process(jobs, config, c.workers, on_progress)
-            else:
-                _run_ray(jobs, config, on_progress, steps)
+            run_jobs(run_job, [(config, ch, nd) for ch, nd in jobs], c.executor, c.workers,
+                     on_progress=on_progress, on_result=on_result, initializer=worker_setup)
         finally:
             bar_sac.close()
             bar_data.close()

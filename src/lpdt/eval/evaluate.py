@@ -16,8 +16,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
-from lpdt.config import EvalConfig
+from lpdt.config import Config, EvalConfig
 from lpdt.data.sampler import StateNorm
 from lpdt.data.storage import check_task_params, load_episodes, load_prompts
 from lpdt.envs import family_from_config, get_family
@@ -27,7 +28,7 @@ from lpdt.errors import DataError
 from lpdt.eval.policies import make_policy
 from lpdt.eval.prompt_selection import draw_candidates, select_prompts
 from lpdt.eval.rollout import Policy, RandomPolicy, prompt_window, run_batched
-from lpdt.train.loop import load_run
+from lpdt.train.loop import RunInfo, load_run
 from lpdt.utils import atomic_write_json, resolve_device
 
 
@@ -40,11 +41,28 @@ def evaluate_run(
     dev = resolve_device(device)
     model, cfg, info = load_run(run_dir, ecfg.checkpoint if ecfg else "last", device=str(dev))
     ecfg = ecfg or cfg.eval
+    result = evaluate_model(model, cfg, info, ecfg, data_dir, dev, tasks, run_label=str(run_dir))
+    result = {"run": run_dir.name, **result}
+    if save:
+        label = f"{ecfg.checkpoint}_select" if ecfg.prompt == "select" else f"{ecfg.checkpoint}"
+        atomic_write_json(run_dir / "eval" / f"{label}.json", result)
+    return result
+
+
+def evaluate_model(
+    model: torch.nn.Module, cfg: Config, info: RunInfo, ecfg: EvalConfig, data_dir: str | None = None,
+    device: torch.device | str = "cpu", tasks: list[int] | None = None, run_label: str = "this run",
+) -> dict[str, Any]:
+    """Evaluate a model in memory (eval mode is the caller's business) under ``ecfg``; nothing is saved.
+
+    Used by :func:`evaluate_run` and by the training loop's ``train.eval_every`` curves.
+    """
+    dev = torch.device(device)
     fam = family_from_config(cfg)
     bad = first_mismatch(info.task_params, fam)
     if bad is not None:
         raise DataError(
-            f"run {run_dir} was trained for other task parameters than family {fam.name!r} now has (task {bad[0]}: "
+            f"run {run_label} was trained for other task parameters than family {fam.name!r} now has (task {bad[0]}: "
             f"run {bad[1]}, family {bad[2]}); its task file was {info.tasks_file or 'none (seeded tasks)'} — restore "
             "that file, or retrain"
         )
@@ -78,7 +96,7 @@ def evaluate_run(
         per_seed.append(entry)
     scores = [s["score"] for s in per_seed]
     result = {
-        "run": run_dir.name, "family": fam.name, "tasks": tasks, "target": target,
+        "family": fam.name, "tasks": tasks, "target": target,
         "episodes": ecfg.episodes, "checkpoint": str(ecfg.checkpoint),
         "train_seed": cfg.train.seed, "quality": cfg.train.quality, "ratio": cfg.train.ratio,
         "variant": cfg.model.variant, "prompt": ecfg.prompt,
@@ -90,9 +108,6 @@ def evaluate_run(
     }
     if ecfg.prompt == "select":
         result.update(select_candidates=ecfg.select_candidates, select_episodes=ecfg.select_episodes)
-    if save:
-        label = f"{ecfg.checkpoint}_select" if ecfg.prompt == "select" else f"{ecfg.checkpoint}"
-        atomic_write_json(run_dir / "eval" / f"{label}.json", result)
     return result
 
 

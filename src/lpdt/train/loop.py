@@ -63,8 +63,37 @@ class RunInfo:
         return dict(self.__dict__)
 
 
+#: keys that do not change what a run learns: left out of the config hash of default run names
+_NAME_HASH_SKIP = ("name", "runs_dir", "device", "collect", "eval", "train.seed", "train.steps", "train.log_every",
+                   "train.ckpt_every", "train.tensorboard", "train.wandb", "train.wandb_project", "train.eval_every")
+
+
+def config_hash(cfg: Config, length: int = 6) -> str:
+    """A short hash of everything in ``cfg`` that shapes training, except the training seed.
+
+    Runs that differ only in their seed share it (so seeds group into one cell); any other
+    difference (``train.lr``, a LoRA rank, the data ratio ...) gives another hash. ``train.steps``
+    is left out so that a longer budget continues the same run.
+    """
+    import hashlib
+
+    d = to_dict(cfg)
+    for key in _NAME_HASH_SKIP:
+        node, *rest = key.split(".")
+        if rest:
+            d.get(node, {}).pop(rest[0], None)
+        else:
+            d.pop(node, None)
+    blob = json.dumps(d, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:length]
+
+
 def run_name(cfg: Config) -> str:
-    """A readable default run name: family, backbone, regulariser, data, seed."""
+    """A readable default run name: family, backbone, regulariser, data, config hash, seed.
+
+    The hash (:func:`config_hash`) makes names unique per config: two runs that differ only in
+    ``train.lr`` get two folders instead of colliding.
+    """
     if cfg.name:
         return cfg.name
     bb = cfg.model.backbone
@@ -74,7 +103,8 @@ def run_name(cfg: Config) -> str:
     if cfg.model.prompt_embed == "text":
         model += "-textemb"
     t = cfg.train
-    return f"{cfg.family.replace('/', '-')}_{model}_{cfg.model.reg}_{t.quality}-r{t.ratio}_s{t.seed}"
+    fam = cfg.family.replace("/", "-")
+    return f"{fam}_{model}_{cfg.model.reg}_{t.quality}-r{t.ratio}_{config_hash(cfg)}_s{t.seed}"
 
 
 def resolve_seeds(cfg: Config) -> Config:
@@ -222,7 +252,7 @@ def fit(cfg: Config, resume: bool = False, progress: bool = True) -> tuple[Path,
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
     atomic_write_json(run_dir / "run.json", info.to_json())
-    train_steps(cfg, model, sampler, optimizer, scheduler, run_dir, start, device, progress)
+    train_steps(cfg, model, sampler, optimizer, scheduler, run_dir, start, device, progress, info)
     return run_dir, model
 
 
@@ -252,14 +282,28 @@ def _truncate_metrics(path: Path, step: int) -> None:
 def train_steps(
     cfg: Config, model: PromptDT, sampler: PromptBatchSampler, optimizer: torch.optim.Optimizer,
     scheduler: Any, run_dir: Path, start: int, device: torch.device, progress: bool = True,
+    info: RunInfo | None = None,
 ) -> None:
-    """Steps ``start+1 .. cfg.train.steps`` with logging and checkpoints."""
+    """Steps ``start+1 .. cfg.train.steps`` with logging, checkpoints and (``eval_every``) eval curves."""
     t = cfg.train
     writer = _tensorboard(run_dir) if t.tensorboard else None
+    wb = _wandb(cfg, run_dir) if t.wandb else None
+    curve = _CurveEval(cfg, info, device) if t.eval_every and info is not None else None
     fwd = torch.compile(model) if t.compile else model
     model.train()
     bar = tqdm(total=t.steps, initial=start, desc="train", unit="step", disable=not progress, dynamic_ncols=True)
     tic, window = time.perf_counter(), []
+
+    def log_record(rec: dict[str, Any]) -> None:
+        log.write(json.dumps(rec) + "\n")
+        log.flush()
+        scalars = {k: v for k, v in rec.items() if k != "step" and isinstance(v, (int, float))}
+        if writer is not None:
+            for k, v in scalars.items():
+                writer.add_scalar(k, v, rec["step"])
+        if wb is not None:
+            wb.log(scalars, step=rec["step"])
+
     with open(run_dir / "metrics.jsonl", "a") as log:
         for step in range(start + 1, t.steps + 1):
             batch = sampler.sample_torch(device)
@@ -280,16 +324,13 @@ def train_steps(
             bar.update(1)
             if step % t.log_every == 0 or step == t.steps:
                 rate = len(window) / max(time.perf_counter() - tic, 1e-9)
-                rec = {"step": step, **parts, "grad_norm": float(gnorm), "steps_per_s": rate,
-                       **{f"lr_{g['name']}": g["lr"] for g in optimizer.param_groups}}
-                log.write(json.dumps(rec) + "\n")
-                log.flush()
-                if writer is not None:
-                    for k, v in rec.items():
-                        if k != "step":
-                            writer.add_scalar(k, v, step)
+                log_record({"step": step, **parts, "grad_norm": float(gnorm), "steps_per_s": rate,
+                            **{f"lr_{g['name']}": g["lr"] for g in optimizer.param_groups}})
                 bar.set_postfix(loss=f"{np.mean(window):.4f}", refresh=False)
                 tic, window = time.perf_counter(), []
+            if curve is not None and (step % t.eval_every == 0 or step == t.steps):
+                log_record(curve(model, step))
+                tic = time.perf_counter()  # the evaluation's time is not training throughput
             if step % t.ckpt_every == 0 or step == t.steps:
                 save_checkpoint(
                     run_dir, step, model, optimizer, scheduler, extra={"sampler_rng": sampler.rng_state()}
@@ -297,6 +338,49 @@ def train_steps(
     bar.close()
     if writer is not None:
         writer.close()
+    if wb is not None:
+        wb.finish()
+
+
+class _CurveEval:
+    """Cheap evaluation on the test tasks during training (``train.eval_every``): Figure 3's curves.
+
+    ``eval.curve_episodes`` episodes per test task under the first of ``eval.seeds``, random
+    prompts, batched. It draws from its own seeded generators only, so the training loss curve
+    is the same with and without it.
+    """
+
+    def __init__(self, cfg: Config, info: RunInfo, device: torch.device) -> None:
+        self.cfg, self.info, self.device = cfg, info, device
+        self.ecfg = replace(cfg.eval, episodes=cfg.eval.curve_episodes, seeds=(cfg.eval.seeds[0],),
+                            prompt="random")
+
+    def __call__(self, model: PromptDT, step: int) -> dict[str, Any]:
+        from lpdt.eval.evaluate import evaluate_model  # eval imports this module
+
+        tic = time.perf_counter()
+        model.eval()
+        try:
+            res = evaluate_model(model, self.cfg, self.info, self.ecfg, device=self.device)
+        finally:
+            model.train()
+        per_task = res["seeds"][0]["per_task"]
+        return {"step": step, "eval_return": res["mean"], "eval_per_task": per_task,
+                "eval_episodes": self.ecfg.episodes, "eval_seed": self.ecfg.seeds[0],
+                "eval_target": res["target"], "eval_s": time.perf_counter() - tic}
+
+
+def _wandb(cfg: Config, run_dir: Path) -> Any:
+    """A W&B run logging under ``run_dir`` (offline by default), the resolved config as hyperparameters."""
+    try:
+        import wandb
+    except ImportError as e:
+        raise MissingDependency("train.wandb=true needs Weights & Biases: pip install 'lpdt[wandb]'") from e
+    import hashlib
+
+    run_id = hashlib.sha256(str(run_dir.resolve()).encode()).hexdigest()[:16]  # same run folder -> same W&B run
+    return wandb.init(project=cfg.train.wandb_project, name=run_dir.name, id=run_id, config=to_dict(cfg),
+                      dir=str(run_dir), mode=cfg.train.wandb_mode, resume="allow")
 
 
 def _tensorboard(run_dir: Path) -> Any:

@@ -1,0 +1,127 @@
+"""Run independent jobs in this process, in a local process pool, or on a Ray cluster.
+
+One module serves collection (``collect.executor``) and sweeps (``sweep.executor``). A job is a
+plain function of picklable arguments, called as ``fn(*args, progress=callback)``:
+
+- ``serial``: one after another in this process; ``callback`` is the caller's ``on_progress``;
+- ``process``: a spawned :class:`~concurrent.futures.ProcessPoolExecutor` of ``workers``
+  processes (each runs ``initializer`` first); progress travels back through a manager queue;
+- ``ray``: one ``ray.remote`` task per job (``num_cpus`` each) on the cluster at ``ray_address``
+  (``None`` starts or joins a local one, as ``ray.init()`` does); ``initializer`` runs inside
+  each task, progress is reported per finished job only (``callback`` is None).
+
+Results come back in job order; ``on_result(index, result)`` is called as each job finishes.
+A failing job cancels the jobs not yet started and re-raises its error.
+"""
+
+from __future__ import annotations
+
+import queue as queue_mod
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from typing import Any
+
+from lpdt.errors import ConfigError, MissingDependency
+
+EXECUTORS = ("serial", "process", "ray")
+Progress = Callable[[str, int], None]
+
+
+class QueueProgress:
+    """Picklable progress callback for pool workers: puts ``(kind, n)`` on a manager queue."""
+
+    def __init__(self, q: Any) -> None:
+        self.q = q
+
+    def __call__(self, kind: str, n: int) -> None:
+        self.q.put((kind, int(n)))
+
+
+def _drain(q: Any, on_progress: Progress | None) -> None:
+    while True:
+        try:
+            kind, n = q.get_nowait()
+        except queue_mod.Empty:
+            return
+        if on_progress is not None:
+            on_progress(kind, n)
+
+
+def _with_initializer(fn: Callable[..., Any], initializer: Callable[[], None] | None, args: tuple) -> Any:
+    """Body of a Ray task: the worker set-up, then the job."""
+    if initializer is not None:
+        initializer()
+    return fn(*args, progress=None)
+
+
+def init_ray(address: str | None = None) -> Any:
+    """Import Ray and connect (``address``: a cluster, ``auto``, or None for a local one)."""
+    try:
+        import ray
+    except ImportError as e:
+        raise MissingDependency("executor=ray needs Ray: pip install 'lpdt[ray]'") from e
+    if not ray.is_initialized():
+        ray.init(address=address, ignore_reinit_error=True, log_to_driver=False, include_dashboard=False)
+    return ray
+
+
+def run_jobs(
+    fn: Callable[..., Any], jobs: Sequence[tuple], executor: str = "process", workers: int = 1, *,
+    on_progress: Progress | None = None, on_result: Callable[[int, Any], None] | None = None,
+    initializer: Callable[[], None] | None = None, ray_address: str | None = None, ray_num_cpus: float = 1,
+) -> list[Any]:
+    """Run ``fn(*job, progress=...)`` for every job; returns the results in job order."""
+    if executor not in EXECUTORS:
+        raise ConfigError(f"executor {executor!r} is not one of {', '.join(EXECUTORS)}")
+    results: list[Any] = [None] * len(jobs)
+
+    def done(i: int, res: Any) -> None:
+        results[i] = res
+        if on_result is not None:
+            on_result(i, res)
+
+    if not jobs:
+        return results
+    if executor == "serial":
+        for i, args in enumerate(jobs):
+            done(i, fn(*args, progress=on_progress))
+    elif executor == "process":
+        _run_pool(fn, jobs, max(1, int(workers)), on_progress, done, initializer)
+    else:
+        ray = init_ray(ray_address)
+        remote = ray.remote(num_cpus=ray_num_cpus)(_with_initializer)
+        refs = {remote.remote(fn, initializer, tuple(args)): i for i, args in enumerate(jobs)}
+        try:
+            while refs:
+                ready, _ = ray.wait(list(refs), num_returns=1)
+                for ref in ready:
+                    done(refs.pop(ref), ray.get(ref))
+        except BaseException:
+            for ref in refs:
+                ray.cancel(ref)
+            raise
+    return results
+
+
+def _run_pool(fn: Callable[..., Any], jobs: Sequence[tuple], workers: int, on_progress: Progress | None,
+              done: Callable[[int, Any], None], initializer: Callable[[], None] | None) -> None:
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    with ctx.Manager() as manager:
+        q = manager.Queue()
+        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx, initializer=initializer) as pool:
+            futures: dict[Future, int] = {pool.submit(fn, *args, progress=QueueProgress(q)): i
+                                          for i, args in enumerate(jobs)}
+            pending = set(futures)
+            try:
+                while pending:
+                    finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                    _drain(q, on_progress)
+                    for f in finished:
+                        done(futures[f], f.result())
+            except BaseException:
+                for f in pending:
+                    f.cancel()
+                raise
+            _drain(q, on_progress)

@@ -1,0 +1,285 @@
+"""``lpdt sweep``: a grid of runs (methods × families × ratios × qualities × seeds), resumable.
+
+A sweep file (YAML, ``configs/sweeps/``)::
+
+    name: table1-cpu                 # runs go to <runs_dir>/<name>/<cell>
+    base: configs/cpu/point_robot.yaml   # preset every cell starts from (path: cwd, then the file's folder)
+    overrides: [train.steps=2000]    # applied to every cell
+    methods:                         # optional: extra or replaced methods (name -> overrides)
+      lpdt-classifier: [model.backbone.kind=pretrained, model.backbone.lm=smollm2-135m, ...]
+    grid:                            # every combination is one cell
+      method: [prompt-dt, lpdt-classifier]   # names from lpdt.methods or from ``methods:``
+      family: [point_robot]
+      train.ratio: [1.0, 0.1]
+      train.quality: [expert]
+      train.seed: [0, 1, 2]
+    family_overrides:                # optional: per family (e.g. its eval target or data budget)
+      cheetah_dir: [eval.target=700]
+    collect: true                    # collect each family's data first (skips what exists)
+    sweep: {executor: process, workers: 2, ray_address: null}
+
+A cell's config is: defaults ← ``base`` ← ``overrides`` ← ``family_overrides`` ← the method's
+overrides ← the grid values ← the command line's ``KEY=VALUE`` (``sweep.*`` keys set the sweep
+itself). Each cell trains and then evaluates (``eval.*``). Re-running a sweep skips finished cells
+(their eval file exists), resumes stopped ones from their last checkpoint, and refuses a cell whose
+saved config differs from the one the sweep now asks for (naming the keys), since mixing them
+would report one config's results under another's name.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import time
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from lpdt.config import Config, config_from_dict, load_yaml, make_config, to_dict
+from lpdt.errors import ConfigError
+from lpdt.executors import EXECUTORS, run_jobs
+from lpdt.methods import METHODS
+
+_SPEC_KEYS = ("name", "base", "overrides", "methods", "grid", "family_overrides", "collect", "sweep", "description")
+_SWEEP_KEYS = ("executor", "workers", "ray_address")
+
+
+@dataclass(frozen=True)
+class SweepOptions:
+    """How the cells run."""
+
+    executor: str = "process"
+    """``process`` (a local pool of ``workers`` processes), ``serial`` (this process) or ``ray``."""
+    workers: int = 1
+    """Cells run at once (process pool size; Ray runs as many as the cluster's CPUs allow)."""
+    ray_address: str | None = None
+    """``executor=ray``: the cluster to join (``auto``, ``ray://host:10001``); None starts a local one."""
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One run of a sweep."""
+
+    method: str
+    values: dict[str, Any]
+    """Grid values of this cell (dotted keys, ``method`` excluded)."""
+    config: Config
+
+    @property
+    def run_dir(self) -> Path:
+        return Path(self.config.runs_dir) / self.config.name
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A loaded sweep file: its cells and how to run them."""
+
+    name: str
+    path: Path
+    cells: list[Cell]
+    options: SweepOptions
+    collect: bool = False
+    families: list[str] = field(default_factory=list)
+
+
+def _as_list(x: Any, where: str) -> list:
+    if isinstance(x, (list, tuple)):
+        return list(x)
+    raise ConfigError(f"{where} must be a list, got {x!r}")
+
+
+def _split_overrides(overrides: list[str]) -> tuple[dict[str, Any], list[str]]:
+    """``sweep.*`` overrides (for the sweep itself) apart from the cells' config overrides."""
+    sweep, rest = {}, []
+    for o in overrides:
+        key, _, raw = o.partition("=")
+        if key.startswith("sweep."):
+            k = key.split(".", 1)[1]
+            if k not in _SWEEP_KEYS:
+                valid = ", ".join("sweep." + s for s in _SWEEP_KEYS)
+                raise ConfigError(f"unknown sweep key 'sweep.{k}'; valid: {valid}")
+            sweep[k] = yaml.safe_load(raw) if raw else None
+        else:
+            rest.append(o)
+    return sweep, rest
+
+
+def _options(d: dict[str, Any]) -> SweepOptions:
+    bad = sorted(set(d) - set(_SWEEP_KEYS))
+    if bad:
+        raise ConfigError(f"unknown sweep key(s) {bad}; valid: {', '.join(_SWEEP_KEYS)}")
+    opts = SweepOptions(**d)
+    if opts.executor not in EXECUTORS:
+        raise ConfigError(f"sweep.executor={opts.executor!r} is not one of {', '.join(EXECUTORS)}")
+    if not isinstance(opts.workers, int) or opts.workers < 1:
+        raise ConfigError(f"sweep.workers={opts.workers!r} must be an integer >= 1")
+    return opts
+
+
+def _resolve_base(base: str | None, sweep_file: Path) -> str | None:
+    if not base:
+        return None
+    for cand in (Path(base), sweep_file.parent / base):
+        if cand.is_file():
+            return str(cand)
+    raise ConfigError(f"sweep {sweep_file}: base preset {base!r} not found (looked in the current folder and "
+                      "beside the sweep file)")
+
+
+def _fmt(v: Any) -> str:
+    return str(v).replace("/", "-")
+
+
+def load_sweep(path: str | Path, overrides: list[str] | None = None) -> Sweep:
+    """Read a sweep file and build every cell's config (validated: a bad cell fails before any runs)."""
+    from lpdt.train.loop import config_hash
+
+    path = Path(path)
+    spec = load_yaml(path)
+    unknown = sorted(set(spec) - set(_SPEC_KEYS))
+    if unknown:
+        raise ConfigError(f"sweep {path}: unknown key(s) {unknown}; valid: {', '.join(_SPEC_KEYS)}")
+    name = str(spec.get("name") or path.stem)
+    sweep_over, cell_over = _split_overrides(list(overrides or []))
+    options = _options({**(spec.get("sweep") or {}), **sweep_over})
+    base = _resolve_base(spec.get("base"), path)
+    common = [str(o) for o in _as_list(spec.get("overrides") or [], "overrides")]
+    methods = {**METHODS, **{k: [str(o) for o in _as_list(v, f"methods.{k}")]
+                             for k, v in (spec.get("methods") or {}).items()}}
+    fam_over = {k: [str(o) for o in _as_list(v, f"family_overrides.{k}")]
+                for k, v in (spec.get("family_overrides") or {}).items()}
+    grid = spec.get("grid") or {}
+    if not isinstance(grid, dict) or "method" not in grid:
+        raise ConfigError(f"sweep {path}: 'grid' must be a mapping with at least a 'method' list")
+    keys = list(grid)
+    values = [_as_list(grid[k], f"grid.{k}") for k in keys]
+    for m in grid["method"]:
+        if m not in methods:
+            raise ConfigError(f"sweep {path}: unknown method {m!r}; known: {', '.join(methods)}")
+    cells = []
+    for combo in itertools.product(*values):
+        v = dict(zip(keys, combo, strict=True))
+        method = v.pop("method")
+        grid_over = [f"{k}={val}" for k, val in v.items()]
+        fam = v.get("family") or (load_yaml(base).get("family") if base else None) or Config().family
+        ov = common + fam_over.get(str(fam), []) + methods[method] + grid_over + cell_over
+        try:
+            cfg = make_config(base, ov)
+        except ConfigError as e:
+            raise ConfigError(f"sweep {path}, cell {method} {v}: {e}") from None
+        t = cfg.train
+        cell_name = (f"{method}_{_fmt(cfg.family)}_{t.quality}-r{t.ratio}_{config_hash(cfg)}_s{t.seed}")
+        cfg = config_from_dict({**to_dict(cfg), "name": cell_name, "runs_dir": str(Path(cfg.runs_dir) / name)})
+        cells.append(Cell(method, v, cfg))
+    names = [c.config.name for c in cells]
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise ConfigError(f"sweep {path}: cells {dup[:3]} have the same config; remove the duplicate grid values")
+    families = list(dict.fromkeys(c.config.family for c in cells))
+    return Sweep(name, path, cells, options, bool(spec.get("collect", False)), families)
+
+
+def _differences(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> list[str]:
+    out = []
+    for k in sorted(set(a) | set(b)):
+        x, y = a.get(k), b.get(k)
+        if isinstance(x, dict) and isinstance(y, dict):
+            out += _differences(x, y, f"{prefix}{k}.")
+        elif x != y:
+            out.append(f"{prefix}{k}: {x!r} -> {y!r}")
+    return out
+
+
+def cell_state(cell: Cell) -> str:
+    """``done`` (evaluated), ``stopped`` (trained partly or fully, not evaluated) or ``new``.
+
+    A saved config that differs from the cell's is a ConfigError naming the differences.
+    """
+    from lpdt.train.loop import resolve_seeds
+
+    run = cell.run_dir
+    saved_path = run / "config.yaml"
+    if not saved_path.is_file():
+        return "new"
+    saved = yaml.safe_load(saved_path.read_text()) or {}
+    want = to_dict(resolve_seeds(cell.config))
+    diff = _differences(saved, want)
+    if diff:
+        raise ConfigError(
+            f"sweep cell {run} was run with another config ({'; '.join(diff[:4])}); delete that folder to rerun it, "
+            "or give the sweep another name"
+        )
+    if (run / "eval" / f"{cell.config.eval.checkpoint}.json").is_file():
+        return "done"
+    return "stopped"
+
+
+def run_cell(config: dict[str, Any], progress: Any = None) -> dict[str, Any]:
+    """Train (or resume) and evaluate one cell; a picklable job for every executor."""
+    import torch
+
+    from lpdt.eval.evaluate import evaluate_run
+    from lpdt.train.checkpoint import find_checkpoint
+    from lpdt.train.loop import train
+
+    cfg = config_from_dict(config)
+    run = Path(cfg.runs_dir) / cfg.name
+    tic = time.perf_counter()
+    steps_done = 0
+    if (run / "checkpoints" / "last.json").is_file():
+        steps_done = int(find_checkpoint(run).name.split("_")[-1])
+    if steps_done < cfg.train.steps:
+        train(cfg, resume=(run / "config.yaml").is_file(), progress=False)
+    train_s = time.perf_counter() - tic
+    res = evaluate_run(run, cfg.eval, device=cfg.device)
+    return {"run": cfg.name, "mean": res["mean"], "std": res["std"], "resumed_from": steps_done,
+            "train_s": train_s, "total_s": time.perf_counter() - tic, "threads": torch.get_num_threads()}
+
+
+def _worker_setup(threads: int = 1) -> None:
+    """Cells in pool/Ray workers: a share of the cores each, so parallel cells do not oversubscribe."""
+    import torch
+
+    torch.set_num_threads(max(1, int(threads)))
+
+
+def run_sweep(sweep: Sweep, progress: bool = True) -> list[dict[str, Any]]:
+    """Collect (when asked), then run every cell that is not done; returns one summary per cell."""
+    states = {c.config.name: cell_state(c) for c in sweep.cells}  # refuses mismatched cells before any work
+    todo = [c for c in sweep.cells if states[c.config.name] != "done"]
+    n_done = len(sweep.cells) - len(todo)
+    print(f"sweep {sweep.name}: {len(sweep.cells)} cells ({n_done} done, "
+          f"{sum(s == 'stopped' for s in states.values())} to resume, {sum(s == 'new' for s in states.values())} new); "
+          f"executor {sweep.options.executor}, workers {sweep.options.workers}", flush=True)
+    if sweep.collect and todo:
+        from lpdt.collect.pipeline import collect
+
+        for fam in sweep.families:
+            first = next((c for c in todo if c.config.family == fam), None)
+            if first is not None:  # the first cell's collect settings (base preset + overrides)
+                collect(first.config, progress=progress)
+    summaries: dict[str, dict[str, Any]] = {}
+
+    def on_result(i: int, res: dict[str, Any]) -> None:
+        summaries[todo[i].config.name] = res
+        resumed = f", resumed at step {res['resumed_from']}" if res["resumed_from"] else ""
+        print(f"  [{len(summaries)}/{len(todo)}] {res['run']}: return {res['mean']:.2f} ± {res['std']:.2f} "
+              f"(train {res['train_s']:.0f} s{resumed})", flush=True)
+
+    o = sweep.options
+    threads = 1 if o.executor == "ray" else max(1, (os.cpu_count() or 1) // max(1, min(o.workers, len(todo) or 1)))
+    run_jobs(run_cell, [(to_dict(c.config),) for c in todo], o.executor, o.workers, on_result=on_result,
+             initializer=None if o.executor == "serial" else partial(_worker_setup, threads),
+             ray_address=o.ray_address)
+    out = []
+    for c in sweep.cells:
+        if c.config.name in summaries:
+            out.append({"method": c.method, **c.values, **summaries[c.config.name], "state": "ran"})
+        else:
+            out.append({"method": c.method, **c.values, "run": c.config.name, "state": "skipped (done)"})
+    print(f"sweep {sweep.name}: {len(summaries)} cell(s) run, {n_done} already done; results under "
+          f"{Path(sweep.cells[0].config.runs_dir) if sweep.cells else '-'} (lpdt report --runs-dir ...)", flush=True)
+    return out

@@ -1,0 +1,122 @@
+"""lpdt sweep: the grid, precedence of overrides, resume / skip / refuse, and a real Ray run."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+import lpdt.sweep as sw
+from lpdt.cli import main
+from lpdt.errors import ConfigError
+
+TINY = ["train.steps=4", "train.batch_per_task=1", "train.warmup_steps=1", "train.log_every=1", "train.ckpt_every=2",
+        "model.backbone.n_layer=1", "model.backbone.hidden=24", "model.backbone.n_head=3", "model.context_len=4",
+        "model.prompt_len=2", "eval.episodes=1", "eval.seeds=[0]"]
+
+
+def write_sweep(tmp_path: Path, **over) -> Path:
+    spec = {"name": "t", "overrides": [f"runs_dir={tmp_path}/runs", *TINY],
+            "methods": {"wide": ["model.backbone.kind=scratch", "model.backbone.hidden=36", "model.reg=classifier"]},
+            "grid": {"method": ["prompt-dt", "wide"], "train.seed": [0, 1]}, "sweep": {"executor": "serial"}}
+    spec.update(over)
+    path = tmp_path / "sweep.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    return path
+
+
+def test_grid_names_and_precedence(tmp_path):
+    s = sw.load_sweep(write_sweep(tmp_path), ["train.lr=0.005", "sweep.workers=3"])
+    assert len(s.cells) == 4 and s.options.workers == 3 and s.options.executor == "serial"
+    names = [c.config.name for c in s.cells]
+    assert len(set(names)) == 4 and all(n.startswith(("prompt-dt_point_robot", "wide_point_robot")) for n in names)
+    wide = [c for c in s.cells if c.method == "wide"]
+    assert all(c.config.model.backbone.hidden == 36 and c.config.model.reg == "classifier" for c in wide)
+    assert all(c.config.train.lr == 0.005 for c in s.cells)  # the command line wins
+    assert {c.config.train.seed for c in wide} == {0, 1}
+    assert all(Path(c.config.runs_dir) == tmp_path / "runs" / "t" for c in s.cells)
+    # seeds of one method share the config hash; methods do not
+    stems = {n.rsplit("_s", 1)[0] for n in names}
+    assert len(stems) == 2
+
+
+@pytest.mark.parametrize(("over", "needle"), [
+    ({"grid": {"method": ["nope"]}}, "unknown method"),
+    ({"grid": {"train.seed": [0]}}, "'method' list"),
+    ({"sweep": {"executor": "gpu"}}, "sweep.executor"),
+    ({"colour": "red"}, "unknown key"),
+    ({"overrides": ["train.steps=0"]}, "train.steps"),
+    ({"grid": {"method": ["prompt-dt", "prompt-dt"]}}, "same config"),
+])
+def test_bad_sweep_files(tmp_path, over, needle):
+    with pytest.raises(ConfigError, match=needle):
+        sw.load_sweep(write_sweep(tmp_path, **over))
+
+
+def test_run_skip_resume_refuse(tmp_path, fake_data, monkeypatch):
+    import lpdt.eval.evaluate as ev
+    import lpdt.train.loop as loop
+
+    monkeypatch.setattr(ev, "load_prompts", fake_data.load_prompts)
+    path = write_sweep(tmp_path)
+    out = sw.run_sweep(sw.load_sweep(path))
+    assert [o["state"] for o in out] == ["ran"] * 4
+    cells = sw.load_sweep(path).cells
+    assert all(sw.cell_state(c) == "done" for c in cells)
+    # re-running trains nothing
+    with monkeypatch.context() as m:
+        m.setattr(loop, "train", lambda *a, **k: pytest.fail("a finished cell was retrained"))
+        assert [o["state"] for o in sw.run_sweep(sw.load_sweep(path))] == ["skipped (done)"] * 4
+    # a stopped cell (evaluation lost, training cut at its first checkpoint) resumes from it
+    run = cells[0].run_dir
+    (run / "eval" / "last.json").unlink()
+    (run / "checkpoints" / "last.json").write_text(json.dumps({"step": 2, "path": "step_00000002"}))
+    out = sw.run_sweep(sw.load_sweep(path))
+    assert out[0]["state"] == "ran" and out[0]["resumed_from"] == 2 and out[1]["state"] == "skipped (done)"
+    steps = [r["step"] for r in loop.read_metrics(run / "metrics.jsonl") if "loss" in r]
+    assert steps == [1, 2, 3, 4]
+    # a cell whose saved config differs is refused, naming the key
+    with pytest.raises(ConfigError, match="train.steps: 4 -> 6"):
+        sw.run_sweep(sw.load_sweep(path, ["train.steps=6"]))
+
+
+def test_cli_lists_cells(tmp_path, capsys):
+    assert main(["sweep", "-c", str(write_sweep(tmp_path)), "--list"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 4 and all(ln.startswith("new") for ln in lines)
+    assert main(["sweep", "-c", str(write_sweep(tmp_path)), "sweep.colour=1"]) == 2
+
+
+def test_shipped_sweeps_build():
+    root = Path(__file__).resolve().parents[1]
+    files = sorted((root / "configs" / "sweeps").glob("*.yaml"))
+    assert {f.stem for f in files} >= {"smoke", "table1_cpu", "table1_paper", "table2_cpu", "table2_paper",
+                                        "table3_cpu", "table3_paper", "table4_cpu", "table4_paper"}
+    for f in files:
+        s = sw.load_sweep(f)
+        assert s.cells, f
+    t3 = sw.load_sweep(root / "configs" / "sweeps" / "table3_cpu.yaml")
+    assert {c.config.train.ratio for c in t3.cells} == {1.0, 0.5, 0.1, 0.05, 0.01}
+
+
+@pytest.mark.slow
+def test_collect_and_sweep_on_a_real_local_ray_cluster(tmp_path):
+    """No stubs: collection (collect.executor=ray) writes real datasets, a Ray sweep trains and evaluates on them."""
+    pytest.importorskip("ray")
+    data = tmp_path / "data"
+    collect = ["family=point_robot", f"data_dir={data}", "collect.executor=ray", "collect.workers=2",
+               "collect.sac_steps=40", "collect.checkpoint_every=20", "collect.learning_starts=20",
+               "collect.batch_size=16", "collect.hidden=16", "collect.episodes=2", "collect.prompt_episodes=2",
+               "collect.checkpoint_eval_episodes=1", "collect.qualities=[expert]"]
+    assert main(["collect", *collect]) == 0
+    manifest = json.loads((data / "point_robot" / "manifest.json").read_text())
+    assert len(manifest["family"]["task_params"]) == 50
+    path = write_sweep(tmp_path, overrides=[f"runs_dir={tmp_path}/runs", f"data_dir={data}", *TINY],
+                       grid={"method": ["prompt-dt"], "train.seed": [0, 1]}, sweep={"executor": "ray"})
+    assert main(["sweep", "-c", str(path)]) == 0
+    for c in sw.load_sweep(path).cells:
+        assert sw.cell_state(c) == "done"
+        res = json.loads((c.run_dir / "eval" / "last.json").read_text())
+        assert res["tasks"] == [45, 46, 47, 48, 49] and res["train_seed"] == c.config.train.seed
