@@ -63,12 +63,13 @@ def test_config_command_prints_fields_and_resolved_yaml(capsys):
 def test_demo_runs_offline_with_tiny_budgets(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path), *TINY_COLLECT, *TINY_TRAIN, "eval.episodes=2", "eval.seeds=[0]"]) == 0
     out = capsys.readouterr().out
-    for row in ("Prompt-DT (trained here)", "Random policy", "Behaviour data"):
+    for row in ("Prompt-DT (trained here)", "LPDT (SmolLM2-135M, 1 layer, LoRA, classifier) (trained here)",
+                "Random policy", "Behaviour data"):
         assert row in out
-    assert "paper: 2000" in out and "smaller than the paper's" in out
+    assert "paper: 2000" in out and "smaller than the paper's" in out and "does not test the paper's claim" in out
     summary = json.loads((tmp_path / "runs" / "demo_summary.json").read_text())
     # the printed table is the saved summary, and the Prompt-DT row is the run's own eval file
-    for key in ("prompt_dt", "random", "behaviour"):
+    for key in ("prompt_dt", "lpdt", "random", "behaviour"):
         assert f"{summary[key]['mean']:.2f} ± {summary[key]['std']:.2f}" in out
     saved = json.loads((tmp_path / "runs" / "demo_prompt-dt" / "eval" / "last.json").read_text())
     assert saved["mean"] == pytest.approx(summary["prompt_dt"]["mean"])

@@ -132,10 +132,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=("markdown", "latex"), default="markdown")
 
     p = sub.add_parser("demo", help="the whole pipeline on Point-robot, offline, in minutes",
-                       description="Collect Point-robot data, train Prompt-DT, evaluate on the 5 unseen tasks "
-                       "and print Prompt-DT beside a random policy and the behaviour data's own return.",
+                       description="Collect Point-robot data, train Prompt-DT and LPDT (SmolLM2-135M, first "
+                       "layer, LoRA, classifier) on the same data and budget, evaluate both on the 5 unseen tasks "
+                       "and print them beside a random policy and the behaviour data's own return.",
                        epilog=keys_help("demo"), formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="demo_out", help="folder for the demo's data and runs (default: demo_out)")
+    p.add_argument("--no-lpdt", action="store_true", help="train Prompt-DT only (skip LPDT; a few minutes faster)")
     _add_config_args(p)
 
     sub.add_parser("families", help="list the task families")
@@ -231,7 +233,7 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "demo":
             from lpdt.demo import run_demo
 
-            run_demo(args.out, args.config, args.overrides)
+            run_demo(args.out, args.config, args.overrides, with_lpdt=not args.no_lpdt)
     except LpdtError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

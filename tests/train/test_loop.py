@@ -291,3 +291,20 @@ def test_default_run_names_are_unique_per_config(tmp_path):
     assert a != b  # differ only in lr: two folders
     assert a.rsplit("_s", 1)[0] == s1.rsplit("_s", 1)[0] and a.endswith("_s0") and s1.endswith("_s1")
     assert a == longer  # a longer budget continues the same run
+
+
+def test_wandb_offline_logs_config_and_metrics(tmp_path, fake_data, monkeypatch):
+    pytest.importorskip("wandb")
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    run = loop.train(tiny_cfg(tmp_path, "name=wb", "train.wandb=true", "train.lr=0.0042"), progress=False)
+    offline = list((run / "wandb").glob("offline-run-*"))
+    assert len(offline) == 1
+    import time
+
+    for _ in range(100):  # W&B's service process may still be flushing its offline record log
+        stream = b"".join(p.read_bytes() for p in offline[0].glob("run-*.wandb"))
+        if b"grad_norm" in stream:
+            break
+        time.sleep(0.1)
+    assert b"0.0042" in stream and b"warmup_steps" in stream  # the resolved config as hyperparameters
+    assert b"action_mse" in stream and b"grad_norm" in stream  # the metrics
