@@ -65,12 +65,36 @@ def test_config_command_prints_fields_and_resolved_yaml(capsys):
 def test_demo_runs_offline_with_tiny_budgets(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path), *TINY_COLLECT, *TINY_TRAIN, "eval.episodes=2", "eval.seeds=[0]"]) == 0
     out = capsys.readouterr().out
-    for row in ("Prompt-DT (trained here)", "Random policy", "Behaviour data"):
+    for row in ("Prompt-DT (trained here)", "LPDT (SmolLM2-135M, 1 layer, LoRA, classifier) (trained here)",
+                "Random policy", "Behaviour data"):
         assert row in out
-    assert "paper: 2000" in out and "smaller than the paper's" in out
+    assert "paper: 2000" in out and "smaller than the paper's" in out and "does not test the paper's claim" in out
     summary = json.loads((tmp_path / "runs" / "demo_summary.json").read_text())
     # the printed table is the saved summary, and the Prompt-DT row is the run's own eval file
-    for key in ("prompt_dt", "random", "behaviour"):
+    for key in ("prompt_dt", "lpdt", "random", "behaviour"):
         assert f"{summary[key]['mean']:.2f} ± {summary[key]['std']:.2f}" in out
     saved = json.loads((tmp_path / "runs" / "demo_prompt-dt" / "eval" / "last.json").read_text())
     assert saved["mean"] == pytest.approx(summary["prompt_dt"]["mean"])
+
+
+def test_help_lists_the_config_keys_a_command_reads(capsys):
+    from lpdt.cli import keys_help
+
+    text = keys_help("train")
+    assert "[train]" in text and "train.lr = 0.0001  [>0]" in text and "[model.backbone]" in text
+    assert "model.backbone.finetune = 'lora'  [one of lora, full, frozen]" in text
+    assert "[collect]" not in text  # train does not read the collect section
+    collect = keys_help("collect")
+    assert "collect.sac_steps" in collect and "train.lr" not in collect
+    with pytest.raises(SystemExit):
+        main(["eval", "--help"])
+    out = capsys.readouterr().out
+    assert "eval.episodes = 20" in out and "train.lr" not in out
+
+
+def test_dashed_config_keys_get_a_hint(capsys):
+    assert main(["train", "--train.steps", "100"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "error: config keys are set as KEY=VALUE: write train.steps=100 (not --train.steps ...)"
+    assert main(["collect", "--family=cheetah_vel"]) == 2
+    assert "family=cheetah_vel" in capsys.readouterr().err

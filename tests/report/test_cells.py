@@ -35,6 +35,14 @@ def test_cells_group_by_config_not_by_name(tmp_path: Path) -> None:
     assert lone.few_seeds and "only 1 training seed (< 3)" in lone.notes[0] and lone.ci == (-4.0, -4.0)
 
 
+def test_logging_settings_and_nesting_do_not_split_a_cell(tmp_path: Path) -> None:
+    make_run(tmp_path, "a", {"45": 1.0}, seed=0)
+    make_run(tmp_path / "sweep" / "deeper", "b", {"45": 2.0}, "train.eval_every=5", "train.log_every=7",
+             "collect.workers=1", "device=cpu", seed=1)
+    (c,) = build_cells(load_runs([tmp_path]).runs, reps=10)
+    assert [r.name for r in c.runs] == ["a", "b"] and c.label == "prompt-dt"
+
+
 def test_a_fixed_init_seed_is_part_of_the_cell(tmp_path: Path) -> None:
     make_run(tmp_path, "a", {"45": 1.0}, "model.backbone.init_seed=7", seed=0)
     make_run(tmp_path, "b", {"45": 2.0}, "model.backbone.init_seed=7", seed=1)

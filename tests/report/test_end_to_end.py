@@ -16,7 +16,7 @@ from lpdt.data.references import normalized_score
 
 TINY = ["train.steps=4", "train.batch_per_task=1", "train.warmup_steps=2", "train.log_every=2",
         "train.ckpt_every=2", "model.backbone.n_layer=1", "model.backbone.hidden=24", "model.backbone.n_head=3",
-        "model.context_len=4", "model.prompt_len=2", "device=cpu"]
+        "model.context_len=4", "model.prompt_len=2", "device=cpu", "train.eval_every=2", "eval.curve_episodes=1"]
 REFS = {"random": {str(t): -20.0 for t in range(45, 50)}, "expert": {str(t): -5.0 for t in range(45, 50)}}
 
 
@@ -66,9 +66,16 @@ def test_train_eval_report_two_seeds(tmp_path: Path, fake_data, monkeypatch: pyt
     assert cell["normalized"]["scores"] == pytest.approx(norm)
     (row,) = rep["compute"]
     assert row["transformer_trainable"] == params["transformer_trainable"] and row["inference_s"] > 0
-    assert row["train_s"] is None and "no eval-during-training records" in row["train_note"]
+    # eval-during-training records at steps 2 and 4; the default target is this cell's own final score
+    curves = [[(m["step"], m["eval_return"]) for m in loop.read_metrics(run / "metrics.jsonl") if "eval_return" in m]
+              for run in trained]
+    assert [[s for s, _ in c] for c in curves] == [[2, 4], [2, 4]]
+    assert row["target"] == pytest.approx(cell["mean"]) and row["reached"] == sum(
+        any(v >= cell["mean"] for _, v in c) for c in curves)
+    assert (row["train_s"] is None) == (row["reached"] == 0) and row["train_note"] in ("", "target not reached")
     assert rep["aggregates"]["rows"][0]["method"] == "prompt-dt"
-    assert sorted(p.name for p in (tmp_path / "p").iterdir()) == ["aggregate_expert-data-ratio-1.png",
-                                                                  "profile_expert-data-ratio-1.png"]
+    assert sorted(p.name for p in (tmp_path / "p").iterdir()) == [
+        "aggregate_expert-data-ratio-1.png", "curve_point_robot_expert-data-ratio-1.png",
+        "profile_expert-data-ratio-1.png"]
     assert main(["report", "--runs-dir", str(runs), "--format", "latex", "--table", "1", "--reps", "50"]) == 0
     assert r"prompt-dt & \textbf{" in capsys.readouterr().out

@@ -168,9 +168,9 @@ def load_run(run_dir: Path, checkpoint: str = "last") -> tuple[RunRecord, list[s
 
 
 def _run_dirs(root: Path) -> list[Path]:
-    if (root / "config.yaml").is_file() or (root / "eval").is_dir():
-        return [root]  # a run folder itself
-    return sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith("."))
+    """Run folders at or under ``root`` (any depth: ``lpdt sweep`` nests runs under the sweep's name)."""
+    found = {p.parent for p in root.rglob("config.yaml")} | {p.parent.parent for p in root.rglob("eval/*.json")}
+    return sorted(p for p in found if not any(part.startswith(".") for part in p.relative_to(root).parts))
 
 
 def load_runs(runs_dirs: Sequence[str | Path], checkpoint: str = "last") -> Loaded:
@@ -221,19 +221,24 @@ def flat_config(cfg: Config) -> dict[str, Any]:
     return out
 
 
-CELL_EXCLUDED = ("name", "runs_dir", "train.seed")
-"""Config keys that do not make runs different experiments (the seed is what a cell varies over)."""
+CELL_EXCLUDED = ("name", "runs_dir", "device", "train.seed", "train.log_every", "train.ckpt_every",
+                 "train.tensorboard", "train.wandb", "train.wandb_project", "train.wandb_mode", "train.eval_every")
+"""Config keys that do not make runs different experiments (the seed is what a cell varies over; the
+rest is where and how a run was logged). The ``collect.*`` section is left out too (the data a run
+used is named by ``data_dir``, ``family``, ``train.quality`` and ``train.ratio``), and ``eval.*`` is
+replaced by the protocol its eval file records."""
 
 
 def cell_config(rec: RunRecord) -> dict[str, Any]:
-    """What makes a run's experiment: its config minus name, runs folder and training seed, with the
-    evaluation protocol of its eval file in place of the config's ``eval`` section.
+    """What makes a run's experiment: its config minus :data:`CELL_EXCLUDED` (name, runs folder, training
+    seed, logging) and ``collect.*``, with the evaluation protocol of its eval file in place of ``eval.*``.
 
     The backbone's ``init_seed`` is left out too when it is the training seed (its default, resolved
     into config.yaml at training time); a fixed init seed shared by all seeds stays in.
     """
     flat = flat_config(rec.cfg)
-    out = {k: v for k, v in flat.items() if k not in CELL_EXCLUDED and not k.startswith("eval.")}
+    out = {k: v for k, v in flat.items()
+           if k not in CELL_EXCLUDED and not k.startswith("eval.") and not k.startswith("collect.")}
     if out.get("model.backbone.init_seed") in (None, flat["train.seed"]):
         out.pop("model.backbone.init_seed", None)
     ev = rec.eval
