@@ -31,6 +31,7 @@ def test_whole_pipeline_through_the_cli(tmp_path, capsys):
     assert main(["eval", str(run), "eval.episodes=2", "eval.seeds=[0,1]"]) == 0
     res = json.loads((run / "eval" / "last.json").read_text())
     assert res["tasks"] == [45, 46, 47, 48, 49] and len(res["seeds"]) == 2
+    assert sorted(res["references"]["expert"]) == ["45", "46", "47", "48", "49"]  # from the collection's manifest
     capsys.readouterr()
     assert main(["report", "--runs-dir", str(tmp_path / "runs")]) == 0
     out = capsys.readouterr().out
