@@ -463,17 +463,23 @@ def read_manifest(data_dir: str | Path, family_name: str) -> dict[str, Any]:
         ) from None
 
 
-def verify_checksums(data_dir: str | Path, family_name: str) -> None:
-    """Re-hash every dataset listed in the manifest; any mismatch or missing file -> DataError."""
+def checksum_problems(data_dir: str | Path, family_name: str) -> list[tuple[str, str]]:
+    """``[(dataset_id, "missing" | "checksum mismatch"), ...]`` for the datasets listed in the manifest."""
     manifest = read_manifest(data_dir, family_name)
     fdir = family_dir(data_dir, family_name)
     bad = []
     for ds_id, info in manifest.get("datasets", {}).items():
         file = fdir / info["path"]
         if not file.is_file():
-            bad.append(f"{ds_id} (missing)")
+            bad.append((ds_id, "missing"))
         elif sha256_file(file) != info["sha256"]:
-            bad.append(f"{ds_id} (checksum mismatch)")
+            bad.append((ds_id, "checksum mismatch"))
+    return bad
+
+
+def verify_checksums(data_dir: str | Path, family_name: str) -> None:
+    """Re-hash every dataset listed in the manifest; any mismatch or missing file -> DataError."""
+    bad = [f"{ds_id} ({why})" for ds_id, why in checksum_problems(data_dir, family_name)]
     if bad:
         raise DataError(
             f"{len(bad)} dataset(s) of family {family_name!r} fail verification: {', '.join(bad)}; delete "
