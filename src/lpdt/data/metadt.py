@@ -96,8 +96,8 @@ def read_metadt_pickle(path: str | Path, task_id: int, max_episode_steps: int) -
     try:
         with open(path, "rb") as f:
             data = pickle.load(f)  # noqa: S301 - the documented, warned-about purpose of this function
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError) as e:
-        raise DataError(f"cannot read Meta-DT pickle {path}: {e}") from None
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError, ValueError, TypeError) as e:
+        raise DataError(f"cannot read the pickle {path} ({type(e).__name__}: {e}); is the file complete?") from None
     if isinstance(data, dict):
         data = _normalise(data)
         obs = np.asarray(data.get("observations"))
@@ -134,20 +134,32 @@ def import_metadt_pickle(
     build the family from that file (``family_tasks=...``, ``get_family(name, tasks_file=...)``).
     A file with another number of tasks than the family is a ConfigError.
     """
-    from lpdt.envs.tasks_file import TOLERANCE, read_tasks_file, same_params
-
     fam = _as_family(family)
     fam.check_task(task_id)
     goals = Path(goals_file) if goals_file is not None else find_goals_file(path)
-    theirs = read_tasks_file(goals, fam)[int(task_id)]
-    ours = fam.task_params(task_id)
-    if not same_params(theirs, ours):
-        raise DataError(
-            f"{goals} gives task {task_id} the parameters {theirs}, but family {fam.name!r} has {ours} "
-            f"(tolerance {TOLERANCE}); build the family from that file (config family_tasks={goals}, "
-            f"or get_family({fam.name!r}, tasks_file=...)) and import again"
-        )
+    check_goals(goals, fam, [task_id])
     episodes = read_metadt_pickle(path, task_id, fam.max_episode_steps)
-    extra = {"source": "metadt_pickle", "source_file": str(Path(path).name), "source_sha256": sha256_file(path),
-             "goals_file": str(goals.absolute()), "goals_sha256": sha256_file(goals)}
-    return write_task_dataset(data_dir, fam, task_id, quality, episodes, extra)
+    return write_task_dataset(data_dir, fam, task_id, quality, episodes, source_record(path, goals))
+
+
+def check_goals(goals: Path, fam: Any, tasks: list[int]) -> None:
+    """Meta-DT's task file ``goals`` must give each of ``tasks`` the family's parameters (within 1e-6)."""
+    from lpdt.envs.tasks_file import TOLERANCE, read_tasks_file, same_params
+
+    params = read_tasks_file(goals, fam)
+    for t in tasks:
+        theirs, ours = params[int(t)], fam.task_params(t)
+        if not same_params(theirs, ours):
+            raise DataError(
+                f"{goals} gives task {t} the parameters {theirs}, but family {fam.name!r} has {ours} "
+                f"(tolerance {TOLERANCE}); build the family from that file (config family_tasks={goals}, "
+                f"or get_family({fam.name!r}, tasks_file=...)) and import again"
+            )
+
+
+def source_record(path: str | Path, goals: Path | None = None) -> dict[str, Any]:
+    """Provenance of an imported dataset (stored in its lpdt record): the file, its sha256, the goals file."""
+    rec = {"source": "metadt_pickle", "source_file": str(Path(path).name), "source_sha256": sha256_file(path)}
+    if goals is not None:
+        rec.update(goals_file=str(goals.absolute()), goals_sha256=sha256_file(goals))
+    return rec
