@@ -72,3 +72,63 @@ def test_demo_runs_offline_with_tiny_budgets(tmp_path, capsys):
         assert f"{summary[key]['mean']:.2f} ± {summary[key]['std']:.2f}" in out
     saved = json.loads((tmp_path / "runs" / "demo_prompt-dt" / "eval" / "last.json").read_text())
     assert saved["mean"] == pytest.approx(summary["prompt_dt"]["mean"])
+
+
+def test_data_info_verify_export_import_through_the_cli(tmp_path, capsys):
+    from tests.data.test_inspect import make_data
+
+    src = make_data(tmp_path / "data")
+    d = f"data_dir={src}"
+    assert main(["data", "info", d]) == 0
+    out = capsys.readouterr().out
+    assert "family point_robot" in out and "expert: 2 tasks, 5 episodes, 80 steps" in out
+    assert "SAC checkpoints chosen" in out and "collection config:" in out
+    assert main(["data", "info", "point_robot", d, "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert list(info) == ["point_robot"]
+    assert info["point_robot"]["qualities"]["expert"]["per_task"]["3"]["return_max"] == pytest.approx(-2.0)
+
+    assert main(["data", "verify", d]) == 0
+    assert "ok: 4 datasets of 1 family checked, 0 problem(s)" in capsys.readouterr().out
+    assert main(["data", "export", str(tmp_path / "npz"), d]) == 0
+    assert "exported point_robot" in capsys.readouterr().out
+    back = f"data_dir={tmp_path / 'back'}"
+    assert main(["data", "import", "npz", str(tmp_path / "npz"), "family=point_robot", back]) == 0
+    assert "imported 4 datasets (8 episodes) of 2 tasks" in capsys.readouterr().out
+    assert main(["data", "info", back, "--json"]) == 0
+    again = json.loads(capsys.readouterr().out)["point_robot"]
+    keys = ("split", "episodes", "steps", "return_mean", "return_min", "return_max", "checkpoint_step",
+            "checkpoint_score")
+    for q in ("medium", "expert", "prompt"):
+        for t, row in info["point_robot"]["qualities"][q]["per_task"].items():
+            assert {k: row.get(k) for k in keys} == {k: again["qualities"][q]["per_task"][t].get(k) for k in keys}
+    assert again["checkpoints"] == info["point_robot"]["checkpoints"]  # the records travel in export.json
+    assert set(again["references"]["expert"]) == {"3", "47"}
+
+    file = next((tmp_path / "data" / "point_robot").rglob("task-47-expert-v0/data/main_data.hdf5"))
+    file.write_bytes(file.read_bytes()[:-64])  # truncated
+    assert main(["data", "verify", d]) == 1
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 2 and "task-47-expert-v0: checksum mismatch" in lines[0]
+    assert lines[1].startswith("FAILED: 4 datasets of 1 family checked, 1 problem(s)")
+
+    assert main(["data", "info", f"data_dir={tmp_path / 'nothing'}"]) == 2
+    assert "no datasets" in capsys.readouterr().err
+
+
+def test_data_import_metadt_through_the_cli(tmp_path, capsys):
+    from tests.data.test_importers import metadt_dir
+
+    src, goals, _ = metadt_dir(tmp_path / "src")
+    d = f"data_dir={tmp_path / 'data'}"
+    assert main(["data", "import", "metadt", str(src), d]) == 2
+    assert "needs the family" in capsys.readouterr().err
+    assert main(["data", "import", "metadt", str(src), "family=point_robot", d]) == 2  # seeded goals differ
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "gives task 3 the parameters" in err[0] and "family_tasks=" in err[0]
+    tasks = f"family_tasks={src / 'task_goals.npy'}"
+    assert main(["data", "import", "metadt", str(src), "family=point_robot", tasks, d, "--quality", "expert"]) == 0
+    cap = capsys.readouterr()
+    assert "warning: importing pickles from" in cap.err and "unpickling can execute arbitrary code" in cap.err
+    assert "imported 4 datasets (10 episodes) of 2 tasks" in cap.out and "references of 2 tasks" in cap.out
+    assert main(["data", "verify", d]) == 0

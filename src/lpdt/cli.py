@@ -1,4 +1,4 @@
-"""The ``lpdt`` command: collect | train | eval | report | demo | families | config.
+"""The ``lpdt`` command: collect | train | eval | report | demo | data | families | config.
 
 Every command takes the same configuration: ``--config PRESET.yaml`` and then
 ``section.key=value`` overrides, e.g.::
@@ -7,6 +7,7 @@ Every command takes the same configuration: ``--config PRESET.yaml`` and then
     lpdt train   --config configs/cpu/point_robot.yaml model.reg=infonce train.seed=1
     lpdt eval    runs/point_robot_pdt_none_expert-r1.0_s0 eval.episodes=20
     lpdt report
+    lpdt data info point_robot  # what a data folder holds (data verify | import | export: see `lpdt data -h`)
     lpdt config --fields        # every key, its default and what it means
 """
 
@@ -74,11 +75,113 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="demo_out", help="folder for the demo's data and runs (default: demo_out)")
     _add_config_args(p)
 
+    _add_data_parser(sub)
     sub.add_parser("families", help="list the task families")
     p = sub.add_parser("config", help="print the resolved config (or, with --fields, every key)")
     _add_config_args(p)
     p.add_argument("--fields", action="store_true", help="list every key with its default and meaning")
     return parser
+
+
+def _add_data_parser(sub: argparse._SubParsersAction) -> None:
+    """``lpdt data info | verify | import | export`` (logic in lpdt.data.inspect / importers / export)."""
+    p = sub.add_parser("data", help="inspect, verify, import and export datasets",
+                       description="Datasets under DATA_DIR (data_dir=... overrides it, as for every command).")
+    dsub = p.add_subparsers(dest="data_command", metavar="ACTION", required=True)
+    items = {"nargs": "*", "metavar": "FAMILY|KEY=VALUE",
+             "help": "family names (default: every family under data_dir) and overrides, e.g. data_dir=data2"}
+    q = dsub.add_parser("info", help="tasks, episodes, returns, checkpoints, ratio sizes, references, provenance")
+    q.add_argument("items", **items)
+    q.add_argument("--json", action="store_true", help="print JSON (for scripts)")
+    q.add_argument("--config", "-c", metavar="PRESET", help="YAML preset (for data_dir)")
+    q = dsub.add_parser("verify", help="check every dataset against the manifest (sha256, shapes); changes nothing",
+                        description="One line per missing, corrupt or mis-shaped dataset; exit status 1 when "
+                        "anything is wrong.")
+    q.add_argument("items", **items)
+    q.add_argument("--config", "-c", metavar="PRESET", help="YAML preset (for data_dir)")
+    q = dsub.add_parser("import", help="Meta-DT / Prompt-DT pickles or an npz export -> lpdt datasets",
+                        description="Writes ordinary lpdt Minari datasets + manifest under data_dir, so train and "
+                        "eval work unchanged. Unpickling runs code: only import pickles you trust. Layouts: see "
+                        "lpdt.data.importers.")
+    q.add_argument("format", choices=("metadt", "promptdt", "npz"))
+    q.add_argument("dir", help="Meta-DT's datasets/<Env>, Prompt-DT's data/<env>, or an `lpdt data export` folder")
+    q.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
+                   help="family=... (required), family_tasks=... (e.g. Meta-DT's task_goals.npy), data_dir=...")
+    q.add_argument("--quality", help="dataset quality of the files (default: expert; npz: every quality)")
+    q.add_argument("--goals", metavar="FILE", help="metadt: the task file (default: found beside the data)")
+    q.add_argument("--env", help="promptdt: the environment prefix of the file names when DIR holds several")
+    q.add_argument("--tasks-dir", metavar="DIR", help="promptdt: Prompt-DT's config/<env> folder, to check the "
+                   "task parameters")
+    q.add_argument("--config", "-c", metavar="PRESET", help="YAML preset (family, data_dir)")
+    q = dsub.add_parser("export", help="plain arrays per task and quality for tools that do not read Minari")
+    q.add_argument("dir", help="output folder (gets <family>/task-07-expert.npz ... and export.json)")
+    q.add_argument("items", **items)
+    q.add_argument("--format", choices=("npz",), default="npz")
+    q.add_argument("--quality", action="append", help="only this quality (repeatable; default: all + prompt)")
+    q.add_argument("--config", "-c", metavar="PRESET", help="YAML preset (for data_dir)")
+
+
+def _cmd_data(args: argparse.Namespace) -> int:
+    """Run one ``lpdt data`` action; returns the exit status (verify: 1 when anything is wrong)."""
+    import json
+    import warnings
+
+    from lpdt.config import make_config
+    from lpdt.data import inspect as di
+    from lpdt.errors import ConfigError, DataError
+
+    items = getattr(args, "items", None) or []
+    overrides = [i for i in items if "=" in i] + list(getattr(args, "overrides", None) or [])
+    cfg = make_config(args.config, overrides)
+    if args.data_command == "import":
+        from lpdt.data.importers import import_dir
+        from lpdt.envs import family_from_config
+
+        if not args.config and not any(o.startswith("family=") for o in overrides):
+            raise ConfigError("`lpdt data import` needs the family of the data: add family=<name> (see `lpdt "
+                              "families`), and family_tasks=<task file> when the data uses other tasks")
+        fam = family_from_config(cfg)
+        with warnings.catch_warnings():  # "warning: ..." lines (unpickling runs code; unchecked tasks)
+            warnings.simplefilter("always", UserWarning)
+            warnings.showwarning = lambda message, *a, **k: print(f"warning: {message}", file=sys.stderr)
+            res = import_dir(args.format, args.dir, cfg.data_dir, fam, args.quality,
+                             goals_file=args.goals, env=args.env, tasks_dir=args.tasks_dir)
+        n_eps = sum(n for _, _, n in res["datasets"])
+        print(f"imported {len(res['datasets'])} datasets ({n_eps} episodes) of {len(res['tasks'])} tasks into "
+              f"{cfg.data_dir} (family {cfg.family}); references of {len(res['references'])} tasks in the manifest")
+        return 0
+    names = [i for i in items if "=" not in i]
+    if any(o.startswith("family=") for o in overrides):
+        names.append(cfg.family)
+    explicit = bool(names)
+    names = list(dict.fromkeys(names)) or di.find_families(cfg.data_dir)
+    if not names and (args.data_command != "verify" or not di.family_dirs_without_manifest(cfg.data_dir)):
+        raise DataError(f"no datasets (no <family>/manifest.json) under {cfg.data_dir!r}; make them with "
+                        "`lpdt collect` or `lpdt data import`, or point data_dir=... at them")
+    if args.data_command == "info":
+        summaries = {n: di.family_summary(cfg.data_dir, n) for n in names}  # --json: {family: summary}
+        print(json.dumps(summaries, indent=2, sort_keys=True) if args.json
+              else "\n\n".join(di.format_summary(s) for s in summaries.values()))
+        return 0
+    if args.data_command == "export":
+        from lpdt.data.export import export_family
+
+        for n in names:
+            out = export_family(cfg.data_dir, n, args.dir, args.format, args.quality)
+            print(f"exported {n} to {out}")
+        return 0
+    checked, problems = 0, []
+    for n in names:
+        k, p = di.verify_family(cfg.data_dir, n)
+        checked, problems = checked + k, problems + p
+    if not explicit:
+        problems += [f"{d}: datasets without a manifest; re-run the collection or import that made them"
+                     for d in di.family_dirs_without_manifest(cfg.data_dir)]
+    for line in problems:
+        print(line)
+    fams = f"{len(names)} famil{'y' if len(names) == 1 else 'ies'}"
+    print(f"{'FAILED' if problems else 'ok'}: {checked} datasets of {fams} checked, {len(problems)} problem(s)")
+    return 1 if problems else 0
 
 
 def _cmd_config(args: argparse.Namespace) -> None:
@@ -151,6 +254,8 @@ def main(argv: list[str] | None = None) -> int:
             if not rows:
                 raise LpdtError(f"no evaluated runs under {args.runs_dir!r}; run `lpdt eval RUN` first")
             print(markdown_table(rows) if args.format == "markdown" else latex_table(rows))
+        elif args.command == "data":
+            return _cmd_data(args)
         elif args.command == "demo":
             from lpdt.demo import run_demo
 
