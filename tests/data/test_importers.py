@@ -145,6 +145,13 @@ def test_promptdt_goal_mismatch_corrupt_file_and_two_envs(tmp_path: Path) -> Non
     said = [str(w.message) for w in seen]
     assert any("unpickling can execute" in w for w in said) and any("were not checked" in w for w in said)
     assert not out.exists()
+    bad = trajectories(np.random.default_rng(2), 2)
+    bad[1]["observations"] = np.zeros((20, 3))  # another family's observations
+    (src / "point_robot-3-expert.pkl").write_bytes(pickle.dumps(bad))
+    with pytest.warns(UserWarning), pytest.raises(DataError, match=r"point_robot-3-expert.pkl: episode 1 has "
+                                                                   r"observations \(20, 3\).*\[T, 2\]"):
+        import_promptdt_dir(src, out, fam, "expert")
+    assert not out.exists()
     (src / "cheetah_vel-3-expert.pkl").write_bytes(pickle.dumps([]))
     with pytest.raises(ConfigError, match=r"several environments \(cheetah_vel, point_robot\).*--env"):
         import_promptdt_dir(src, out, fam, "expert")

@@ -79,8 +79,8 @@ def _want_prompt(data_dir: str | Path, fam: TaskFamily, task: int, quality: str)
     return quality == "expert" or dataset_info(data_dir, fam.name, task, PROMPT) is None
 
 
-def _read_all(plan: Plan, reader: Any) -> list[tuple[int, str, list[Episode], dict[str, Any]]]:
-    """Read every planned file before anything is written (a bad file stops the import cleanly)."""
+def _read_all(plan: Plan, reader: Any, fam: TaskFamily) -> list[tuple[int, str, list[Episode], dict[str, Any]]]:
+    """Read and shape-check every planned file before anything is written (a bad file stops the import cleanly)."""
     out = []
     for t, q, path, rec in plan:
         with warnings.catch_warnings():
@@ -88,6 +88,14 @@ def _read_all(plan: Plan, reader: Any) -> list[tuple[int, str, list[Episode], di
             eps = reader(path, t)
         if not eps:
             raise DataError(f"{path} holds no episodes; remove it from {path.parent} or re-export it")
+        for i, e in enumerate(eps):
+            n = len(e.rewards)
+            if n == 0 or e.observations.shape != (n, fam.obs_dim) or e.actions.shape != (n, fam.act_dim):
+                raise DataError(
+                    f"{path}: episode {i} has observations {e.observations.shape}, actions {e.actions.shape}, "
+                    f"rewards ({n},); family {fam.name!r} needs [T, {fam.obs_dim}], [T, {fam.act_dim}], [T] with "
+                    "T >= 1 — is this data of another family? (family=...)"
+                )
         out.append((t, q, eps, rec))
     return out
 
@@ -148,7 +156,7 @@ def import_metadt_dir(src: str | Path, data_dir: str | Path, fam: TaskFamily, qu
     plan: Plan = [(t, quality, found[t], source_record(found[t], goals)) for t in tasks]
     plan += [(t, PROMPT, p, {**source_record(p, goals), "prompt_quality": quality}) for t, p in sorted(prompts.items())
              if _want_prompt(data_dir, fam, t, quality)]
-    got = _read_all(plan, lambda p, t: read_metadt_pickle(p, t, fam.max_episode_steps))
+    got = _read_all(plan, lambda p, t: read_metadt_pickle(p, t, fam.max_episode_steps), fam)
     return _finish(data_dir, fam, got, {"format": "metadt", "dir": str(src.absolute()), "quality": quality,
                                         "goals_file": str(goals.absolute())})
 
@@ -219,7 +227,7 @@ def import_promptdt_dir(src: str | Path, data_dir: str | Path, fam: TaskFamily, 
 
     plan: Plan = [(t, quality, found[t], rec(found[t])) for t in tasks]
     plan += [(t, PROMPT, p, rec(p)) for t, p in sorted(prompts.items()) if _want_prompt(data_dir, fam, t, quality)]
-    got = _read_all(plan, lambda p, t: read_metadt_pickle(p, t, fam.max_episode_steps))
+    got = _read_all(plan, lambda p, t: read_metadt_pickle(p, t, fam.max_episode_steps), fam)
     return _finish(data_dir, fam, got, {"format": "promptdt", "dir": str(src.absolute()), "env": env,
                                         "quality": quality, "tasks_checked": bool(tasks_dir)})
 
@@ -237,11 +245,13 @@ def import_npz_dir(src: str | Path, data_dir: str | Path, fam: TaskFamily, quali
     if not files:
         raise DataError(f"no exported files (task-<i>-<quality>.npz) in {src}; make them with "
                         "`lpdt data export DIR --format npz`")
-    got = []
+    plan: Plan = []
+    read: dict[Path, list[Episode]] = {}
     for f in files:
-        t, q, eps = read_npz(f, fam)
+        t, q, read[f] = read_npz(f, fam)
         if quality is None or q in (quality, PROMPT):
-            got.append((t, q, eps, export_record(f)))
+            plan.append((t, q, f, export_record(f)))
+    got = _read_all(plan, lambda p, t: read[p], fam)
     if not got:
         raise DataError(f"no {quality} files in {src}")
     _prepare(data_dir, fam)
