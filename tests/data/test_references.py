@@ -92,9 +92,12 @@ def test_references_are_cached_and_recomputed_only_when_stale(collected: Path, m
     assert st.read_manifest(collected, FAM)["references"]["protocol"]["random_episodes"] == 2
 
 
-def test_a_task_without_expert_data_is_a_data_error(collected: Path) -> None:
+def test_a_task_without_expert_data_or_of_other_params_is_a_data_error(collected: Path, tmp_path: Path) -> None:
     with pytest.raises(DataError, match="no expert dataset for task 5 .*lpdt collect"):
         refs.reference_returns(collected, get_family(FAM), [0, 5])
+    np.save(tmp_path / "goals.npy", np.random.default_rng(0).uniform(-1, 1, (50, 2)))
+    with pytest.raises(DataError, match="other task parameters"):  # never the cached numbers of other tasks
+        refs.reference_returns(collected, get_family(FAM, tasks_file=tmp_path / "goals.npy"), [0])
 
 
 def test_no_references_without_expert_quality(tmp_path: Path) -> None:

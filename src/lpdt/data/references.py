@@ -90,11 +90,12 @@ def reference_returns(
     together, and written into the manifest atomically. Needs the family's manifest
     (:func:`lpdt.data.storage.read_manifest`'s error otherwise).
     """
-    from lpdt.data.storage import dataset_info, read_manifest
+    from lpdt.data.storage import check_task_params, dataset_info, read_manifest
     from lpdt.utils import atomic_write_json
 
     tasks = [int(t) for t in (family.all_tasks if tasks is None else tasks)]
     manifest = read_manifest(data_dir, family.name)
+    check_task_params(data_dir, family, tasks)  # cached numbers of other tasks than the family's are an error
     ref = manifest.get("references") or {}
     if ref.get("protocol") != reference_protocol():
         ref = {}
