@@ -35,7 +35,8 @@ FAMILIES = {
 }
 TINY_COLLECT = ["collect.sac_steps=40", "collect.learning_starts=20", "collect.checkpoint_every=20",
                 "collect.batch_size=16", "collect.hidden=16", "collect.episodes=2", "collect.prompt_episodes=1",
-                "collect.checkpoint_eval_episodes=1", "collect.qualities=[expert]", "collect.executor=serial"]
+                "collect.checkpoint_eval_episodes=1", "collect.qualities=[expert]", "collect.executor=serial",
+                "collect.references=false"]  # random-policy references take minutes on Meta-World
 TINY_TRAIN = ["train.steps=2", "train.batch_per_task=1", "train.warmup_steps=1", "train.log_every=1",
               "train.ckpt_every=2", "model.backbone.n_layer=1", "model.backbone.hidden=16", "model.context_len=4",
               "model.prompt_len=2", "device=cpu"]

@@ -170,6 +170,11 @@ class CollectConfig(_Checked):
     """torch float32 matmul precision while SAC trains: ``highest`` (exact float32), ``high`` or
     ``medium`` (reduced-precision internal matmuls, TF32/bfloat16, where the hardware has them:
     faster on CPUs with AMX and on GPUs; weights, optimiser and accumulation stay float32)."""
+    references: bool = True
+    """At the end, store the collected tasks' normalised-score references in the manifest
+    (``lpdt.data.references``: a uniform random policy, 20 episodes x 3 seeds per task, and the
+    expert data's mean return; needs the expert quality). Slow envs (Meta-World) take minutes;
+    ``false`` skips it (computed when first asked for)."""
 
 
 @dataclass(frozen=True)

@@ -100,10 +100,15 @@ def test_a_task_without_expert_data_or_of_other_params_is_a_data_error(collected
         refs.reference_returns(collected, get_family(FAM, tasks_file=tmp_path / "goals.npy"), [0])
 
 
-def test_no_references_without_expert_quality(tmp_path: Path) -> None:
+def test_no_references_without_expert_quality_or_when_switched_off(tmp_path: Path) -> None:
     collect(make_config(overrides=[f"data_dir={tmp_path}", "collect.tasks=[3]", "collect.qualities=[medium]",
                                    *TINY]), progress=False)
     assert "references" not in st.read_manifest(tmp_path, FAM)
+    off = make_config(overrides=[f"data_dir={tmp_path}", "collect.tasks=[3]", "collect.references=false", *TINY])
+    collect(off, progress=False)  # adds the expert data of task 3 (the switch is not a data setting)
+    assert "references" not in st.read_manifest(tmp_path, FAM)
+    refs.reference_returns(tmp_path, get_family(FAM), [3])  # computed when first asked for
+    assert set(st.read_manifest(tmp_path, FAM)["references"]["expert"]) == {"3"}
 
 
 def test_normalized_score_on_known_inputs() -> None:

@@ -33,7 +33,7 @@ from lpdt.data.storage import PROMPT, Episode, family_dir, write_task_dataset
 from lpdt.errors import DataError
 
 #: CollectConfig keys that do not change a task's data (resume ignores them)
-NON_DATA_KEYS = ("tasks", "workers", "executor", "qualities")
+NON_DATA_KEYS = ("tasks", "workers", "executor", "qualities", "references")
 _PURPOSE = {"eval": 1, "medium": 2, "expert": 3, "mixed-medium": 4, "mixed-expert": 5, PROMPT: 6, "train": 7}
 
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from lpdt.collect.jobs import fingerprint, run_job, settings_diff, worker_setup
 from lpdt.config import Config
-from lpdt.data.references import reference_returns
+from lpdt.data.references import REFERENCE_EPISODES, REFERENCE_SEEDS, reference_returns
 from lpdt.data.storage import PROMPT, TMP_PREFIX, dataset_info, family_dir, write_manifest
 from lpdt.errors import ConfigError, DataError, MissingDependency
 
@@ -204,7 +204,9 @@ def collect(cfg: Config, progress: bool = True) -> Path:
             bar_sac.close()
             bar_data.close()
     path = write_manifest(cfg.data_dir, fam, to_dict(c), extra={"sac_steps": steps, "fingerprint": fp})
-    if "expert" in c.qualities:  # normalised-score references of the collected tasks (cached in the manifest)
+    if c.references and "expert" in c.qualities:  # normalised-score references (cached in the manifest)
+        print(f"references of {len(tasks)} task(s): random policy {REFERENCE_EPISODES} episodes x "
+              f"{len(REFERENCE_SEEDS)} seeds each (cached tasks are skipped), expert data mean return", flush=True)
         reference_returns(cfg.data_dir, fam, tasks)
     print(f"datasets of {fam.name} in {fdir} (manifest {path.name})", flush=True)
     return fdir
