@@ -92,15 +92,23 @@ def test_references_are_cached_and_recomputed_only_when_stale(collected: Path, m
     assert st.read_manifest(collected, FAM)["references"]["protocol"]["random_episodes"] == 2
 
 
-def test_a_task_without_expert_data_is_a_data_error(collected: Path) -> None:
+def test_a_task_without_expert_data_or_of_other_params_is_a_data_error(collected: Path, tmp_path: Path) -> None:
     with pytest.raises(DataError, match="no expert dataset for task 5 .*lpdt collect"):
         refs.reference_returns(collected, get_family(FAM), [0, 5])
+    np.save(tmp_path / "goals.npy", np.random.default_rng(0).uniform(-1, 1, (50, 2)))
+    with pytest.raises(DataError, match="other task parameters"):  # never the cached numbers of other tasks
+        refs.reference_returns(collected, get_family(FAM, tasks_file=tmp_path / "goals.npy"), [0])
 
 
-def test_no_references_without_expert_quality(tmp_path: Path) -> None:
+def test_no_references_without_expert_quality_or_when_switched_off(tmp_path: Path) -> None:
     collect(make_config(overrides=[f"data_dir={tmp_path}", "collect.tasks=[3]", "collect.qualities=[medium]",
                                    *TINY]), progress=False)
     assert "references" not in st.read_manifest(tmp_path, FAM)
+    off = make_config(overrides=[f"data_dir={tmp_path}", "collect.tasks=[3]", "collect.references=false", *TINY])
+    collect(off, progress=False)  # adds the expert data of task 3 (the switch is not a data setting)
+    assert "references" not in st.read_manifest(tmp_path, FAM)
+    refs.reference_returns(tmp_path, get_family(FAM), [3])  # computed when first asked for
+    assert set(st.read_manifest(tmp_path, FAM)["references"]["expert"]) == {"3"}
 
 
 def test_normalized_score_on_known_inputs() -> None:
