@@ -9,7 +9,7 @@ import pytest
 from lpdt.config import make_config
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
-PRESETS = sorted(CONFIGS.rglob("*.yaml"))
+PRESETS = sorted([*(CONFIGS / "cpu").glob("*.yaml"), *(CONFIGS / "paper").glob("*.yaml")])  # sweeps: test_sweep.py
 #: Meta-DT's configs/args_*.py: family -> (start_steps, lr, num_eval_episodes); replay 10000 everywhere
 METADT_SAC = {
     "point_robot": (100, 3e-4, 10),
