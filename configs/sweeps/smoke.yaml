@@ -8,17 +8,17 @@ base: ../cpu/point_robot.yaml
 collect: true
 overrides:
   - data_dir=data/smoke          # its own tiny dataset, apart from data/point_robot
-  - collect.sac_steps=600
+  - collect.sac_steps=400
   - collect.checkpoint_every=200
-  - collect.episodes=20
+  - collect.episodes=10
   - collect.prompt_episodes=3
   - collect.checkpoint_eval_episodes=2
-  - train.steps=60
+  - train.steps=30
   - train.warmup_steps=10
   - train.batch_per_task=1
   - train.log_every=10
-  - train.ckpt_every=30
-  - train.eval_every=30
+  - train.ckpt_every=15
+  - train.eval_every=15
   - eval.curve_episodes=2
   - eval.episodes=5
   - eval.seeds=[0,1]
