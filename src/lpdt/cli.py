@@ -127,7 +127,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("report", help="tables, statistics and plots of every evaluated run",
                        description="Collect RUNS_DIR/*/eval/<checkpoint>.json. Runs equal but for the training "
-                       "seed form one cell: mean ± std and a 95%% bootstrap CI over training seeds. Tables: every "
+                       "seed form one cell: mean ± std and a 95% bootstrap CI over training seeds. Tables: every "
                        "cell, the paper's Table 1 (families x methods) and Table 3 (data ratios x methods), "
                        "rliable aggregates of normalised scores (IQM, mean, probability of improvement over "
                        "Prompt-DT) and the compute table (Table 7). Files that cannot be used are listed on "
