@@ -1,0 +1,99 @@
+family: point_robot
+family_tasks: ''
+data_dir: data/smoke
+runs_dir: runs/smoke
+name: prompt-dt_point_robot_expert-r1.0_8ac187_s1
+device: auto
+collect:
+  sac_steps: 400
+  backend: ensemble
+  learning_starts: 200
+  batch_size: 256
+  lr: 0.0003
+  gamma: 0.99
+  tau: 0.005
+  ent_coef: 0.2
+  hidden: 128
+  checkpoint_every: 200
+  checkpoint_eval_episodes: 2
+  episodes: 10
+  prompt_episodes: 3
+  medium_fraction: 0.5
+  mixed_expert_share: 0.3
+  qualities:
+  - medium
+  - expert
+  - mixed
+  tasks: null
+  workers: 2
+  executor: process
+  seed: 0
+  buffer_size: 1000000
+  matmul_precision: highest
+  references: true
+model:
+  variant: dt
+  context_len: 20
+  prompt_len: 5
+  embed_dropout: 0.1
+  reg: none
+  reg_weight: 0.1
+  reg_hidden: 128
+  infonce_temperature: 1.0
+  expectile: 0.99
+  return_weight: 1.0
+  prompt_embed: learned
+  text_lm: smollm2-135m
+  text_lm_layers: null
+  backbone:
+    kind: scratch
+    n_layer: 3
+    n_head: 1
+    hidden: 128
+    dropout: 0.1
+    lm: smollm2-135m
+    n_layers_keep: null
+    init: pretrained
+    init_seed: 1
+    position_embeddings: false
+    finetune: lora
+    lora_r: 16
+    lora_alpha: 32
+    lora_dropout: 0.1
+    lora_bias: true
+    dtype: float32
+train:
+  quality: expert
+  ratio: 1.0
+  steps: 30
+  batch_per_task: 1
+  lr: 0.001
+  lm_lr: null
+  weight_decay: 0.0001
+  warmup_steps: 10
+  grad_clip: 0.25
+  seed: 1
+  log_every: 10
+  ckpt_every: 15
+  tensorboard: false
+  amp: auto
+  compile: false
+  eval_every: 15
+  wandb: false
+  wandb_project: lpdt
+  wandb_mode: offline
+eval:
+  episodes: 5
+  curve_episodes: 2
+  seeds:
+  - 0
+  - 1
+  target: null
+  prompt: random
+  select_candidates: 4
+  select_episodes: 2
+  rein_inference: predicted
+  edt_lengths: []
+  edt_length_step: 2
+  checkpoint: last
+  vector_env: sync
