@@ -99,6 +99,13 @@ def test_dashed_config_keys_get_a_hint(capsys):
     assert err == "error: config keys are set as KEY=VALUE: write train.steps=100 (not --train.steps ...)"
     assert main(["collect", "--family=cheetah_vel"]) == 2
     assert "family=cheetah_vel" in capsys.readouterr().err
+    # a real flag is not a config key, even when it shares a section's name (`lpdt train --eval`)
+    from lpdt.cli import _hint_dashed_keys, _option_strings, build_parser
+
+    flags = _option_strings(build_parser())
+    assert {"--eval", "--config", "--list"} <= flags
+    assert _hint_dashed_keys(["train", "--eval", "family=point_robot", "train.steps=1"], flags) is None
+    assert _hint_dashed_keys(["train", "--eval.episodes", "5"], flags).startswith("config keys are set")
 
 
 def test_data_info_verify_export_import_through_the_cli(tmp_path, capsys):

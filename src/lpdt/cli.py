@@ -59,15 +59,31 @@ def keys_help(command: str) -> str:
     return "\n".join(lines) + "\n\n" + EPILOG
 
 
-def _hint_dashed_keys(argv: list[str]) -> str | None:
-    """A ``--train.steps 100`` style argument -> the hint toward ``train.steps=100``."""
+def _option_strings(parser: argparse.ArgumentParser) -> set[str]:
+    """Every ``--flag`` the parser and its sub-commands accept (``train --eval``, ``--config``, ...)."""
+    flags: set[str] = set()
+    for action in parser._actions:
+        flags.update(action.option_strings)
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                flags |= _option_strings(sub)
+    return flags
+
+
+def _hint_dashed_keys(argv: list[str], flags: set[str] = frozenset()) -> str | None:
+    """A ``--train.steps 100`` style argument -> the hint toward ``train.steps=100``.
+
+    Real flags of the parser (``flags``, e.g. ``lpdt train --eval``) are never mistaken for config keys.
+    """
     from lpdt.config import describe_fields
 
     keys = {k for k, _, _ in describe_fields()}
     for i, tok in enumerate(argv):
         if tok.startswith("--"):
             key, _, val = tok[2:].partition("=")
-            if key in keys or key.split(".")[0] in ("collect", "model", "train", "eval", "sweep"):
+            if tok.partition("=")[0] in flags:
+                continue
+            if key in keys or ("." in key and key.split(".")[0] in ("collect", "model", "train", "eval", "sweep")):
                 val = val or (argv[i + 1] if i + 1 < len(argv) and "=" not in argv[i + 1] else "VALUE")
                 return f"config keys are set as KEY=VALUE: write {key}={val} (not {tok} ...)"
     return None
@@ -293,7 +309,7 @@ def _cmd_families() -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    hint = _hint_dashed_keys(list(sys.argv[1:] if argv is None else argv))
+    hint = _hint_dashed_keys(list(sys.argv[1:] if argv is None else argv), _option_strings(parser))
     if hint:
         print(f"error: {hint}", file=sys.stderr)
         return 2
