@@ -27,7 +27,7 @@ from lpdt.errors import ConfigError
 # overrides or Python, so a bad value is one ConfigError naming the key, never a traceback later.
 
 _CHOICES: dict[str, tuple[str, ...]] = {
-    "collect.backend": ("sb3", "ensemble"),
+    "collect.backend": ("sb3", "ensemble", "multitask"),
     "collect.executor": ("process", "serial", "ray"),
     "collect.qualities": ("medium", "expert", "mixed", "replay"),
     "collect.matmul_precision": ("highest", "high", "medium"),
@@ -127,11 +127,13 @@ class CollectConfig(_Checked):
     (2,000 for point_robot, 500k for MuJoCo)."""
     backend: str = "ensemble"
     """``sb3``: one Stable-Baselines3 SAC per task (the reference path); ``ensemble``: every
-    task's SAC in one batched network in one process (the fast path, same algorithm)."""
+    task's SAC in one batched network in one process (the fast path, same algorithm);
+    ``multitask``: one SAC over all tasks whose actor and critics take the task parameter
+    as an input (shares experience across tasks; minibatches drawn across tasks; one job)."""
     learning_starts: int = 200
     """Random-action steps per task before SAC updates start."""
     batch_size: int = 256
-    """SAC minibatch size (per task)."""
+    """SAC minibatch size (per task; for ``multitask``, one minibatch drawn across all tasks)."""
     lr: float = 3e-4
     """SAC learning rate (actor and critics)."""
     gamma: float = 0.99

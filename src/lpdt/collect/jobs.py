@@ -162,10 +162,13 @@ def _train(cfg: Any, fam: Any, tasks: list[int], steps: int, fp: dict[str, Any],
     keep = c.episodes  # always kept (small), so adding the replay quality later needs no retraining
     meta = {"fingerprint": fp, "backend": c.backend, "family": fam.name}
     with matmul_precision(c.matmul_precision):
-        if c.backend == "ensemble":
+        if c.backend in ("ensemble", "multitask"):
             prog = None if progress is None else (lambda n: progress("sac", n * len(tasks)))
             seed = int(np.random.SeedSequence([c.seed, *tasks]).generate_state(1)[0] >> 1)
-            res = train_ensemble(fam, tasks, steps, c, seed, resolve_device(cfg.device), keep, prog)
+            if c.backend == "multitask":  # one job holds every task: let its updates use all the workers' cores
+                torch.set_num_threads(max(1, c.workers))
+            res = train_ensemble(fam, tasks, steps, c, seed, resolve_device(cfg.device), keep, prog,
+                                 multitask=c.backend == "multitask")
             for i, t in enumerate(tasks):
                 save_task_checkpoints(checkpoint_path(cfg.data_dir, fam.name, t), t, res.task_slice(i),
                                       res.episodes.get(t, []), res.low, res.high,

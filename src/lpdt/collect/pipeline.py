@@ -5,7 +5,8 @@ choose medium/expert, roll out every quality plus the prompt set, write one Mina
 each (see :mod:`lpdt.collect.jobs` for the choices), then write the family's manifest.
 
 Jobs: with backend ``sb3`` one job per task; with backend ``ensemble`` the tasks are trained
-together, split into ``workers`` chunks (one chunk when ``executor=serial``). Executors:
+together, split into ``workers`` chunks (one chunk when ``executor=serial``); with backend
+``multitask`` (one task-conditioned SAC) all tasks are one job. Executors:
 ``process`` (spawned local pool, one torch thread per worker), ``serial`` (this process),
 ``ray`` (``ray.remote``; needs ``pip install lpdt[ray]``).
 
@@ -107,8 +108,9 @@ def collect(cfg: Config, progress: bool = True) -> Path:
             shutil.rmtree(junk, ignore_errors=True)
     if needed:
         todo = sorted(needed)
-        if c.backend == "ensemble":
-            n_chunks = 1 if c.executor == "serial" else max(1, min(c.workers, len(todo)))
+        if c.backend in ("ensemble", "multitask"):
+            # multitask: one network over every task, so one job
+            n_chunks = 1 if c.executor == "serial" or c.backend == "multitask" else max(1, min(c.workers, len(todo)))
             chunks = [[int(t) for t in a] for a in np.array_split(np.array(todo), n_chunks) if len(a)]
         else:
             chunks = [[t] for t in todo]

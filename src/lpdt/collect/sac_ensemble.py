@@ -87,15 +87,21 @@ class EnsembleSAC(nn.Module):
         device: str | torch.device = "cpu",
     ) -> None:
         super().__init__()
-        self.n, self.obs_dim, self.act_dim = n_tasks, obs_dim, act_dim
+        self._build_networks(n_tasks, obs_dim, act_dim, hidden, lr, gamma, tau, ent_coef, batch_size, seed, device)
+        self._build_replay(n_tasks, capacity, obs_dim)
+
+    def _build_networks(self, n: int, obs_dim: int, act_dim: int, hidden: int, lr: float, gamma: float, tau: float,
+                        ent_coef: float, batch_size: int, seed: int, device: str | torch.device) -> None:
+        """``n`` actors and ``2n`` critics over inputs of width ``obs_dim``, their optimisers and RNG."""
+        self.n, self.obs_dim, self.act_dim = n, obs_dim, act_dim
         self.gamma, self.tau, self.alpha, self.batch_size = gamma, tau, ent_coef, batch_size
         self.device = torch.device(device)
         g = torch.Generator().manual_seed(seed)
-        self.actor_trunk = BatchedMLP(n_tasks, [obs_dim, hidden, hidden], g)
-        self.actor_head = BatchedLinear(n_tasks, hidden, 2 * act_dim, g)  # [mu | log_std]
-        # critic member k*n + t is critic k (0 or 1) of task t
-        self.critic = BatchedMLP(2 * n_tasks, [obs_dim + act_dim, hidden, hidden, 1], g)
-        self.critic_target = BatchedMLP(2 * n_tasks, [obs_dim + act_dim, hidden, hidden, 1], g)
+        self.actor_trunk = BatchedMLP(n, [obs_dim, hidden, hidden], g)
+        self.actor_head = BatchedLinear(n, hidden, 2 * act_dim, g)  # [mu | log_std]
+        # critic member k*n + t is critic k (0 or 1) of member t
+        self.critic = BatchedMLP(2 * n, [obs_dim + act_dim, hidden, hidden, 1], g)
+        self.critic_target = BatchedMLP(2 * n, [obs_dim + act_dim, hidden, hidden, 1], g)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.to(self.device)
@@ -104,8 +110,10 @@ class EnsembleSAC(nn.Module):
         self.actor_opt = torch.optim.Adam(self.actor_params, lr=lr, fused=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=lr, fused=True)
         self.gen = torch.Generator(self.device).manual_seed(seed + 1)
-        # replay buffers, one row per task: [T, capacity, ...]
-        dev = self.device
+
+    def _build_replay(self, n_tasks: int, capacity: int, obs_dim: int) -> None:
+        """Replay buffers, one row per task: ``[T, capacity, ...]``."""
+        dev, act_dim = self.device, self.act_dim
         self.capacity, self.size, self.pos = capacity, 0, 0
         self.buf_obs = torch.zeros(n_tasks, capacity, obs_dim, device=dev)
         self.buf_act = torch.zeros(n_tasks, capacity, act_dim, device=dev)
@@ -129,10 +137,15 @@ class EnsembleSAC(nn.Module):
         u = mu + log_std.exp() * eps
         return torch.tanh(u), squash_log_prob(u, eps, log_std)
 
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        """One exploration action per task ``[T, act]`` in [-1, 1] for ``obs [T, obs_dim]``."""
+        return self.sample(obs[:, None])[0][:, 0]
+
     def q_values(self, net: BatchedMLP, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         """Both critics' Q ``[2, T, B]`` for ``obs [T, B, obs]``, ``act [T, B, act]``."""
         x = torch.cat([obs, act], -1).repeat(2, 1, 1)  # [2T, B, obs+act]
-        return net(x).view(2, self.n, -1)  # [2T, B, 1] -> [2, T, B]
+        return net(x).view(2, obs.shape[0], -1)  # [2T, B, 1] -> [2, T, B]
 
     def actor_state(self) -> dict[str, torch.Tensor]:
         """Actor tensors in the checkpoint format (ACTOR_KEYS), ``[T, ...]``, on CPU."""
@@ -210,6 +223,7 @@ def train_ensemble(
     device: str | torch.device = "cpu",
     keep_episodes: int = 100,
     progress: Callable[[int], None] | None = None,
+    multitask: bool = False,
 ) -> TrainResult:
     """Train one SAC per task of ``task_ids`` together for ``steps`` env steps each.
 
@@ -218,12 +232,23 @@ def train_ensemble(
     kept every ``checkpoint_every`` steps and at the last step; the last ``keep_episodes``
     training episodes of each task are kept for the ``replay`` quality. ``progress(n)`` is
     called with the number of env steps (per task) done since its last call.
+
+    ``multitask=True`` trains one task-conditioned SAC over all the tasks instead
+    (:class:`lpdt.collect.sac_multitask.MultiTaskSAC`); the loop is the same: every step, each
+    task's env takes one action, then one gradient step.
     """
     task_ids = [int(t) for t in task_ids]
     n = len(task_ids)
     low, high = family.action_bounds()
-    agent = EnsembleSAC(n, family.obs_dim, family.act_dim, cfg.hidden, cfg.lr, cfg.gamma, cfg.tau, cfg.ent_coef,
-                        cfg.batch_size, min(int(getattr(cfg, "buffer_size", steps)), steps), seed, device)
+    capacity = min(int(getattr(cfg, "buffer_size", steps)), steps)
+    if multitask:
+        from lpdt.collect.sac_multitask import MultiTaskSAC, task_vectors
+
+        agent: Any = MultiTaskSAC(task_vectors(family, task_ids), family.obs_dim, family.act_dim, cfg.hidden, cfg.lr,
+                                  cfg.gamma, cfg.tau, cfg.ent_coef, cfg.batch_size, capacity, seed, device)
+    else:
+        agent = EnsembleSAC(n, family.obs_dim, family.act_dim, cfg.hidden, cfg.lr, cfg.gamma, cfg.tau, cfg.ent_coef,
+                            cfg.batch_size, capacity, seed, device)
     dev = agent.device
     rng = np.random.default_rng([seed, 0xACE])
     envs = [family.make_env(t) for t in task_ids]
@@ -237,9 +262,7 @@ def train_ensemble(
         if step <= cfg.learning_starts:
             a = rng.uniform(-1.0, 1.0, size=(n, family.act_dim)).astype(np.float32)  # [T, act]
         else:
-            with torch.no_grad():
-                a_t, _ = agent.sample(torch.as_tensor(obs, device=dev)[:, None])  # [T, 1, act]
-            a = a_t[:, 0].cpu().numpy()
+            a = agent.act(torch.as_tensor(obs, device=dev)).cpu().numpy()  # [T, act]
         env_a = (shift + scale * a).astype(np.float32)
         nxt = np.empty_like(obs)  # true next states (before any reset) [T, obs]
         rew = np.empty(n, np.float32)

@@ -1,0 +1,99 @@
+"""Task-conditioned SAC (collect.backend=multitask): folded per-task actors, batches, learning, pipeline."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from lpdt.collect.policy import Policy, rollout
+from lpdt.collect.sac_ensemble import train_ensemble
+from lpdt.collect.sac_multitask import MultiTaskSAC, task_vectors
+from lpdt.config import CollectConfig
+from lpdt.envs import get_family
+from lpdt.errors import ConfigError
+
+
+@pytest.fixture
+def fam():
+    return get_family("point_robot")
+
+
+def test_task_vectors_are_the_task_parameters() -> None:
+    vel = get_family("cheetah_vel")
+    z = task_vectors(vel, [0, 7, 45])
+    assert z.shape == (3, 1)
+    np.testing.assert_allclose(z[:, 0], [vel.task_params(t)["velocity"] for t in (0, 7, 45)], rtol=1e-6)
+    np.testing.assert_array_equal(task_vectors(get_family("cheetah_dir"), [0, 1])[:, 0], [1.0, -1.0])
+    pr = get_family("point_robot")
+    np.testing.assert_allclose(task_vectors(pr, [3]), [pr.task_params(3)["goal"]], rtol=1e-6)
+
+    class Words:
+        name = "words"
+
+        def task_params(self, t: int) -> dict:
+            return {"task": "pick-place", "state": b"\x00"}
+
+    with pytest.raises(ConfigError, match="backend=ensemble"):
+        task_vectors(Words(), [0])
+
+
+def test_folded_per_task_actor_is_the_conditioned_network(fam) -> None:
+    z = task_vectors(fam, [0, 1, 2])
+    agent = MultiTaskSAC(z, fam.obs_dim, fam.act_dim, hidden=24, seed=3)
+    with torch.no_grad():  # make the task input matter
+        agent.actor_trunk.layers[0].weight[:, fam.obs_dim:] += 2.0
+    pol = Policy(agent.actor_state(), *fam.action_bounds())
+    assert pol.n_rows == 3 and pol.w["l0.weight"].shape == (3, fam.obs_dim, 24)
+    obs = np.random.default_rng(0).normal(size=(5, fam.obs_dim)).astype(np.float32)
+    low, high = fam.action_bounds()
+    acts = []
+    for t in range(3):
+        x = torch.cat([torch.as_tensor(obs), torch.as_tensor(z[t]).expand(5, -1)], -1)[None]
+        with torch.no_grad():
+            mu, _ = agent.actor_forward(x)
+        want = low + 0.5 * (np.tanh(mu[0].numpy()) + 1) * (high - low)
+        got = pol.act(obs, t, deterministic=True)
+        np.testing.assert_allclose(got, want, atol=1e-6)
+        acts.append(got)
+    assert not np.allclose(acts[0], acts[1])  # the task input changes the action
+
+
+def test_minibatches_are_drawn_across_tasks_with_their_own_task_input(fam) -> None:
+    z = np.array([[10.0, 0.0], [20.0, 0.0], [30.0, 0.0]], np.float32)
+    agent = MultiTaskSAC(z, 2, 2, hidden=8, batch_size=600, capacity=16, seed=0)
+    for i in range(4):  # observation = task id, so each row can be traced to its task
+        obs = torch.tensor([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]) + 0.0 * i
+        agent.add(obs, torch.zeros(3, 2), torch.tensor([0.0, 1.0, 2.0]), obs, torch.zeros(3))
+    o, a, r, o2, d = agent.sample_batch()
+    assert o.shape == (1, 600, 4) and a.shape == (1, 600, 2) and r.shape == (1, 600)
+    task = o[0, :, 0].long()
+    assert set(task.tolist()) == {0, 1, 2}  # all tasks appear in one batch
+    torch.testing.assert_close(o[0, :, 2], (task.float() + 1) * 10)  # each row carries its own task's z
+    torch.testing.assert_close(o2[0, :, 2], o[0, :, 2])
+    torch.testing.assert_close(r[0], task.float())
+
+
+def test_multitask_learns_point_robot(fam) -> None:
+    torch.manual_seed(0)
+    tasks = [0, 1, 2, 3]
+    cfg = CollectConfig(learning_starts=100, batch_size=256, checkpoint_every=800)
+    res = train_ensemble(fam, tasks, 1600, cfg, seed=0, keep_episodes=1, multitask=True)
+    assert res.steps == [800, 1600] and res.actor[1600]["l0.weight"].shape[0] == 4
+    trained = rollout(Policy(res.actor[1600], res.low, res.high), fam, tasks, 2, False, [1, 2, 3, 4])
+    goals = np.array([fam.task_params(t)["goal"] for t in tasks])
+    final = np.array([row[0].last_observation for row in trained])
+    assert np.mean(np.linalg.norm(final - goals, axis=1)) < 0.3  # every task walks to its own goal
+
+
+def test_multitask_backend_through_the_pipeline(tmp_path: Path) -> None:
+    from lpdt.collect.pipeline import collect
+    from lpdt.data import storage as st
+    from tests.collect.test_pipeline import FAM, tiny
+
+    collect(tiny(tmp_path, "collect.tasks=[2,5]", "collect.backend=multitask"), progress=False)
+    for t in (2, 5):
+        info = st.dataset_info(tmp_path, FAM, t, "expert")
+        assert info["backend"] == "multitask" and info["n_episodes"] == 4
