@@ -363,12 +363,18 @@ class EvalConfig(_Checked):
     """edt: step s between searched history lengths when ``edt_lengths`` is empty."""
     checkpoint: str = "last"
     """Which checkpoint of the run to evaluate (``last`` or a step number)."""
+    label: str = ""
+    """Suffix of the result file, ``eval/<checkpoint>[_select]_<label>.json`` (empty: none), so a
+    second evaluation of the same checkpoint (e.g. another ``eval.target``) keeps the first; the
+    report reads it with ``--checkpoint <checkpoint>_<label>``."""
 
     def __post_init__(self) -> None:
         """Check fields against the tables; ``checkpoint`` is ``last`` or a step number."""
         super().__post_init__()
         if self.checkpoint != "last" and not str(self.checkpoint).isdigit():
             raise ConfigError(f"eval.checkpoint={self.checkpoint!r} must be 'last' or a step number (e.g. 5000)")
+        if self.label and not all(ch.isalnum() or ch in "-." for ch in self.label):
+            raise ConfigError(f"eval.label={self.label!r}: use letters, digits, '-' or '.' (it names a file)")
     vector_env: str = "sync"
     """How the tasks × episodes envs are stepped (always one model forward per step for all of
     them): ``sync`` — one after another in this process; ``async`` — in parallel subprocesses, one

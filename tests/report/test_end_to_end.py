@@ -13,6 +13,7 @@ import lpdt.train.loop as loop
 from lpdt.cli import main
 from lpdt.config import make_config
 from lpdt.data.references import normalized_score
+from lpdt.errors import ConfigError
 
 TINY = ["train.steps=4", "train.batch_per_task=1", "train.warmup_steps=2", "train.log_every=2",
         "train.ckpt_every=2", "model.backbone.n_layer=1", "model.backbone.hidden=24", "model.backbone.n_head=3",
@@ -50,6 +51,13 @@ def test_train_eval_report_two_seeds(tmp_path: Path, fake_data, monkeypatch: pyt
     saved = json.loads((runs / "pr-a" / "eval" / "last.json").read_text())
     assert saved["references"] == REFS and saved["timing"]["batch"] == 10 and saved["timing"]["device"] == "cpu"
     assert len(saved["timing"]["rollout_s"]) == 2 and all(s["rollout_s"] > 0 for s in saved["seeds"])
+    # a second evaluation under a label (another target) keeps the first file
+    other = make_config(overrides=["eval.episodes=2", "eval.seeds=[0,1]", "eval.target=-1", "eval.label=t-1"]).eval
+    evaluate.evaluate_run(trained[0], other, device="cpu")
+    assert json.loads((runs / "pr-a" / "eval" / "last.json").read_text()) == saved
+    assert (runs / "pr-a" / "eval" / "last_t-1.json").is_file()
+    with pytest.raises(ConfigError, match="eval.label"):
+        make_config(overrides=["eval.label=a/b"])
     capsys.readouterr()
 
     assert main(["report", "--runs-dir", str(runs), "--json", "--reps", "200", "--plots", str(tmp_path / "p")]) == 0

@@ -58,6 +58,7 @@ def evaluate_run(
         result.update(references=None, references_note=str(e))
     if save:
         label = f"{ecfg.checkpoint}_select" if ecfg.prompt == "select" else f"{ecfg.checkpoint}"
+        label += f"_{ecfg.label}" if ecfg.label else ""
         atomic_write_json(run_dir / "eval" / f"{label}.json", result)
     return result
 
