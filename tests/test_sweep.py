@@ -86,6 +86,15 @@ def test_cli_lists_cells(tmp_path, capsys):
     assert main(["sweep", "-c", str(write_sweep(tmp_path)), "--list"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert len(lines) == 4 and all(ln.startswith("new") for ln in lines)
+    assert main(["sweep", "-c", str(write_sweep(tmp_path)), "--list", "sweep.only=method=wide,train.seed=1"]) == 0
+    (line,) = capsys.readouterr().out.strip().splitlines()
+    assert "/wide_point_robot" in line and line.endswith("_s1")
+    assert main(["sweep", "-c", str(write_sweep(tmp_path)), "--list", "sweep.only=method=wide|prompt-dt"]) == 0
+    assert len(capsys.readouterr().out.strip().splitlines()) == 4
+    assert main(["sweep", "-c", str(write_sweep(tmp_path)), "--list", "sweep.only=colour=red"]) == 2
+    assert "not among the grid keys" in capsys.readouterr().err
+    assert main(["sweep", "-c", str(write_sweep(tmp_path)), "--list", "sweep.only=seed"]) == 2
+    assert "KEY=VALUE" in capsys.readouterr().err
     assert main(["sweep", "-c", str(write_sweep(tmp_path)), "sweep.colour=1"]) == 2
 
 

@@ -348,11 +348,11 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "eval":
             _eval(Path(args.run), args.overrides)
         elif args.command == "sweep":
-            from lpdt.sweep import cell_state, load_sweep, run_sweep
+            from lpdt.sweep import cell_state, load_sweep, run_sweep, select_cells
 
             sweep = load_sweep(args.config, args.overrides)
             if args.list:
-                for c in sweep.cells:
+                for c in select_cells(sweep):
                     print(f"{cell_state(c):8s} {c.run_dir}")
             else:
                 run_sweep(sweep)

@@ -44,7 +44,7 @@ from lpdt.executors import EXECUTORS, run_jobs
 from lpdt.methods import METHODS
 
 _SPEC_KEYS = ("name", "base", "overrides", "methods", "grid", "family_overrides", "collect", "sweep", "description")
-_SWEEP_KEYS = ("executor", "workers", "ray_address")
+_SWEEP_KEYS = ("executor", "workers", "ray_address", "only")
 
 
 @dataclass(frozen=True)
@@ -57,6 +57,10 @@ class SweepOptions:
     """Cells run at once (process pool size; Ray runs as many as the cluster's CPUs allow)."""
     ray_address: str | None = None
     """``executor=ray``: the cluster to join (``auto``, ``ray://host:10001``); None starts a local one."""
+    only: str | None = None
+    """Run only the cells whose grid values match, e.g. ``family=cheetah_dir,train.seed=0`` (keys of
+    ``grid``, ``method`` included; several values of one key with ``|``: ``method=prompt-dt|lpdt``).
+    The other cells are left as they are (listed as not selected)."""
 
 
 @dataclass(frozen=True)
@@ -116,7 +120,34 @@ def _options(d: dict[str, Any]) -> SweepOptions:
         raise ConfigError(f"sweep.executor={opts.executor!r} is not one of {', '.join(EXECUTORS)}")
     if not isinstance(opts.workers, int) or opts.workers < 1:
         raise ConfigError(f"sweep.workers={opts.workers!r} must be an integer >= 1")
+    if opts.only is not None:
+        _parse_only(opts.only)
     return opts
+
+
+def _parse_only(only: str) -> dict[str, set[str]]:
+    """``"family=cheetah_dir,method=a|b"`` -> ``{"family": {"cheetah_dir"}, "method": {"a", "b"}}``."""
+    out: dict[str, set[str]] = {}
+    for part in str(only).split(","):
+        key, eq, vals = part.strip().partition("=")
+        if not eq or not key or not vals:
+            raise ConfigError(f"sweep.only={only!r}: write KEY=VALUE[|VALUE...] pairs separated by commas, "
+                              "e.g. sweep.only=family=cheetah_dir,train.seed=0")
+        out.setdefault(key, set()).update(v.strip() for v in vals.split("|"))
+    return out
+
+
+def select_cells(sweep: Sweep) -> list[Cell]:
+    """The cells ``sweep.options.only`` selects (all without it); a key not in the grid is an error."""
+    if sweep.options.only is None:
+        return list(sweep.cells)
+    want = _parse_only(sweep.options.only)
+    keys = {"method", *(sweep.cells[0].values if sweep.cells else {})}
+    bad = sorted(set(want) - keys)
+    if bad:
+        raise ConfigError(f"sweep.only: {bad} not among the grid keys {sorted(keys)}")
+    return [c for c in sweep.cells
+            if all(str({"method": c.method, **c.values}[k]) in vals for k, vals in want.items())]
 
 
 def _resolve_base(base: str | None, sweep_file: Path) -> str | None:
@@ -248,10 +279,12 @@ def _worker_setup(threads: int = 1) -> None:
 
 def run_sweep(sweep: Sweep, progress: bool = True) -> list[dict[str, Any]]:
     """Collect (when asked), then run every cell that is not done; returns one summary per cell."""
-    states = {c.config.name: cell_state(c) for c in sweep.cells}  # refuses mismatched cells before any work
-    todo = [c for c in sweep.cells if states[c.config.name] != "done"]
-    n_done = len(sweep.cells) - len(todo)
-    print(f"sweep {sweep.name}: {len(sweep.cells)} cells ({n_done} done, "
+    chosen = select_cells(sweep)
+    states = {c.config.name: cell_state(c) for c in chosen}  # refuses mismatched cells before any work
+    todo = [c for c in chosen if states[c.config.name] != "done"]
+    n_done = len(chosen) - len(todo)
+    picked = f" ({len(chosen)} selected by sweep.only={sweep.options.only})" if sweep.options.only else ""
+    print(f"sweep {sweep.name}: {len(sweep.cells)} cells{picked} ({n_done} done, "
           f"{sum(s == 'stopped' for s in states.values())} to resume, {sum(s == 'new' for s in states.values())} new); "
           f"executor {sweep.options.executor}, workers {sweep.options.workers}", flush=True)
     if sweep.collect and todo:
@@ -278,6 +311,8 @@ def run_sweep(sweep: Sweep, progress: bool = True) -> list[dict[str, Any]]:
     for c in sweep.cells:
         if c.config.name in summaries:
             out.append({"method": c.method, **c.values, **summaries[c.config.name], "state": "ran"})
+        elif c.config.name not in states:
+            out.append({"method": c.method, **c.values, "run": c.config.name, "state": "not selected"})
         else:
             out.append({"method": c.method, **c.values, "run": c.config.name, "state": "skipped (done)"})
     print(f"sweep {sweep.name}: {len(summaries)} cell(s) run, {n_done} already done; results under "

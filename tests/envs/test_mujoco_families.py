@@ -169,3 +169,22 @@ def test_env_matches_task_params_and_overrides() -> None:
 def test_importing_registry_is_lazy() -> None:
     code = "import sys, lpdt.envs; assert not {'mujoco', 'metaworld'} & set(sys.modules), sys.modules.keys()"
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+def test_velocity_error_from_observations_matches_the_reward() -> None:
+    from lpdt.envs.cheetah import velocity_error
+
+    fam = get_family("cheetah_vel")
+    env = fam.make_env(3)
+    target = fam.task_params(3)["velocity"]
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    states, runs = [obs], []
+    for _ in range(30):
+        obs, _, _, _, info = env.step(rng.uniform(-1, 1, 6))
+        states.append(obs)
+        runs.append(info["reward_run"])  # -|v - v*| as the reward computed it
+    env.close()
+    got = velocity_error(np.array(states[:-1]), states[-1], target)
+    assert got == pytest.approx(-np.mean(runs), rel=1e-6)
+    assert velocity_error(np.array(states[:-1]), states[-1], target + 10) > got + 5

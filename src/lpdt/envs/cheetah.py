@@ -41,6 +41,18 @@ MAX_STEPS = 200
 OBS_DIM = 20
 
 
+def velocity_error(observations: np.ndarray, last_observation: np.ndarray, target: float,
+                   dt: float = 0.05) -> float:
+    """Mean |v − v*| over an episode, from its observations alone (torso x at obs[17], after each step).
+
+    ``observations [T, 20]`` are the states the actions were taken in and ``last_observation``
+    the state after the last action, so ``v_t = (x_{t+1} − x_t) / dt`` is each step's velocity,
+    exactly as the reward saw it (the first state's torso x is the one after reset).
+    """
+    x = np.concatenate([np.asarray(observations)[:, 17], [np.asarray(last_observation)[17]]])
+    return float(np.mean(np.abs(np.diff(x) / dt - float(target))))
+
+
 def cheetah_velocities(n_tasks: int = N_VEL_TASKS, seed: int = VELOCITY_SEED) -> np.ndarray:
     """Target velocities of ``cheetah_vel``, ``[n_tasks]``, from a fixed seed."""
     rng = np.random.default_rng(seed)
