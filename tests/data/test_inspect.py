@@ -118,3 +118,22 @@ def test_verify_lists_datasets_missing_from_the_manifest_and_a_missing_manifest(
     n, problems = di.verify_family(root, FAM)
     assert n == 0 and len(problems) == 1 and "no manifest" in problems[0]
     assert di.family_dirs_without_manifest(root) == [FAM]
+
+
+def test_cheetah_vel_info_shows_the_velocity_error_of_each_dataset(tmp_path: Path) -> None:
+    fam = get_family("cheetah_vel")
+    target = fam.task_params(46)["velocity"]
+    T, dt = 10, 0.05
+    eps = []
+    for speed in (target + 0.1, target - 0.3):  # torso x moving at a constant speed: |v - v*| = 0.1 and 0.3
+        obs = np.zeros((T, 20), np.float32)
+        obs[:, 17] = speed * dt * np.arange(T)
+        eps.append(st.Episode(obs, np.zeros((T, 6), np.float32), np.full(T, -1.0, np.float32), 46,
+                              last_observation=np.r_[np.zeros(17), speed * dt * T, 0, 0].astype(np.float32)))
+    st.write_task_dataset(tmp_path, fam, 46, "expert", eps, {"checkpoint_step": 10, "checkpoint_score": -1.0})
+    st.write_manifest(tmp_path, fam, to_dict(CollectConfig()), extra={"sac_steps": 10})
+    s = di.family_summary(tmp_path, "cheetah_vel")
+    assert s["qualities"]["expert"]["per_task"]["46"]["velocity_error"] == pytest.approx(0.2, abs=1e-4)
+    row = next(ln for ln in di.format_summary(s).splitlines() if ln.split()[:2] == ["46", "test"])
+    assert row.split()[7] == "0.200"
+    assert "velocity_error" not in di.family_summary(make_data(tmp_path / "pr"), FAM)["qualities"]["expert"]["per_task"]["3"]

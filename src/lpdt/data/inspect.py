@@ -52,6 +52,24 @@ def episode_returns(file: str | Path) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(rets, np.float64), np.asarray(lens, np.int64)
 
 
+def velocity_errors(file: str | Path, target: float) -> np.ndarray:
+    """Cheetah-vel: mean |v − v*| of each episode of a Minari HDF5 file (from the stored observations).
+
+    Minari keeps ``T + 1`` observations per episode (the last one after the final action), which
+    is what :func:`lpdt.envs.cheetah.velocity_error` needs.
+    """
+    import h5py
+
+    from lpdt.envs.cheetah import velocity_error
+
+    out = []
+    with h5py.File(file, "r") as f:
+        for k in sorted((k for k in f if k.startswith("episode_")), key=lambda k: int(k.split("_")[1])):
+            obs = np.asarray(f[k]["observations"], np.float64)  # [T + 1, 20]
+            out.append(velocity_error(obs[:-1], obs[-1], target))
+    return np.asarray(out, np.float64)
+
+
 def family_summary(data_dir: str | Path, family_name: str) -> dict[str, Any]:
     """Everything ``lpdt data info`` shows of one family, as plain JSON types (see module docstring)."""
     from lpdt.data.storage import ratio_count
@@ -76,6 +94,9 @@ def family_summary(data_dir: str | Path, family_name: str) -> dict[str, Any]:
                "return_min": float(rets.min()) if len(rets) else None,
                "return_max": float(rets.max()) if len(rets) else None,
                "ratio_episodes": {str(r): ratio_count(len(rets), r) for r in RATIOS} if len(rets) else {}}
+        target = (info.get("task_params") or {}).get("velocity")
+        if fam.get("name", family_name) == "cheetah_vel" and target is not None and len(rets):
+            row["velocity_error"] = float(velocity_errors(file, float(target)).mean())  # mean |v - v*|, m/s
         for k in ("checkpoint_step", "checkpoint_score", "source", "source_file"):
             if info.get(k) is not None:
                 row[k] = info[k]
@@ -121,7 +142,9 @@ def format_summary(s: dict[str, Any]) -> str:
         sizes = {r: sorted({row["ratio_episodes"].get(str(r)) for row in qd["per_task"].values()}) for r in RATIOS}
         lines.append("    ratio subsets (episodes per task): " + ", ".join(
             f"{r}: {v[0] if len(v) == 1 else f'{v[0]}-{v[-1]}'}" for r, v in sizes.items() if v and v[0] is not None))
+        vel = any("velocity_error" in row for row in qd["per_task"].values())
         lines.append(f"    {'task':>5} {'split':>6} {'eps':>5} {'steps':>7} {'mean':>10} {'min':>10} {'max':>10}"
+                     + (f" {'|v-v*|':>7}" if vel else "")
                      + ("  reference random / expert" if q == "expert" and refs else ""))
         for t, row in qd["per_task"].items():
             ref = ""
@@ -129,7 +152,7 @@ def format_summary(s: dict[str, Any]) -> str:
                 ref = f"  {_num(refs['random'][t])} / {_num((refs.get('expert') or {}).get(t))}"
             lines.append(f"    {t:>5} {row['split']:>6} {row['episodes']:>5} {row['steps']:>7} "
                          f"{_num(row['return_mean']):>10} {_num(row['return_min']):>10} {_num(row['return_max']):>10}"
-                         + ref)
+                         + (f" {_num(row.get('velocity_error'), '.3f'):>7}" if vel else "") + ref)
     if s["checkpoints"]:
         lines.append("  SAC checkpoints chosen (step: score):")
         for t, ck in s["checkpoints"].items():
