@@ -136,4 +136,5 @@ def test_cheetah_vel_info_shows_the_velocity_error_of_each_dataset(tmp_path: Pat
     assert s["qualities"]["expert"]["per_task"]["46"]["velocity_error"] == pytest.approx(0.2, abs=1e-4)
     row = next(ln for ln in di.format_summary(s).splitlines() if ln.split()[:2] == ["46", "test"])
     assert row.split()[7] == "0.200"
-    assert "velocity_error" not in di.family_summary(make_data(tmp_path / "pr"), FAM)["qualities"]["expert"]["per_task"]["3"]
+    point = di.family_summary(make_data(tmp_path / "pr"), FAM)
+    assert "velocity_error" not in point["qualities"]["expert"]["per_task"]["3"]
