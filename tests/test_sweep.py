@@ -110,6 +110,23 @@ def test_shipped_sweeps_build():
     assert {c.config.train.ratio for c in t3.cells} == {1.0, 0.5, 0.1, 0.05, 0.01}
 
 
+def test_cheetah_study_collects_exactly_what_its_data_presets_collect():
+    from lpdt.config import make_config, to_dict
+
+    root = Path(__file__).resolve().parents[1]
+    s = sw.load_sweep(root / "configs" / "sweeps" / "cheetah_cpu.yaml")
+    assert len(s.cells) == 2 * 3 * 2 * 3 and s.cells[0].config.family == "cheetah_dir"
+    for fam in ("cheetah_dir", "cheetah_vel"):
+        preset = make_config(root / "configs" / "cpu" / f"{fam}_data.yaml")
+        for cell in (c for c in s.cells if c.config.family == fam):
+            assert to_dict(cell.config.collect) == to_dict(preset.collect), fam
+            assert cell.config.data_dir == preset.data_dir
+    lpdt = next(c for c in s.cells if c.method == "lpdt-classifier").config.model.backbone
+    ctrl = next(c for c in s.cells if c.method == "random-init").config.model.backbone
+    assert (lpdt.n_layers_keep, lpdt.finetune, lpdt.init) == (ctrl.n_layers_keep, "lora", "pretrained")
+    assert (ctrl.finetune, ctrl.init) == ("full", "random")
+
+
 @pytest.mark.slow
 def test_collect_and_sweep_on_a_real_local_ray_cluster(tmp_path):
     """No stubs: collection (collect.executor=ray) writes real datasets, a Ray sweep trains and evaluates on them."""

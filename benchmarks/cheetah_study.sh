@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Issue 10's Cheetah study, resumable piece by piece (every step skips what is already done):
+#   1-2. the sweep configs/sweeps/cheetah_cpu.yaml, which first collects the data of the families it
+#      runs (= configs/cpu/cheetah_{dir,vel}_data.yaml); extra arguments go to `lpdt sweep`, e.g.
+#      sweep.only=family=cheetah_dir
+#   3. every finished Cheetah-dir cell evaluated again at the family's target 1500 (eval/last_target1500.json;
+#      the sweep's own evaluation uses 700, which fits the CPU data)
+#   4. the small files of every run copied to results/cheetah-cpu/ (scripts/export_results.sh)
+#   5. the report of results/cheetah-cpu (tables, rliable aggregates, plots under docs/img/cheetah-cpu/)
+#      to results/cheetah-cpu/report.md and report_target1500.md
+# Usage: benchmarks/cheetah_study.sh [KEY=VALUE ...]      (LPDT=path/to/lpdt to pick the binary)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+lpdt=${LPDT:-.venv/bin/lpdt}
+study=cheetah-cpu
+runs=runs/$study
+out=results/$study
+"$lpdt" sweep -c configs/sweeps/cheetah_cpu.yaml "$@"
+for run in "$runs"/*_cheetah_dir_*/; do
+  run=${run%/}
+  if [ -f "$run/eval/last.json" ] && [ ! -f "$run/eval/last_target1500.json" ]; then
+    "$lpdt" eval "$run" eval.target=1500 eval.label=target1500
+  fi
+done
+scripts/export_results.sh "$runs" "$out"
+"$lpdt" report --runs-dir "$out" --table all --plots "docs/img/$study" > "$out/report.md"
+"$lpdt" report --runs-dir "$out" --table all --checkpoint last_target1500 > "$out/report_target1500.md" || true
+echo "study $study: results in $out (report.md), plots in docs/img/$study"
