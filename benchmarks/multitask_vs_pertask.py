@@ -77,8 +77,16 @@ def main(argv: list[str] | None = None) -> None:
     for path in args.paths:
         train_on = list(fam.all_tasks) if path == "multitask" else tasks
         tic = time.perf_counter()
+        done = [0]
+
+        def progress(n: int, path: str = path) -> None:  # a line every 10 % (a stopped run still shows its pace)
+            before, done[0] = done[0], done[0] + n
+            if done[0] * 10 // args.steps > before * 10 // args.steps:
+                print(f"  {path}: {done[0]} / {args.steps} steps, {time.perf_counter() - tic:.0f} s", flush=True)
+
         with matmul_precision(c.matmul_precision):
-            res = train_ensemble(fam, train_on, args.steps, c, seed=0, keep_episodes=0, multitask=path == "multitask")
+            res = train_ensemble(fam, train_on, args.steps, c, seed=0, keep_episodes=0, progress=progress,
+                                 multitask=path == "multitask")
         wall = time.perf_counter() - tic
         rows = [train_on.index(t) for t in tasks]
         sc = score(fam, res, rows, tasks, args.episodes)
