@@ -23,6 +23,18 @@ from typing import Any
 import numpy as np
 
 
+class TenPercent:
+    """A progress callback printing a line every 10 % of the steps (a stopped run still shows its pace)."""
+
+    def __init__(self, name: str, total: int) -> None:
+        self.name, self.total, self.done, self.tic = name, total, 0, time.perf_counter()
+
+    def __call__(self, n: int) -> None:
+        before, self.done = self.done, self.done + n
+        if self.done * 10 // self.total > before * 10 // self.total:
+            print(f"  {self.name}: {self.done} / {self.total} steps, {time.perf_counter() - self.tic:.0f} s", flush=True)
+
+
 def score(fam: Any, res: Any, rows: list[int], tasks: list[int], episodes: int) -> dict[int, dict[str, Any]]:
     """``{step: {"returns": [...], "vel_err": [...] | None}}`` of the result's checkpoints on ``tasks``."""
     from lpdt.collect.policy import Policy, rollout
@@ -77,13 +89,7 @@ def main(argv: list[str] | None = None) -> None:
     for path in args.paths:
         train_on = list(fam.all_tasks) if path == "multitask" else tasks
         tic = time.perf_counter()
-        done = [0]
-
-        def progress(n: int, path: str = path) -> None:  # a line every 10 % (a stopped run still shows its pace)
-            before, done[0] = done[0], done[0] + n
-            if done[0] * 10 // args.steps > before * 10 // args.steps:
-                print(f"  {path}: {done[0]} / {args.steps} steps, {time.perf_counter() - tic:.0f} s", flush=True)
-
+        progress = TenPercent(path, args.steps)
         with matmul_precision(c.matmul_precision):
             res = train_ensemble(fam, train_on, args.steps, c, seed=0, keep_episodes=0, progress=progress,
                                  multitask=path == "multitask")
