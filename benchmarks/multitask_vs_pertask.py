@@ -32,7 +32,8 @@ class TenPercent:
     def __call__(self, n: int) -> None:
         before, self.done = self.done, self.done + n
         if self.done * 10 // self.total > before * 10 // self.total:
-            print(f"  {self.name}: {self.done} / {self.total} steps, {time.perf_counter() - self.tic:.0f} s", flush=True)
+            took = time.perf_counter() - self.tic
+            print(f"  {self.name}: {self.done} / {self.total} steps, {took:.0f} s", flush=True)
 
 
 def score(fam: Any, res: Any, rows: list[int], tasks: list[int], episodes: int) -> dict[int, dict[str, Any]]:
