@@ -31,7 +31,9 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "collect.executor": ("process", "serial", "ray"),
     "collect.qualities": ("medium", "expert", "mixed", "replay"),
     "collect.matmul_precision": ("highest", "high", "medium"),
-    "model.variant": ("dt", "reinformer", "edt"),
+    "model.variant": ("dt", "reinformer", "edt", "metadt"),
+    "model.metadt.prompt": ("complementary", "none"),
+    "model.metadt.select": ("max", "proportional"),
     "model.prompt_embed": ("learned", "text"),
     "model.reg": ("none", "classifier", "infonce"),
     "model.backbone.kind": ("scratch", "pretrained"),
@@ -61,6 +63,10 @@ _RANGES: dict[str, str] = {
     **{f"model.{k}": ">=1" for k in ("context_len", "prompt_len", "reg_hidden", "text_lm_layers")},
     "model.embed_dropout": "[0,1)", "model.reg_weight": ">=0", "model.return_weight": ">=0",
     "model.infonce_temperature": ">0", "model.expectile": "(0,1)",
+    **{f"model.metadt.{k}": ">=1" for k in ("context_dim", "context_hidden", "horizon", "wm_steps", "wm_batch_size",
+                                            "wm_log_every")},
+    "model.metadt.wm_lr": ">0", "model.metadt.wm_grad_clip": ">0", "model.metadt.state_weight": ">=0",
+    "model.metadt.no_prompt_steps": ">=0",
     **{f"train.{k}": ">=1" for k in ("steps", "batch_per_task", "log_every", "ckpt_every")},
     **{f"train.{k}": ">=0" for k in ("weight_decay", "warmup_steps", "seed", "eval_every")},
     "train.ratio": "(0,1]", "train.lr": ">0", "train.lm_lr": ">0", "train.grad_clip": ">0",
@@ -235,6 +241,49 @@ class BackboneConfig(_Checked):
 
 
 @dataclass(frozen=True)
+class MetaDTConfig(_Checked):
+    """Meta-DT (Wang et al., NeurIPS 2024; ``model.variant=metadt``): a world model whose context
+    encoder gives a task representation per step, and the complementary prompt (docs/fidelity.md)."""
+
+    _SECTION = "model.metadt."
+
+    context_dim: int = 16
+    """Size of the task representation z (Meta-DT's ``context_dim``)."""
+    context_hidden: int = 128
+    """Width of the context encoder's GRU and of the decoder MLPs (Meta-DT's ``context_hidden_dim``)."""
+    horizon: int = 4
+    """h: the encoder reads the h transitions (s, a, r) before step t to give z_t (zeros before the
+    episode starts; Meta-DT's ``context_horizon``)."""
+    wm_steps: int = 2000
+    """Gradient steps of the world-model stage (encoder + reward/next-state decoder), run before the
+    policy on the training tasks' transitions; then frozen."""
+    wm_batch_size: int = 256
+    """Transitions per world-model batch (drawn uniformly over every training task's data)."""
+    wm_lr: float = 1e-3
+    """Adam learning rate of the world model (Meta-DT's ``context_lr``)."""
+    wm_grad_clip: float = 1.0
+    """Gradient-norm clip of the world model (Meta-DT's 1.0)."""
+    wm_log_every: int = 100
+    """Write world-model losses to the run's metrics every this many of its steps."""
+    state_weight: float = 1.0
+    """Weight of the next-state loss beside the reward loss, and of the next-state error beside the
+    reward error when ranking prompt segments. 0 reproduces Meta-DT's code for reward-varying
+    families (point_robot, cheetah, ant: reward decoder only)."""
+    prompt: str = "complementary"
+    """``complementary``: few-shot — a K*-step prompt, the segment of a demonstration where the world
+    model errs most, in training (the training task's prompt set) and at test time (the test task's
+    prompt set); ``none``: zero-shot — no prompt in training or at test time, the task is known only
+    from the representation of the agent's own recent transitions."""
+    select: str = "max"
+    """How the complementary segment is chosen among the windows of an episode: ``max`` — the window
+    with the largest summed prediction error (the paper's rule); ``proportional`` — drawn with
+    probability proportional to it (what Meta-DT's released code does)."""
+    no_prompt_steps: int = 0
+    """prompt=complementary: the first this many policy steps train without a prompt (Meta-DT's
+    ``warm_train``: 20k of 100k steps); 0 uses the prompt from the first step."""
+
+
+@dataclass(frozen=True)
 class ModelConfig(_Checked):
     """Prompt decision transformer: tokens, embeddings, heads and prompt regulariser."""
 
@@ -244,7 +293,9 @@ class ModelConfig(_Checked):
     """Sequence model: ``dt`` (tokens R, s, a; action read at the state token), ``reinformer``
     (tokens s, R, a; return predicted at the state token with an expectile loss, action read at
     the return token) or ``edt`` (Elastic DT: Reinformer's tokens and heads, plus a search over
-    history lengths at inference). Any backbone: scratch = Prompt-Rein/-EDT, pretrained = LPDT-Rein/-EDT."""
+    history lengths at inference) or ``metadt`` (Meta-DT: tokens R, s, a with the state token fused
+    with a world model's task representation z_t, and a complementary prompt; ``model.metadt.*``).
+    Any backbone: scratch = Prompt-Rein/-EDT/Meta-DT, pretrained = LPDT-Rein/-EDT/LPDT + Meta-DT's context."""
     context_len: int = 20
     """K: trajectory steps in the context window."""
     prompt_len: int = 5
@@ -275,8 +326,21 @@ class ModelConfig(_Checked):
     """prompt_embed=text: the frozen LM (any ``backbone.lm`` value)."""
     text_lm_layers: int | None = None
     """prompt_embed=text: keep only the LM's first N layers (CPUs); None keeps all."""
+    metadt: MetaDTConfig = field(default_factory=MetaDTConfig)
+    """variant=metadt: Meta-DT's world model, representation and complementary prompt."""
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     """The transformer."""
+
+    def __post_init__(self) -> None:
+        """Check fields against the tables, then Meta-DT's one cross-field rule."""
+        super().__post_init__()
+        m = self.metadt
+        if self.variant == "metadt" and self.reg != "none" and (m.prompt == "none" or m.no_prompt_steps > 0):
+            raise ConfigError(
+                f"model.reg={self.reg} regularises the prompt, but Meta-DT trains without one "
+                f"(model.metadt.prompt={m.prompt}, no_prompt_steps={m.no_prompt_steps}); set model.reg=none, "
+                "or model.metadt.prompt=complementary with model.metadt.no_prompt_steps=0"
+            )
 
 
 @dataclass(frozen=True)

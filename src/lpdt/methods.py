@@ -11,6 +11,11 @@ The pre-training control comes in two forms (docs/fidelity.md):
 - ``random-init-lora``: LoRA adapters on frozen random weights. Weaker by construction (a random
   frozen transformer with low-rank updates), kept as a named second control because it isolates
   "pre-trained frozen weights" from "any frozen weights" under the same trainable budget.
+
+Meta-DT (the paper's strongest Table 1 baseline, ``model.variant=metadt``): ``meta-dt`` (few-shot:
+the complementary prompt from the test task's demonstrations), ``meta-dt-zero-shot`` (no prompt at
+all) and ``lpdt-meta-dt`` (Meta-DT's world-model context on the pre-trained LM with LoRA); the
+world-model stage runs inside ``lpdt train`` (docs/fidelity.md, "Meta-DT").
 """
 
 from __future__ import annotations
@@ -31,6 +36,13 @@ METHODS: dict[str, list[str]] = {
     "prompt-rein": ["model.backbone.kind=scratch", "model.variant=reinformer", "model.reg=none"],
     "lpdt-rein": _LM + ["model.backbone.init=pretrained", "model.backbone.finetune=lora",
                         "model.variant=reinformer", "model.reg=classifier"],
+    # Meta-DT (models/metadt.py): world-model stage, then the policy with z_t in every state token
+    "meta-dt": ["model.backbone.kind=scratch", "model.variant=metadt", "model.reg=none",
+                "model.metadt.prompt=complementary"],
+    "meta-dt-zero-shot": ["model.backbone.kind=scratch", "model.variant=metadt", "model.reg=none",
+                          "model.metadt.prompt=none"],
+    "lpdt-meta-dt": _LM + ["model.backbone.init=pretrained", "model.backbone.finetune=lora", "model.variant=metadt",
+                           "model.reg=none", "model.metadt.prompt=complementary"],
 }
 """Method name -> overrides."""
 

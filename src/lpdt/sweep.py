@@ -206,6 +206,8 @@ def cell_state(cell: Cell) -> str:
         return "new"
     saved = yaml.safe_load(saved_path.read_text()) or {}
     want = to_dict(resolve_seeds(cell.config))
+    if "metadt" not in (saved.get("model") or {}) and cell.config.model.variant != "metadt":
+        want["model"].pop("metadt", None)  # written before Meta-DT's options existed; they do not apply
     diff = _differences(saved, want)
     if diff:
         raise ConfigError(

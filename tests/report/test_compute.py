@@ -9,7 +9,7 @@ import pytest
 from lpdt.errors import ConfigError
 from lpdt.report.build import build_report, parse_targets, render
 from lpdt.report.cells import build_cells
-from lpdt.report.compute import compute_rows, fmt_duration, time_to_target
+from lpdt.report.compute import compute_rows, fmt_duration, rollout_seconds, time_to_target
 from lpdt.report.load import load_runs
 from tests.report.helpers import LPDT_CLS, make_run
 
@@ -66,3 +66,16 @@ def test_fmt_duration_and_targets() -> None:
     assert parse_targets(["ant_dir=650", "point_robot=-8"]) == {"ant_dir": 650.0, "point_robot": -8.0}
     with pytest.raises(ConfigError, match="FAMILY=SCORE"):
         parse_targets(["ant_dir"])
+
+
+def test_metadt_world_model_time_and_prompt_choice_count(tmp_path: Path) -> None:
+    """Meta-DT: the world-model stage's seconds add to the training time, the test-time prompt choice to inference."""
+    wm = [{"step": 0, "stage": "worldmodel", "wm_step": 50, "wm_loss": 0.1, "wm_steps_per_s": 25.0},
+          {"step": 0, "stage": "worldmodel", "wm_step": 50, "wm_train_s": 2.0}]
+    run = make_run(tmp_path, "md", {"45": -7.0}, metrics=wm + TRAIN + [{"step": 30, "eval_return": -7.0}],
+                   rollout_s=[1.0, 2.0])
+    (rec,) = load_runs([run]).runs
+    assert time_to_target(rec, -8.0) == pytest.approx(2.0 + 4.0)  # world model, then the policy's 3 windows
+    assert rollout_seconds(rec) == pytest.approx(1.5)
+    rec.eval["timing"]["prompt_s"] = [0.5, 0.25]
+    assert rollout_seconds(rec) == pytest.approx(1.5 + 0.375)

@@ -93,7 +93,14 @@ def evaluate_model(
     for seed in ecfg.seeds:
         rng = np.random.default_rng(seed)
         sel = None
-        if ecfg.prompt == "select":  # best of several candidates by online return (paper Table 7)
+        prompt_s = None
+        if cfg.model.variant == "metadt" and ecfg.prompt != "select":  # Meta-DT's complementary prompt
+            from lpdt.eval.metadt import complementary_prompts
+
+            tic = time.perf_counter()
+            windows = complementary_prompts(model, cfg, norm, prompts, tasks, rng, dev)
+            prompt_s = time.perf_counter() - tic
+        elif ecfg.prompt == "select":  # best of several candidates by online return (paper Table 7)
             cands = {t: draw_candidates(prompts[t], ecfg.select_candidates, cfg.model.prompt_len, rng) for t in tasks}
             sel = select_prompts(fam, tasks, cands, policy, ecfg.select_episodes, seed)
             windows = sel.chosen
@@ -107,6 +114,8 @@ def evaluate_model(
         entry = {"seed": seed, "score": res.score, "per_task": res.per_task(),
                  "online_episodes_used": sel.online_episodes if sel else 0,
                  "rollout_s": time.perf_counter() - tic}
+        if prompt_s is not None:
+            entry["prompt_s"] = prompt_s
         if sel:
             entry.update(selected=sel.index, candidate_scores=sel.scores)
         per_seed.append(entry)
@@ -124,6 +133,9 @@ def evaluate_model(
     }
     result["timing"] = {"rollout_s": [s["rollout_s"] for s in per_seed], "batch": len(tasks) * ecfg.episodes,
                         "device": device_name(dev)}
+    if cfg.model.variant == "metadt":  # the world model's prompt choice, once per seed before the rollout
+        result["timing"]["prompt_s"] = [s.get("prompt_s", 0.0) for s in per_seed]
+        result["metadt_prompt"] = cfg.model.metadt.prompt
     if ecfg.prompt == "select":
         result.update(select_candidates=ecfg.select_candidates, select_episodes=ecfg.select_episodes)
     return result

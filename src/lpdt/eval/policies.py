@@ -90,6 +90,10 @@ def make_policy(
     args = (model, prompts, norm, rtg_scale, target, mcfg.context_len, max_steps, act_dim, device)
     if mcfg.variant == "reinformer":
         return ReinformerPolicy(*args, rein_inference=ecfg.rein_inference)
+    if mcfg.variant == "metadt":  # Meta-DT: eval/metadt.py
+        from lpdt.eval.metadt import MetaDTPolicy
+
+        return MetaDTPolicy(*args, horizon=mcfg.metadt.horizon, use_prompt=mcfg.metadt.prompt != "none")
     if mcfg.variant == "edt":
         lengths = history_lengths(mcfg.context_len, ecfg.edt_lengths, ecfg.edt_length_step)
         return EDTPolicy(*args, lengths=lengths, rein_inference=ecfg.rein_inference)

@@ -9,10 +9,13 @@ Per cell:
   logs, so it is training time, whatever else ran inside a window included). The target is
   ``--target FAMILY=SCORE`` or, by default, the final score of Prompt-DT in that family and setting
   (the paper's choice: a score every compared method reaches). Mean over the seeds that reached it,
-  with how many did; ``n/a`` when none did or the runs have no such records;
+  with how many did; ``n/a`` when none did or the runs have no such records. A run with a
+  pre-training stage before its policy (Meta-DT's world model) adds that stage's seconds
+  (the ``wm_train_s`` record of its metrics);
 - inference time: the wall time of one batched rollout (every test task × the eval episodes, one
   trajectory each, one model forward per step for all), mean over eval seeds and training seeds,
-  from the eval file's ``timing``;
+  from the eval file's ``timing``, plus the prompt choice before it where a method makes one at test
+  time (Meta-DT's world-model scoring of the prompt windows, ``timing.prompt_s``);
 - the devices the runs trained and evaluated on.
 """
 
@@ -28,12 +31,18 @@ from lpdt.report.cells import Cell
 from lpdt.report.load import RunRecord
 
 
+def pretrain_seconds(run: RunRecord) -> float:
+    """Seconds of a stage trained before the policy (Meta-DT's world model: its ``wm_train_s`` record), else 0."""
+    vals = [float(r["wm_train_s"]) for r in run.metrics if isinstance(r.get("wm_train_s"), (int, float))]
+    return vals[-1] if vals else 0.0
+
+
 def time_to_target(run: RunRecord, target: float) -> float | None:
     """Training seconds until the first eval-during-training return ``>= target``; None if never or unknown."""
     hit = next((r["step"] for r in run.eval_records if float(r["eval_return"]) >= target), None)
     if hit is None:
         return None
-    t, prev = 0.0, 0
+    t, prev = pretrain_seconds(run), 0
     for rec in run.train_records:
         end = min(int(rec["step"]), int(hit))
         if end > prev:
@@ -50,8 +59,10 @@ def rollout_seconds(run: RunRecord) -> float | None:
     vals = timing.get("rollout_s") if isinstance(timing, dict) else None
     if not isinstance(vals, list) or not vals:
         return None
+    extra = timing.get("prompt_s")  # a test-time prompt choice before the rollout (Meta-DT), one per seed
     try:
-        return float(np.mean([float(v) for v in vals]))
+        roll = float(np.mean([float(v) for v in vals]))
+        return roll + (float(np.mean([float(v) for v in extra])) if isinstance(extra, list) and extra else 0.0)
     except (TypeError, ValueError):
         return None
 

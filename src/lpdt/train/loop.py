@@ -27,6 +27,7 @@ from lpdt.data.storage import check_task_params, load_episodes, load_prompts
 from lpdt.envs import family_from_config
 from lpdt.errors import ConfigError, DataError, MissingDependency
 from lpdt.models.edt import PromptEDT
+from lpdt.models.metadt import MetaDT
 from lpdt.models.prompt_dt import PromptDT
 from lpdt.models.reinformer import PromptReinformer
 from lpdt.train.checkpoint import (
@@ -78,6 +79,8 @@ def config_hash(cfg: Config, length: int = 6) -> str:
     import hashlib
 
     d = to_dict(cfg)
+    if cfg.model.variant != "metadt":  # Meta-DT's options shape only Meta-DT runs (older runs keep their names)
+        d["model"].pop("metadt", None)
     for key in _NAME_HASH_SKIP:
         node, *rest = key.split(".")
         if rest:
@@ -122,7 +125,7 @@ def build_model(cfg: Config, info: RunInfo) -> PromptDT:
     """
     cfg = resolve_seeds(cfg)
     torch.manual_seed(cfg.train.seed)
-    cls = {"dt": PromptDT, "reinformer": PromptReinformer, "edt": PromptEDT}[cfg.model.variant]
+    cls = {"dt": PromptDT, "reinformer": PromptReinformer, "edt": PromptEDT, "metadt": MetaDT}[cfg.model.variant]
     high = torch.tensor(info.action_high)
     low = -high if info.action_low is None else torch.tensor(info.action_low)
     return cls(
@@ -199,10 +202,15 @@ def make_sampler(cfg: Config) -> tuple[PromptBatchSampler, RunInfo]:
             f"{fam.name!r} (obs {fam.obs_dim}, act {fam.act_dim}); re-collect it with `lpdt collect family={fam.name}`"
         )
     norm = StateNorm.from_episodes(episodes)  # training tasks only
-    sampler = PromptBatchSampler(
+    kind, extra = PromptBatchSampler, {}
+    if cfg.model.variant == "metadt":  # + transition histories and the complementary prompt
+        from lpdt.data.metadt_sampler import MetaDTSampler, metadt_sampler_args
+
+        kind, extra = MetaDTSampler, metadt_sampler_args(cfg)
+    sampler = kind(
         episodes, prompts, tasks, context_len=cfg.model.context_len, prompt_len=cfg.model.prompt_len,
         batch_per_task=cfg.train.batch_per_task, rtg_scale=fam.rtg_scale, norm=norm,
-        max_timestep=fam.max_episode_steps, second_prompt=cfg.model.reg == "infonce", seed=cfg.train.seed,
+        max_timestep=fam.max_episode_steps, second_prompt=cfg.model.reg == "infonce", seed=cfg.train.seed, **extra,
     )
     low, high = fam.action_bounds()
     info = RunInfo(
@@ -245,7 +253,7 @@ def fit(cfg: Config, resume: bool = False, progress: bool = True) -> tuple[Path,
     if resume:
         if not (run_dir / "config.yaml").is_file():
             raise DataError(f"cannot resume {str(run_dir)!r}: it has no config.yaml (was it ever started?)")
-    elif (run_dir / "checkpoints" / "last.json").is_file():
+    elif any((run_dir / sub / "checkpoints" / "last.json").is_file() for sub in (".", "worldmodel")):
         raise ConfigError(
             f"run {str(run_dir)!r} already has checkpoints; continue it with `lpdt train --resume {run_dir}` "
             "or choose another name=..."
@@ -274,6 +282,10 @@ def fit(cfg: Config, resume: bool = False, progress: bool = True) -> tuple[Path,
     atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
     atomic_write_json(run_dir / "run.json", info.to_json())
     write_params(run_dir, model, device)
+    if cfg.model.variant == "metadt":  # Meta-DT's world-model stage first (train/worldmodel.py)
+        from lpdt.train.worldmodel import prepare_metadt
+
+        prepare_metadt(cfg, model, sampler, run_dir, device, progress)
     train_steps(cfg, model, sampler, optimizer, scheduler, run_dir, start, device, progress, info)
     return run_dir, model
 

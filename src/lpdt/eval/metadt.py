@@ -1,0 +1,103 @@
+"""Meta-DT at test time: the policy (representation from the agent's own transitions) and its prompts.
+
+Test-time data of each mode (``model.metadt.prompt``; docs/fidelity.md):
+
+- ``complementary`` (few-shot, method ``meta-dt``): per test task and eval seed, one random episode of
+  the test task's **prompt set** (lpdt's few expert demonstrations, as for Prompt-DT and LPDT); the
+  world model scores its K*-step windows and the highest-error one (``select=max``; or one drawn ∝
+  error) is the prompt of every episode of that task. Plus, at every step, the agent's own last h
+  transitions of the current episode, which the frozen encoder turns into z_t.
+- ``none`` (zero-shot, method ``meta-dt-zero-shot``): no prompt; only the agent's own last h
+  transitions of the current episode. No demonstration of the test task is used.
+
+Neither mode carries rollouts over from earlier episodes: Meta-DT's released code does (its few-shot
+prompt comes from its own earlier evaluation rollouts on the test task, kept across evaluations
+during training); lpdt's evaluation is one batched pass with the data above.
+
+:class:`MetaDTPolicy` keeps :class:`~lpdt.eval.rollout.DTPolicy`'s per-env history and adds the
+rewards, so each step's ``hist_*`` (the h transitions before it) can be built: one batched forward
+per env step for every task × episode, like every other policy.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+import torch
+
+from lpdt.config import Config
+from lpdt.data.metadt_sampler import episode_errors, window_at
+from lpdt.data.sampler import StateNorm
+from lpdt.data.storage import Episode
+from lpdt.eval.rollout import DTPolicy
+from lpdt.models.metadt import history_offsets, select_start
+
+
+class MetaDTPolicy(DTPolicy):
+    """Meta-DT inference: every trajectory step carries its h previous transitions; prompt only in few-shot."""
+
+    def __init__(self, *args: object, horizon: int, use_prompt: bool = True, **kwargs: object) -> None:
+        """DTPolicy's arguments; ``horizon``: h; ``use_prompt`` False: zero-shot (the prompts are ignored)."""
+        super().__init__(*args, **kwargs)
+        self.h = int(horizon)
+        if not use_prompt:
+            self.prompt = {}
+
+    def reset(self, n: int) -> None:
+        super().reset(n)
+        self.rewards = np.zeros((n, self.T), np.float32)
+
+    def observe(self, rewards: np.ndarray) -> None:
+        self.rewards[:, self.t] = rewards
+        super().observe(rewards)
+
+    def histories(self, t: int) -> dict[str, torch.Tensor]:
+        """``hist_* [N, K, h, ...]`` of the window's steps t-K+1 .. t (zeros before step 0)."""
+        steps = np.arange(t - self.K + 1, t + 1)  # [K]
+        idx = steps[:, None] + history_offsets(self.h)[None, :]  # [K, h]
+        ok = (idx >= 0) & (steps[:, None] >= 0)  # [K, h]
+        ci = np.clip(idx, 0, None)
+        m = ok[None, :, :, None].astype(np.float32)  # [1, K, h, 1]
+        out = {
+            "hist_states": self.states[:, ci] * m,  # [N, K, h, obs]
+            "hist_actions": self.actions[:, ci] * m,  # [N, K, h, act]
+            "hist_rewards": self.rewards[:, ci][..., None] * m,  # [N, K, h, 1]
+        }
+        return {k: torch.from_numpy(np.ascontiguousarray(v)).to(self.device) for k, v in out.items()}
+
+    def context(self, t: int) -> dict[str, torch.Tensor]:
+        batch = super().context(t)
+        batch.update(self.histories(t))
+        return batch
+
+    @torch.inference_mode()
+    def act(self, obs: np.ndarray, t: int) -> np.ndarray:
+        self.record(obs, t)
+        action = self.model(self.context(t), with_reg=False)["action"][:, -1].float().cpu().numpy()  # [N, act]
+        self.actions[:, t] = action
+        return action
+
+
+def blank_window(length: int, obs_dim: int, act_dim: int) -> dict[str, np.ndarray]:
+    """An all-padding prompt window (zero-shot: the policy drops the prompt anyway)."""
+    return {"states": np.zeros((length, obs_dim), np.float32), "actions": np.zeros((length, act_dim), np.float32),
+            "rtg": np.zeros(length, np.float32), "timesteps": np.zeros(length, np.int64),
+            "mask": np.zeros(length, np.int64)}
+
+
+def complementary_prompts(
+    model: torch.nn.Module, cfg: Config, norm: StateNorm, prompts: Mapping[int, Sequence[Episode]],
+    tasks: Sequence[int], rng: np.random.Generator, device: torch.device | str = "cpu",
+) -> dict[int, dict[str, np.ndarray]]:
+    """Per test task: the complementary window of a random prompt-set episode (few-shot), or a blank one."""
+    m, Kp = cfg.model.metadt, cfg.model.prompt_len
+    out = {}
+    for t in tasks:
+        ep = prompts[t][int(rng.integers(len(prompts[t])))]
+        if m.prompt == "none":
+            out[t] = blank_window(Kp, ep.observations.shape[1], ep.actions.shape[1])
+            continue
+        err = episode_errors(model.world, ep, norm, m.horizon, m.state_weight, device)
+        out[t] = window_at(ep, select_start(err, Kp, m.horizon, m.select, rng), Kp)
+    return out

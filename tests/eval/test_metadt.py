@@ -1,0 +1,96 @@
+"""Meta-DT at test time: batched rollouts equal one-env rollouts; few-shot and zero-shot evaluation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import lpdt.eval.evaluate as ev
+import lpdt.train.loop as loop
+from lpdt.data.metadt_sampler import episode_errors
+from lpdt.data.sampler import StateNorm
+from lpdt.envs import get_family
+from lpdt.eval.metadt import MetaDTPolicy, complementary_prompts
+from lpdt.eval.rollout import run_batched
+from lpdt.models.metadt import select_start
+from tests.models.test_metadt import metadt_cfg, toy_store  # noqa: F401  (fixture)
+
+
+@pytest.fixture
+def trained(tmp_path, toy_store, monkeypatch):  # noqa: F811
+    monkeypatch.setattr(ev, "load_prompts", toy_store.load_prompts)
+    monkeypatch.setattr(ev, "check_task_params", lambda *a, **k: None)
+
+    def make(*extra: str):
+        run, model = loop.fit(metadt_cfg(tmp_path, "train.steps=6", "train.lr=3e-3", *extra), progress=False)
+        _, cfg, info = loop.load_run(run)
+        return model.eval(), cfg, info
+    return make
+
+
+@pytest.mark.parametrize("mode", ["complementary", "none"])
+def test_batched_rollout_equals_one_env_rollouts(trained, toy_store, mode):  # noqa: F811
+    model, cfg, info = trained(f"model.metadt.prompt={mode}")
+    fam = get_family("point_robot")
+    norm = StateNorm.from_dict(info.norm)
+    tasks, episodes = fam.test_tasks, 2
+    windows = complementary_prompts(model, cfg, norm, toy_store.prompts, tasks, np.random.default_rng(0))
+
+    def policy(ws):
+        return MetaDTPolicy(model, ws, norm, info.rtg_scale, 0.0, cfg.model.context_len, fam.max_episode_steps,
+                            fam.act_dim, horizon=cfg.model.metadt.horizon, use_prompt=mode != "none")
+
+    batched = run_batched(fam, tasks, episodes, policy([windows[t] for t in tasks for _ in range(episodes)]), seed=3)
+    single = np.array([[run_batched(fam, [t], 1, policy([windows[t]]), seed=3).returns[0, 0] for _ in range(episodes)]
+                       for t in tasks])
+    np.testing.assert_allclose(batched.returns, single, rtol=1e-5, atol=1e-5)
+    assert len({round(float(r), 4) for r in batched.returns[:, 0]}) > 1  # the tasks' returns differ
+
+
+def test_histories_in_the_policy_are_the_envs_own_last_transitions(trained):
+    model, _, _ = trained("model.metadt.prompt=none")
+    norm = StateNorm(np.zeros(2, np.float32), np.ones(2, np.float32))
+    pol = MetaDTPolicy(model, [{"states": np.zeros((3, 2), np.float32), "actions": np.zeros((3, 2), np.float32),
+                                "rtg": np.zeros(3, np.float32), "timesteps": np.zeros(3, np.int64),
+                                "mask": np.zeros(3, np.int64)}] * 2, norm, 10.0, 0.0, 4, 20, 2, horizon=3,
+                       use_prompt=False)
+    pol.reset(2)
+    obs = np.array([[0.0, 0.0], [1.0, 1.0]], np.float32)
+    for t in range(3):
+        a = pol.act(obs + t, t)
+        pol.observe(np.array([-1.0 - t, -2.0 - t], np.float32))
+    pol.record(obs + 3, 3)
+    h = pol.histories(3)  # the last window step is t = 3: it sees steps 0, 1, 2
+    np.testing.assert_array_equal(h["hist_states"][1, -1].numpy(), (obs[1] + np.arange(3)[:, None]))
+    np.testing.assert_array_equal(h["hist_rewards"][0, -1, :, 0].numpy(), [-1.0, -2.0, -3.0])
+    np.testing.assert_array_equal(h["hist_actions"][:, -1, -1].numpy(), a)
+    assert float(h["hist_states"][:, 0].abs().sum()) == 0.0  # window step 0 sees nothing before the episode
+    assert "prompt_states" not in pol.context(3)
+
+
+def test_evaluate_few_shot_uses_the_complementary_demo_window(trained, toy_store):  # noqa: F811
+    model, cfg, info = trained()
+    ecfg = loop.replace(cfg.eval, episodes=2, seeds=(0,))
+    res = ev.evaluate_model(model, cfg, info, ecfg)
+    assert res["metadt_prompt"] == "complementary" and len(res["timing"]["prompt_s"]) == 1
+    assert set(res["seeds"][0]["per_task"]) == {45, 46, 47, 48, 49}
+    # the chosen windows: in a demo of the task, the world model's highest-error window
+    norm = StateNorm.from_dict(info.norm)
+    wins = complementary_prompts(model, cfg, norm, toy_store.prompts, [45, 46], np.random.default_rng(0))
+    for t, w in wins.items():
+        starts = [select_start(episode_errors(model.world, ep, norm, 3, 1.0), 3, 3) for ep in toy_store.prompts[t]]
+        assert int(w["timesteps"][0]) in starts and w["mask"].all()
+
+
+def test_evaluate_zero_shot_runs_without_a_prompt(trained, monkeypatch):
+    model, cfg, info = trained("model.metadt.prompt=none")
+    seen = []
+    real = model.forward
+
+    def spy(batch, with_reg=True):
+        seen.append("prompt_states" in batch)
+        return real(batch, with_reg)
+
+    monkeypatch.setattr(model, "forward", spy)
+    res = ev.evaluate_model(model, cfg, info, loop.replace(cfg.eval, episodes=1, seeds=(0,)))
+    assert res["metadt_prompt"] == "none" and seen and not any(seen)
