@@ -78,6 +78,12 @@ def test_normalised_cell_scores_and_the_note_when_a_run_has_no_references(tmp_pa
       "model.reg=none"], "random-init-Qwen2.5-0.5B-lora-none"),
     (["model.backbone.kind=pretrained", "model.reg=classifier", "model.variant=reinformer"], "lpdt-rein"),
     (LPDT_CLS + ["model.prompt_embed=text"], "lpdt-smollm2-135m-lora-classifier-textemb"),
+    (["model.variant=metadt"], "meta-dt"),
+    (["model.variant=metadt", "model.metadt.prompt=none"], "meta-dt-zero-shot"),
+    (["model.variant=metadt", "model.backbone.kind=pretrained"], "lpdt-meta-dt"),
+    (["model.variant=metadt", "model.reg=infonce", "model.backbone.n_head=2"], "meta-dt-infonce"),
+    (["model.variant=metadt", "model.backbone.kind=pretrained", "model.backbone.finetune=full",
+      "model.metadt.prompt=none"], "lpdt-smollm2-135m-full-none-meta-dt-zero-shot"),
 ])
 def test_method_labels_from_the_config(overrides: list[str], label: str) -> None:
     assert method_label(make_config(overrides=overrides)) == label

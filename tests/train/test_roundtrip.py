@@ -27,6 +27,11 @@ VARIANTS = {
     "prompt-edt": ["model.variant=edt", "model.reg=infonce"],
     "text-embedding": ["model.prompt_embed=text", "@text"],
     "text-embedding-rein": ["model.variant=reinformer", "model.prompt_embed=text", "@text"],
+    # Meta-DT zero-shot (no prompt: a fresh sampler needs no world-model scores; the few-shot round trip,
+    # whose sampler does, is tests/train/test_metadt.py)
+    "meta-dt-zero-shot": ["model.variant=metadt", "model.metadt.prompt=none", "model.metadt.wm_steps=2"],
+    "lpdt-meta-dt-llama-zero-shot": ["@llama", "model.variant=metadt", "model.metadt.prompt=none",
+                                     "model.metadt.wm_steps=2"],
 }
 
 

@@ -44,8 +44,12 @@ def method_label(cfg: Config) -> str:
     if named:
         return max(named)[1]
     m, bb = cfg.model, cfg.model.backbone
-    short = {"dt": "", "reinformer": "-rein", "edt": "-edt"}[m.variant]
-    if bb.kind == "scratch":
+    short = {"dt": "", "reinformer": "-rein", "edt": "-edt", "metadt": "-meta-dt"}[m.variant]
+    if m.variant == "metadt":
+        short += "-zero-shot" if m.metadt.prompt == "none" else ""
+    if bb.kind == "scratch" and m.variant == "metadt":
+        label = short.lstrip("-") + ("" if m.reg == "none" else f"-{m.reg}")
+    elif bb.kind == "scratch":
         label = f"prompt{short or '-dt'}" + ("" if m.reg == "none" else f"-{m.reg}")
     else:
         lm = bb.lm.rstrip("/").split("/")[-1].removesuffix(".gguf")

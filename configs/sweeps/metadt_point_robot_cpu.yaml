@@ -1,0 +1,31 @@
+# Meta-DT beside Prompt-DT and LPDT on Point-robot at CPU scale (the paper's Table 1 row), 3 training
+# seeds. Same data, budget, batch and evaluation for every method; Meta-DT adds its world-model stage
+# (model.metadt.*, applied to Meta-DT cells only: other methods ignore it and keep their run names).
+# LPDT is SmolLM2-135M (offline) truncated to its first 2 layers, LoRA, classifier (as table1_cpu).
+# Expect about an hour per method on 2 cores; cells resume across sessions.
+#   lpdt sweep  -c configs/sweeps/metadt_point_robot_cpu.yaml [sweep.workers=2]
+#   lpdt report --runs-dir runs/cpu/metadt-point-robot-cpu --table 1
+name: metadt-point-robot-cpu
+base: ../cpu/point_robot.yaml
+collect: true
+overrides:
+  - runs_dir=runs/cpu
+  - data_dir=data/cpu
+  - train.steps=2000
+  - train.warmup_steps=200
+  - train.lr=1.0e-3
+  - train.batch_per_task=2
+  - train.eval_every=500
+  - eval.episodes=20
+  - eval.seeds=[0,1,2]
+  - model.metadt.wm_steps=1000
+  - model.metadt.wm_batch_size=128
+  - model.metadt.no_prompt_steps=400      # Meta-DT: the first 20 % of the steps without a prompt
+methods:
+  lpdt-classifier: [model.backbone.kind=pretrained, model.backbone.lm=smollm2-135m, model.backbone.n_layers_keep=2,
+                    model.backbone.finetune=lora, model.reg=classifier]
+grid:
+  method: [prompt-dt, lpdt-classifier, meta-dt, meta-dt-zero-shot]
+  family: [point_robot]
+  train.seed: [0, 1, 2]
+sweep: {executor: process, workers: 1}
