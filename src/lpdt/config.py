@@ -46,6 +46,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "eval.prompt": ("random", "select"),
     "eval.rein_inference": ("predicted", "target"),
     "eval.vector_env": ("sync", "async"),
+    "eval.metadt_prompt_source": ("demos", "own"),
     "device": ("auto", "cpu", "cuda"),
 }
 """String fields and their allowed values (a tuple field: every element)."""
@@ -71,7 +72,7 @@ _RANGES: dict[str, str] = {
     **{f"train.{k}": ">=0" for k in ("weight_decay", "warmup_steps", "seed", "eval_every")},
     "train.ratio": "(0,1]", "train.lr": ">0", "train.lm_lr": ">0", "train.grad_clip": ">0",
     **{f"eval.{k}": ">=1" for k in ("episodes", "curve_episodes", "select_candidates", "select_episodes", "edt_lengths",
-                                     "edt_length_step")},
+                                     "edt_length_step", "metadt_own_episodes")},
     "eval.seeds": ">=0",
 }
 """Numeric fields and their allowed range: ``>=1``, ``>0``, ``[0,1]``, ``(0,1]`` ... (a tuple
@@ -425,6 +426,14 @@ class EvalConfig(_Checked):
     """edt: step s between searched history lengths when ``edt_lengths`` is empty."""
     checkpoint: str = "last"
     """Which checkpoint of the run to evaluate (``last`` or a step number)."""
+    metadt_prompt_source: str = "demos"
+    """Meta-DT few-shot (``model.metadt.prompt=complementary``): where the test-time prompt comes from —
+    ``demos``: a random episode of the test task's prompt set (lpdt's demonstrations, as for every
+    method); ``own``: Meta-DT's code's way — first ``metadt_own_episodes`` prompt-free episodes per test
+    task, then one of the best 3 of them by return (the budget is reported as ``online_episodes_used``).
+    Either way the world model picks the window."""
+    metadt_own_episodes: int = 3
+    """metadt_prompt_source=own: prompt-free episodes per test task (and eval seed) before the evaluation."""
 
     def __post_init__(self) -> None:
         """Check fields against the tables; ``checkpoint`` is ``last`` or a step number."""

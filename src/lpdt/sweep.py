@@ -208,6 +208,8 @@ def cell_state(cell: Cell) -> str:
     want = to_dict(resolve_seeds(cell.config))
     if "metadt" not in (saved.get("model") or {}) and cell.config.model.variant != "metadt":
         want["model"].pop("metadt", None)  # written before Meta-DT's options existed; they do not apply
+        for k in ("metadt_prompt_source", "metadt_own_episodes"):
+            want.get("eval", {}).pop(k, None)
     diff = _differences(saved, want)
     if diff:
         raise ConfigError(

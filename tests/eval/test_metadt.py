@@ -94,3 +94,23 @@ def test_evaluate_zero_shot_runs_without_a_prompt(trained, monkeypatch):
     monkeypatch.setattr(model, "forward", spy)
     res = ev.evaluate_model(model, cfg, info, loop.replace(cfg.eval, episodes=1, seeds=(0,)))
     assert res["metadt_prompt"] == "none" and seen and not any(seen)
+
+
+def test_evaluate_with_own_rollouts_spends_a_reported_budget(trained, toy_store):  # noqa: F811
+    """eval.metadt_prompt_source=own (Meta-DT's code): prompts come from prompt-free rollouts, not the demos."""
+    from lpdt.eval.metadt import own_rollout_prompts
+
+    model, cfg, info = trained()
+    ecfg = loop.replace(cfg.eval, episodes=1, seeds=(0,), metadt_prompt_source="own", metadt_own_episodes=2)
+    res = ev.evaluate_model(model, cfg, info, ecfg)
+    assert res["metadt_prompt_source"] == "own" and res["online_episodes_per_task"] == 2
+    assert res["seeds"][0]["online_episodes_used"] == 5 * 2 == res["online_episodes_used"]
+    fam = get_family("point_robot")
+    norm = StateNorm.from_dict(info.norm)
+    wins, used = own_rollout_prompts(model, cfg, ecfg, fam, norm, info.rtg_scale, 0.0, [45], np.random.default_rng(0),
+                                     0)
+    w = wins[45]
+    assert used == 2 and w["mask"].all() and 3 <= int(w["timesteps"][0]) <= 20 - 3
+    demo_states = np.concatenate([ep.observations for ep in toy_store.prompts[45]])
+    assert not any(np.allclose(w["states"][0], s) for s in demo_states)  # not a demonstration's state
+    np.testing.assert_allclose(np.diff(w["states"], axis=0), w["actions"][:-1].clip(-0.1, 0.1), atol=1e-5)

@@ -94,11 +94,16 @@ def evaluate_model(
         rng = np.random.default_rng(seed)
         sel = None
         prompt_s = None
+        own = 0
         if cfg.model.variant == "metadt" and ecfg.prompt != "select":  # Meta-DT's complementary prompt
-            from lpdt.eval.metadt import complementary_prompts
+            from lpdt.eval.metadt import complementary_prompts, own_rollout_prompts
 
             tic = time.perf_counter()
-            windows = complementary_prompts(model, cfg, norm, prompts, tasks, rng, dev)
+            if ecfg.metadt_prompt_source == "own" and cfg.model.metadt.prompt != "none":
+                windows, own = own_rollout_prompts(model, cfg, ecfg, fam, norm, info.rtg_scale, target, tasks, rng,
+                                                   seed, dev)
+            else:
+                windows = complementary_prompts(model, cfg, norm, prompts, tasks, rng, dev)
             prompt_s = time.perf_counter() - tic
         elif ecfg.prompt == "select":  # best of several candidates by online return (paper Table 7)
             cands = {t: draw_candidates(prompts[t], ecfg.select_candidates, cfg.model.prompt_len, rng) for t in tasks}
@@ -112,7 +117,7 @@ def evaluate_model(
         tic = time.perf_counter()
         res = run_batched(fam, tasks, ecfg.episodes, pol, seed, vector_env=ecfg.vector_env)
         entry = {"seed": seed, "score": res.score, "per_task": res.per_task(),
-                 "online_episodes_used": sel.online_episodes if sel else 0,
+                 "online_episodes_used": sel.online_episodes if sel else own,
                  "rollout_s": time.perf_counter() - tic}
         if prompt_s is not None:
             entry["prompt_s"] = prompt_s
@@ -136,6 +141,10 @@ def evaluate_model(
     if cfg.model.variant == "metadt":  # the world model's prompt choice, once per seed before the rollout
         result["timing"]["prompt_s"] = [s.get("prompt_s", 0.0) for s in per_seed]
         result["metadt_prompt"] = cfg.model.metadt.prompt
+        if cfg.model.metadt.prompt != "none":
+            result["metadt_prompt_source"] = ecfg.metadt_prompt_source
+            if ecfg.metadt_prompt_source == "own":
+                result["online_episodes_per_task"] = ecfg.metadt_own_episodes
     if ecfg.prompt == "select":
         result.update(select_candidates=ecfg.select_candidates, select_episodes=ecfg.select_episodes)
     return result

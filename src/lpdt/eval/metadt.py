@@ -10,9 +10,11 @@ Test-time data of each mode (``model.metadt.prompt``; docs/fidelity.md):
 - ``none`` (zero-shot, method ``meta-dt-zero-shot``): no prompt; only the agent's own last h
   transitions of the current episode. No demonstration of the test task is used.
 
-Neither mode carries rollouts over from earlier episodes: Meta-DT's released code does (its few-shot
-prompt comes from its own earlier evaluation rollouts on the test task, kept across evaluations
-during training); lpdt's evaluation is one batched pass with the data above.
+- ``complementary`` with ``eval.metadt_prompt_source=own`` (Meta-DT's code's test-time data): no
+  demonstration; first ``eval.metadt_own_episodes`` prompt-free episodes per test task (batched), then
+  one of the best 3 of them by return gives the complementary window; these online episodes are
+  reported as ``online_episodes_used``. (Meta-DT's code keeps such rollouts across all evaluations
+  during training; lpdt spends a fixed, reported budget per evaluation instead.)
 
 :class:`MetaDTPolicy` keeps :class:`~lpdt.eval.rollout.DTPolicy`'s per-env history and adds the
 rewards, so each step's ``hist_*`` (the h transitions before it) can be built: one batched forward
@@ -26,11 +28,12 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 import torch
 
-from lpdt.config import Config
+from lpdt.config import Config, EvalConfig
 from lpdt.data.metadt_sampler import episode_errors, window_at
 from lpdt.data.sampler import StateNorm
 from lpdt.data.storage import Episode
-from lpdt.eval.rollout import DTPolicy
+from lpdt.envs.base import TaskFamily
+from lpdt.eval.rollout import DTPolicy, run_batched
 from lpdt.models.metadt import history_offsets, select_start
 
 
@@ -47,6 +50,17 @@ class MetaDTPolicy(DTPolicy):
     def reset(self, n: int) -> None:
         super().reset(n)
         self.rewards = np.zeros((n, self.T), np.float32)
+        self.raw_obs = np.zeros((n, self.T, self.norm.mean.shape[0]), np.float32)
+
+    def record(self, obs: np.ndarray, t: int) -> None:
+        super().record(obs, t)
+        self.raw_obs[:, t] = obs
+
+    def episodes(self, tasks: Sequence[int]) -> list[Episode]:
+        """Env i's trajectory so far as an Episode (task ``tasks[i]``; every step up to the last one acted)."""
+        T = self.t + 1
+        return [Episode(self.raw_obs[i, :T].copy(), self.actions[i, :T].copy(), self.rewards[i, :T].copy(), int(task))
+                for i, task in enumerate(tasks)]
 
     def observe(self, rewards: np.ndarray) -> None:
         self.rewards[:, self.t] = rewards
@@ -101,3 +115,25 @@ def complementary_prompts(
         err = episode_errors(model.world, ep, norm, m.horizon, m.state_weight, device)
         out[t] = window_at(ep, select_start(err, Kp, m.horizon, m.select, rng), Kp)
     return out
+
+
+def own_rollout_prompts(
+    model: torch.nn.Module, cfg: Config, ecfg: EvalConfig, fam: TaskFamily, norm: StateNorm, rtg_scale: float,
+    target: float, tasks: Sequence[int], rng: np.random.Generator, seed: int, device: torch.device | str = "cpu",
+) -> tuple[dict[int, dict[str, np.ndarray]], int]:
+    """Meta-DT's code's test-time prompts: prompt-free rollouts on each test task, then the complementary
+    window of one of its 3 best episodes. Returns the windows and the online episodes spent."""
+    m, Kp, n = cfg.model.metadt, cfg.model.prompt_len, ecfg.metadt_own_episodes
+    blank = blank_window(Kp, fam.obs_dim, fam.act_dim)
+    pol = MetaDTPolicy(model, [blank] * (len(tasks) * n), norm, rtg_scale, target, cfg.model.context_len,
+                       fam.max_episode_steps, fam.act_dim, device, horizon=m.horizon, use_prompt=False)
+    res = run_batched(fam, tasks, n, pol, seed + 1_000_003, vector_env=ecfg.vector_env)  # its own env seeds
+    eps = pol.episodes([t for t in tasks for _ in range(n)])
+    out = {}
+    for k, t in enumerate(tasks):
+        mine = eps[k * n: (k + 1) * n]
+        best = np.argsort(-res.returns[k], kind="stable")[:3]
+        ep = mine[int(best[int(rng.integers(len(best)))])]
+        err = episode_errors(model.world, ep, norm, m.horizon, m.state_weight, device)
+        out[t] = window_at(ep, select_start(err, Kp, m.horizon, m.select, rng), Kp)
+    return out, len(tasks) * n
