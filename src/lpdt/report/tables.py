@@ -160,7 +160,8 @@ def compute_table(rows: Sequence[ComputeRow]) -> Table:
                          "were recorded)")
     notes.insert(0, "training time: wall time of the training steps until the first eval-during-training return at "
                     "or above the target (default: Prompt-DT's final score there), mean over the seeds that reached "
-                    "it; inference: one batched rollout of every test task x eval episodes, mean over seeds.")
+                    "it (Meta-DT: its world-model stage included); inference: one batched rollout of every test "
+                    "task x eval episodes, mean over seeds (Meta-DT: its test-time prompt choice included).")
     return Table("Compute (paper Table 7)", ["method", "family, setting", "transformer trainable params",
                                              "training time to target", "inference time", "device (train / eval)"],
                  body, notes)
