@@ -10,7 +10,15 @@ from lpdt.methods import METHODS, method_overrides
 @pytest.mark.parametrize("name", list(METHODS))
 def test_every_method_builds(name):
     cfg = make_config(overrides=method_overrides(name))
-    assert (cfg.model.backbone.kind == "scratch") == name.startswith("prompt-")
+    assert (cfg.model.backbone.kind == "scratch") == name.startswith(("prompt-", "meta-dt"))
+
+
+def test_the_metadt_methods():
+    few, zero, lm = (make_config(overrides=method_overrides(n)).model for n in ("meta-dt", "meta-dt-zero-shot",
+                                                                             "lpdt-meta-dt"))
+    assert few.variant == zero.variant == lm.variant == "metadt" and few.reg == zero.reg == lm.reg == "none"
+    assert (few.metadt.prompt, zero.metadt.prompt, lm.metadt.prompt) == ("complementary", "none", "complementary")
+    assert (lm.backbone.kind, lm.backbone.init, lm.backbone.finetune) == ("pretrained", "pretrained", "lora")
 
 
 def test_the_pretraining_controls():
