@@ -114,3 +114,15 @@ def test_evaluate_with_own_rollouts_spends_a_reported_budget(trained, toy_store)
     demo_states = np.concatenate([ep.observations for ep in toy_store.prompts[45]])
     assert not any(np.allclose(w["states"][0], s) for s in demo_states)  # not a demonstration's state
     np.testing.assert_allclose(np.diff(w["states"], axis=0), w["actions"][:-1].clip(-0.1, 0.1), atol=1e-5)
+
+
+def test_own_rollout_results_are_saved_beside_the_demo_results(tmp_path, toy_store, monkeypatch):  # noqa: F811
+    monkeypatch.setattr(ev, "load_prompts", toy_store.load_prompts)
+    monkeypatch.setattr(ev, "check_task_params", lambda *a, **k: None)
+    monkeypatch.setattr(ev, "reference_returns", lambda *a, **k: None)
+    run = loop.train(metadt_cfg(tmp_path, "train.steps=2"), progress=False)
+    _, cfg, _ = loop.load_run(run)
+    ev.evaluate_run(run, loop.replace(cfg.eval, episodes=1, seeds=(0,)), device="cpu")
+    ev.evaluate_run(run, loop.replace(cfg.eval, episodes=1, seeds=(0,), metadt_prompt_source="own",
+                                      metadt_own_episodes=1), device="cpu")
+    assert sorted(p.name for p in (run / "eval").iterdir()) == ["last.json", "last_own.json"]

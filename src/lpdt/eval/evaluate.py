@@ -7,7 +7,9 @@ score for a seed is the mean return over test tasks; results are saved as
 ``runs/<name>/eval/<label>.json``. The policy follows the run's ``model.variant``
 (``eval/policies.py``). With ``eval.prompt=select`` each task's prompt is instead the
 best of several candidates by online return (``eval/prompt_selection.py``); the label
-is then ``<checkpoint>_select`` and the result reports ``online_episodes_used``.
+is then ``<checkpoint>_select`` and the result reports ``online_episodes_used``. Meta-DT runs
+(``model.variant=metadt``) take their prompt from ``eval/metadt.py`` (the world model's complementary
+window; ``eval.metadt_prompt_source=own``: from their own prompt-free rollouts, label ``<checkpoint>_own``).
 
 The result also carries, for ``lpdt report``: ``references`` — the test tasks' random-policy and
 expert-data returns (:func:`lpdt.data.references.reference_returns`, ``{"random": {task: float},
@@ -58,6 +60,8 @@ def evaluate_run(
         result.update(references=None, references_note=str(e))
     if save:
         label = f"{ecfg.checkpoint}_select" if ecfg.prompt == "select" else f"{ecfg.checkpoint}"
+        if result.get("metadt_prompt_source") == "own" and ecfg.prompt != "select":
+            label = f"{ecfg.checkpoint}_own"  # Meta-DT from its own rollouts: beside, not over, the demos result
         atomic_write_json(run_dir / "eval" / f"{label}.json", result)
     return result
 
