@@ -91,3 +91,10 @@ def test_world_model_stage_resumes_from_its_checkpoint(tmp_path, toy_store):  # 
     loop.train(loop.resume_config(run), resume=True, progress=False)
     wm = [r["wm_loss"] for r in _records(run) if "wm_loss" in r]
     assert wm == [r["wm_loss"] for r in _records(full) if "wm_loss" in r]
+
+
+def test_resume_refuses_a_changed_world_model_budget(tmp_path, toy_store):  # noqa: F811
+    run = loop.train(metadt_cfg(tmp_path, "train.steps=2"), progress=False)
+    with pytest.raises(ConfigError, match="model.metadt.wm_steps=6"):
+        loop.train(loop.resume_config(run, ["train.steps=4", "model.metadt.wm_steps=8"]), resume=True,
+                   progress=False)

@@ -33,6 +33,7 @@ from tqdm.auto import tqdm
 
 from lpdt.config import Config
 from lpdt.data.metadt_sampler import MetaDTSampler, to_torch
+from lpdt.errors import ConfigError
 from lpdt.models.metadt import MetaDT, world_model_loss
 from lpdt.train.checkpoint import find_checkpoint, load_model_state, load_training_state, save_checkpoint
 from lpdt.utils import atomic_write_json, atomic_write_text
@@ -84,6 +85,14 @@ def train_world_model(cfg: Config, model: MetaDT, sampler: MetaDTSampler, run_di
         rng.bit_generator.state = meta["wm_rng"]
         start = int(meta["step"])
     metrics = Path(run_dir) / "metrics.jsonl"
+    if start != m.wm_steps and (Path(run_dir) / "checkpoints" / "last.json").is_file():
+        raise ConfigError(
+            f"run {str(run_dir)!r}: its policy was trained on a world model of {start} steps, but "
+            f"model.metadt.wm_steps={m.wm_steps}; resume with model.metadt.wm_steps={start}, or start a new run"
+        )
+    if start > m.wm_steps:
+        raise ConfigError(f"run {str(run_dir)!r}: its world model already has {start} steps, more than "
+                          f"model.metadt.wm_steps={m.wm_steps}; resume with model.metadt.wm_steps={start}")
     if start < m.wm_steps:
         _keep_until(metrics, start)
         world.train()
