@@ -266,3 +266,20 @@ def test_metadt_is_a_promptdt_with_a_frozen_world_model():
     m = MetaDT(cfg, 2, 2, 20, 45)
     assert not any(p.requires_grad for p in m.world.parameters())
     assert not {id(p) for p in m.world.parameters()} & {id(p) for p in m.new_parameters()}
+
+
+def test_sampler_proportional_draw_follows_the_window_scores():
+    """The sampler's vectorised ∝-error draw (select=proportional): valid windows only, in proportion."""
+    from lpdt.data.metadt_sampler import MetaDTSampler
+
+    eps, prompts = toy_data([0, 1], n_eps=1, n_prompts=1)
+    s = MetaDTSampler(eps, prompts, [0, 1], horizon=2, select="proportional", context_len=4, prompt_len=3,
+                      batch_per_task=1, rtg_scale=10.0)
+    s.scores = np.array([[0.0, 3.0, 1.0, np.nan], [0.0, 0.0, 0.0, 0.0]])  # episode 1: all zero -> uniform
+    s.first = np.array([2, 5])
+    starts = s.prompt_starts(np.repeat([0, 1], 4000))
+    a, b = starts[:4000], starts[4000:]
+    assert set(a) == {3, 4} and abs((a == 3).mean() - 0.75) < 0.03
+    assert set(b) == {5, 6, 7, 8} and abs((b == 5).mean() - 0.25) < 0.03
+    s.select = "max"
+    assert list(s.prompt_starts(np.array([0, 1]))) == [3, 5]
