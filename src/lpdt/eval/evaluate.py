@@ -7,7 +7,9 @@ score for a seed is the mean return over test tasks; results are saved as
 ``runs/<name>/eval/<label>.json``. The policy follows the run's ``model.variant``
 (``eval/policies.py``). With ``eval.prompt=select`` each task's prompt is instead the
 best of several candidates by online return (``eval/prompt_selection.py``); the label
-is then ``<checkpoint>_select`` and the result reports ``online_episodes_used``.
+is then ``<checkpoint>_select`` and the result reports ``online_episodes_used``. Meta-DT runs
+(``model.variant=metadt``) take their prompt from ``eval/metadt.py`` (the world model's complementary
+window; ``eval.metadt_prompt_source=own``: from their own prompt-free rollouts, label ``<checkpoint>_own``).
 
 The result also carries, for ``lpdt report``: ``references`` — the test tasks' random-policy and
 expert-data returns (:func:`lpdt.data.references.reference_returns`, ``{"random": {task: float},
@@ -58,6 +60,8 @@ def evaluate_run(
         result.update(references=None, references_note=str(e))
     if save:
         label = f"{ecfg.checkpoint}_select" if ecfg.prompt == "select" else f"{ecfg.checkpoint}"
+        if result.get("metadt_prompt_source") == "own" and ecfg.prompt != "select":
+            label = f"{ecfg.checkpoint}_own"  # Meta-DT from its own rollouts: beside, not over, the demos result
         label += f"_{ecfg.label}" if ecfg.label else ""
         atomic_write_json(run_dir / "eval" / f"{label}.json", result)
     return result
@@ -94,7 +98,19 @@ def evaluate_model(
     for seed in ecfg.seeds:
         rng = np.random.default_rng(seed)
         sel = None
-        if ecfg.prompt == "select":  # best of several candidates by online return (paper Table 7)
+        prompt_s = None
+        own = 0
+        if cfg.model.variant == "metadt" and ecfg.prompt != "select":  # Meta-DT's complementary prompt
+            from lpdt.eval.metadt import complementary_prompts, own_rollout_prompts
+
+            tic = time.perf_counter()
+            if ecfg.metadt_prompt_source == "own" and cfg.model.metadt.prompt != "none":
+                windows, own = own_rollout_prompts(model, cfg, ecfg, fam, norm, info.rtg_scale, target, tasks, rng,
+                                                   seed, dev)
+            else:
+                windows = complementary_prompts(model, cfg, norm, prompts, tasks, rng, dev)
+            prompt_s = time.perf_counter() - tic
+        elif ecfg.prompt == "select":  # best of several candidates by online return (paper Table 7)
             cands = {t: draw_candidates(prompts[t], ecfg.select_candidates, cfg.model.prompt_len, rng) for t in tasks}
             sel = select_prompts(fam, tasks, cands, policy, ecfg.select_episodes, seed)
             windows = sel.chosen
@@ -106,8 +122,10 @@ def evaluate_model(
         tic = time.perf_counter()
         res = run_batched(fam, tasks, ecfg.episodes, pol, seed, vector_env=ecfg.vector_env)
         entry = {"seed": seed, "score": res.score, "per_task": res.per_task(),
-                 "online_episodes_used": sel.online_episodes if sel else 0,
+                 "online_episodes_used": sel.online_episodes if sel else own,
                  "rollout_s": time.perf_counter() - tic}
+        if prompt_s is not None:
+            entry["prompt_s"] = prompt_s
         if sel:
             entry.update(selected=sel.index, candidate_scores=sel.scores)
         per_seed.append(entry)
@@ -125,6 +143,13 @@ def evaluate_model(
     }
     result["timing"] = {"rollout_s": [s["rollout_s"] for s in per_seed], "batch": len(tasks) * ecfg.episodes,
                         "device": device_name(dev)}
+    if cfg.model.variant == "metadt":  # the world model's prompt choice, once per seed before the rollout
+        result["timing"]["prompt_s"] = [s.get("prompt_s", 0.0) for s in per_seed]
+        result["metadt_prompt"] = cfg.model.metadt.prompt
+        if cfg.model.metadt.prompt != "none":
+            result["metadt_prompt_source"] = ecfg.metadt_prompt_source
+            if ecfg.metadt_prompt_source == "own":
+                result["online_episodes_per_task"] = ecfg.metadt_own_episodes
     if ecfg.prompt == "select":
         result.update(select_candidates=ecfg.select_candidates, select_episodes=ecfg.select_episodes)
     return result
