@@ -115,7 +115,7 @@ def test_cheetah_study_collects_exactly_what_its_data_presets_collect():
 
     root = Path(__file__).resolve().parents[1]
     s = sw.load_sweep(root / "configs" / "sweeps" / "cheetah_cpu.yaml")
-    assert len(s.cells) == 2 * 3 * 2 * 3 and s.cells[0].config.family == "cheetah_dir"
+    assert len(s.cells) == 2 * 3 * 2 * 4 and s.cells[0].config.family == "cheetah_dir"
     for fam in ("cheetah_dir", "cheetah_vel"):
         preset = make_config(root / "configs" / "cpu" / f"{fam}_data.yaml")
         for cell in (c for c in s.cells if c.config.family == fam):

@@ -1,9 +1,9 @@
 # Issue 10's study at CPU scale: Cheetah-dir and Cheetah-vel; Prompt-DT vs LPDT-Classifier (SmolLM2-135M,
 # first 2 layers, LoRA) vs the same architecture from random weights, fully fine-tuned (the pre-training
-# control); data ratios 1.0 and 0.1; 3 training seeds; 20 eval episodes x 3 eval seeds on the test tasks;
+# control) vs Meta-DT (few-shot, scratch backbone); data ratios 1.0 and 0.1; 3 training seeds; 20 eval episodes x 3 eval seeds on the test tasks;
 # learning curves every 500 steps. Data: configs/cpu/cheetah_{dir,vel}_data.yaml (collected first when
 # missing; the collect.* keys below must equal those presets', a test checks it).
-# Cost (2 cores): about 6.5 CPU-hours at the machine's usual speed (docs/results.md), so it runs over
+# Cost (2 cores): about 7.5 CPU-hours at the machine's usual speed (docs/results.md), so it runs over
 # several sessions: re-running skips finished cells, and
 #   benchmarks/cheetah_study.sh            # sweep, extra Cheetah-dir eval at target 1500, export, report
 # commits nothing itself; results/cheetah-cpu/ holds the small files of every finished cell.
@@ -33,6 +33,9 @@ methods:
   lpdt-infonce: [model.backbone.kind=pretrained, model.backbone.lm=smollm2-135m, model.backbone.n_layers_keep=2,
                  model.backbone.init=pretrained, model.backbone.finetune=lora, model.backbone.lora_r=64,
                  model.backbone.lora_alpha=128, model.reg=infonce]
+  # Meta-DT (issue 11): world model 2000 steps, then the policy; the first 20 % of steps without a prompt
+  meta-dt: [model.backbone.kind=scratch, model.variant=metadt, model.reg=none, model.metadt.prompt=complementary,
+            model.metadt.wm_steps=2000, model.metadt.no_prompt_steps=400]
 family_overrides:
   # = configs/cpu/cheetah_dir_data.yaml; eval target 700 fits the data (both targets are reported)
   cheetah_dir: [collect.backend=ensemble, "collect.tasks=[0,1]", collect.sac_steps=100000,
@@ -48,5 +51,5 @@ grid:
   family: [cheetah_dir, cheetah_vel]
   train.seed: [0, 1, 2]
   train.ratio: [1.0, 0.1]
-  method: [prompt-dt, lpdt-classifier, random-init]
+  method: [prompt-dt, lpdt-classifier, random-init, meta-dt]
 sweep: {executor: serial, workers: 1}
