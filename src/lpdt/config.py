@@ -372,6 +372,12 @@ class EvalConfig(_Checked):
     them): ``sync`` — one after another in this process; ``async`` — in parallel subprocesses, one
     per env (``gymnasium.vector.AsyncVectorEnv``). ``async`` pays off when env steps are slow
     (Meta-World, Ant) and there are spare cores; it costs a process start per env."""
+    fast: bool = True
+    """Exact shortcuts of the batched rollout (``lpdt.eval.fast``): the prompt's keys/values computed
+    once per episode batch, KV-cached incremental decoding while t < K (three new tokens per step,
+    no left padding), and, once the window slides, a recompute of the window only up to the token
+    the action is read at. Same actions as ``false`` to float tolerance; ``false`` is the plain
+    reference path (the whole prompt + padded window recomputed for every env at every step)."""
 
 
 @dataclass(frozen=True)

@@ -86,11 +86,19 @@ def make_policy(
     norm: StateNorm, rtg_scale: float, target: float, max_steps: int, act_dim: int,
     device: torch.device | str = "cpu",
 ) -> DTPolicy:
-    """The evaluation policy of ``mcfg.variant`` (inference options from ``ecfg``) for envs prompted by ``prompts``."""
+    """The evaluation policy of ``mcfg.variant`` (inference options from ``ecfg``) for envs prompted by ``prompts``.
+
+    ``ecfg.fast`` (default) picks the KV-cached twin of each policy (``eval/fast.py``, same actions).
+    """
+    from lpdt.eval import fast as fp  # fast.py subclasses this module's policies
+
     args = (model, prompts, norm, rtg_scale, target, mcfg.context_len, max_steps, act_dim, device)
+    quick = ecfg.fast and fp.supports_fast(model)  # eval.fast: exact KV-cached shortcuts (stubs: plain)
     if mcfg.variant == "reinformer":
-        return ReinformerPolicy(*args, rein_inference=ecfg.rein_inference)
+        cls = fp.FastReinformerPolicy if quick else ReinformerPolicy
+        return cls(*args, rein_inference=ecfg.rein_inference)
     if mcfg.variant == "edt":
         lengths = history_lengths(mcfg.context_len, ecfg.edt_lengths, ecfg.edt_length_step)
-        return EDTPolicy(*args, lengths=lengths, rein_inference=ecfg.rein_inference)
-    return DTPolicy(*args)
+        cls = fp.FastEDTPolicy if quick else EDTPolicy
+        return cls(*args, lengths=lengths, rein_inference=ecfg.rein_inference)
+    return (fp.FastDTPolicy if quick else DTPolicy)(*args)

@@ -137,6 +137,40 @@ class Backbone(nn.Module):
         )
         return out.last_hidden_state.to(inputs_embeds.dtype)  # [B, L, H]
 
+    def new_cache(self) -> Any:
+        """An empty KV cache (transformers' ``DynamicCache``) for :meth:`forward_cached`."""
+        from transformers import DynamicCache
+
+        return DynamicCache()
+
+    def forward_cached(self, inputs_embeds: Tensor, attention_mask: Tensor, position_ids: Tensor, cache: Any) -> Tensor:
+        """Run new tokens ``[B, L, H]`` after those already in ``cache`` (which grows by L): the KV-cached
+        decoding of fast evaluation (``eval/fast.py``).
+
+        ``attention_mask [B, past + L]`` covers the cached and the new tokens (1 keep, 0 pad);
+        ``position_ids [B, L]`` are the new tokens' positions, which the caller computes as
+        :meth:`forward` would for the whole sequence (``cumsum(mask) - 1``), so rotary models
+        and kept ``wpe`` give the same result as the full recompute. Returns ``[B, L, H]``.
+        """
+        dtype = next(self.model.parameters()).dtype
+        out = self.model(
+            inputs_embeds=inputs_embeds.to(dtype),
+            attention_mask=attention_mask.to(device=inputs_embeds.device, dtype=torch.long),
+            position_ids=position_ids,
+            use_cache=True,
+            **{self._cache_kwarg(): cache},
+        )
+        return out.last_hidden_state.to(inputs_embeds.dtype)  # [B, L, H]
+
+    def _cache_kwarg(self) -> str:
+        """The KV-cache argument's name: ``cache`` (transformers >= 5.x) or ``past_key_values`` (older)."""
+        if not hasattr(self, "_cache_kw"):
+            import inspect
+
+            params = inspect.signature(self.model.forward).parameters
+            self._cache_kw = "cache" if "cache" in params else "past_key_values"
+        return self._cache_kw
+
     def param_counts(self) -> dict[str, int]:
         """Number of trainable and total parameters (word embeddings and LM head are not there)."""
         params = list(self.parameters())
