@@ -65,7 +65,8 @@ def _rollout(model: torch.nn.Module, variant: str, fast: bool, short: bool = Fal
 
 CASES = [
     ("dt", "scratch", {}), ("dt", "scratch_wpe", {}), ("dt", "gpt2", {}), ("dt", "gpt2_wpe", {}), ("dt", "llama", {}),
-    ("reinformer", "scratch", {"rein_inference": "predicted"}), ("reinformer", "llama", {"rein_inference": "predicted"}),
+    ("reinformer", "scratch", {"rein_inference": "predicted"}),
+    ("reinformer", "llama", {"rein_inference": "predicted"}),
     ("reinformer", "scratch", {"rein_inference": "target"}),
     ("edt", "scratch", {"rein_inference": "predicted", "edt_lengths": (6, 4, 3, 1)}),
     ("edt", "llama", {"rein_inference": "predicted"}), ("edt", "gpt2_wpe", {"rein_inference": "target"}),
