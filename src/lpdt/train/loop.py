@@ -1,22 +1,25 @@
 """The training loop shared by every method (DESIGN §5).
 
 ``train(cfg)`` loads the training tasks' data, builds the model, and runs
-AdamW with two parameter groups (language-model side at ``lm_lr``, new layers
-at ``lr``), linear warm-up, gradient-norm clipping and periodic atomic
-checkpoints. ``train(cfg, resume=True)`` continues a stopped run from its last
-checkpoint and, with the restored RNG states, reproduces the loss curve that
-the uninterrupted run would have had.
+AdamW with two learning rates (language-model side at ``lm_lr``, new layers
+at ``lr``), each with a decay and a no-decay group (:func:`make_optimizer`; fused
+on CUDA), linear warm-up, gradient-norm clipping and periodic atomic
+checkpoints. One step (:func:`train_step`) never waits for the device; the loss
+and gradient norm are read back only when a metrics line is written.
+``train(cfg, resume=True)`` continues a stopped run from its last checkpoint
+and, with the restored RNG states, reproduces the loss curve that the
+uninterrupted run would have had.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 import yaml
 from tqdm.auto import tqdm
@@ -169,14 +172,38 @@ def write_params(run_dir: str | Path, model: PromptDT, device: torch.device | st
     return path
 
 
+def _no_decay_ids(model: torch.nn.Module) -> set[int]:
+    """Parameters that get no weight decay: biases, norm weights (every tensor of < 2 dims) and
+    embedding tables (``nn.Embedding``: the timestep embeddings, a kept GPT-2 ``wpe``)."""
+    ids = {id(p) for p in model.parameters() if p.ndim < 2}
+    for mod in model.modules():
+        if isinstance(mod, torch.nn.Embedding):
+            ids.add(id(mod.weight))
+    return ids
+
+
 def make_optimizer(model: PromptDT, cfg: Config) -> torch.optim.AdamW:
-    """AdamW with the LM side at ``lm_lr`` and every new layer at ``lr`` (both applied)."""
+    """AdamW with the LM side at ``lm_lr`` and every new layer at ``lr`` (both applied), each split
+    into a decay and a no-decay group (minGPT / nanoGPT's ``configure_optimizers``).
+
+    Weight decay applies to the matmul weights only — linear and Conv1D weights, the LoRA factors,
+    the linear return/state/action embeddings; never to biases, LayerNorm/RMSNorm weights or
+    ``nn.Embedding`` tables (:func:`_no_decay_ids`). Every group has ``name`` (``new``/``lm``, the
+    lr logged as ``lr_<name>``) and ``decay``. Fused AdamW (one kernel for all parameters) when
+    every parameter is on CUDA.
+    """
     t = cfg.train
-    groups = [{"params": model.new_parameters(), "lr": t.lr, "name": "new"}]
-    lm = model.lm_parameters()
-    if lm:
-        groups.append({"params": lm, "lr": t.lm_lr if t.lm_lr is not None else t.lr, "name": "lm"})
-    return torch.optim.AdamW(groups, lr=t.lr, weight_decay=t.weight_decay)
+    no_decay = _no_decay_ids(model)
+    groups = []
+    for name, params, lr in (("new", model.new_parameters(), t.lr),
+                             ("lm", model.lm_parameters(), t.lm_lr if t.lm_lr is not None else t.lr)):
+        for decay in (True, False):
+            ps = [p for p in params if (id(p) not in no_decay) == decay]
+            if ps:
+                groups.append({"params": ps, "lr": lr, "name": name, "decay": decay,
+                               "weight_decay": t.weight_decay if decay else 0.0})
+    cuda = all(p.is_cuda for g in groups for p in g["params"])
+    return torch.optim.AdamW(groups, lr=t.lr, weight_decay=t.weight_decay, **({"fused": True} if cuda else {}))
 
 
 def warmup_schedule(optimizer: torch.optim.Optimizer, warmup_steps: int) -> torch.optim.lr_scheduler.LambdaLR:
@@ -326,29 +353,19 @@ def train_steps(
         if wb is not None:
             wb.log(scalars, step=rec["step"])
 
+    trainable = [p for p in model.parameters() if p.requires_grad]
     with open(run_dir / "metrics.jsonl", "a") as log:
         for step in range(start + 1, t.steps + 1):
             batch = sampler.sample_torch(device)
-            ctx = _autocast(cfg, device)
-            if ctx is None:
-                out = fwd(batch)
-            else:
-                with ctx:
-                    out = fwd(batch)
-            out = {k: v.float() for k, v in out.items()}
-            loss, parts = total_loss(out, batch, cfg.model)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            gnorm = torch.nn.utils.clip_grad_norm_(model.parameters(), t.grad_clip)
-            optimizer.step()
+            parts, gnorm = train_step(cfg, fwd, batch, optimizer, trainable, device)
             scheduler.step()
             window.append(parts["loss"])
             bar.update(1)
-            if step % t.log_every == 0 or step == t.steps:
+            if step % t.log_every == 0 or step == t.steps:  # the only host <-> device syncs of a step
                 rate = len(window) / max(time.perf_counter() - tic, 1e-9)
-                log_record({"step": step, **parts, "grad_norm": float(gnorm), "steps_per_s": rate,
-                            **{f"lr_{g['name']}": g["lr"] for g in optimizer.param_groups}})
-                bar.set_postfix(loss=f"{np.mean(window):.4f}", refresh=False)
+                log_record({"step": step, **{k: float(v) for k, v in parts.items()}, "grad_norm": float(gnorm),
+                            "steps_per_s": rate, **{f"lr_{g['name']}": g["lr"] for g in optimizer.param_groups}})
+                bar.set_postfix(loss=f"{float(torch.stack(window).mean()):.4f}", refresh=False)
                 tic, window = time.perf_counter(), []
             if curve is not None and (step % t.eval_every == 0 or step == t.steps):
                 log_record(curve(model, step))
@@ -362,6 +379,28 @@ def train_steps(
         writer.close()
     if wb is not None:
         wb.finish()
+
+
+def train_step(
+    cfg: Config, fwd: Any, batch: dict[str, torch.Tensor], optimizer: torch.optim.Optimizer,
+    trainable: list[torch.nn.Parameter], device: torch.device,
+) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+    """One optimiser step on ``batch`` (forward under ``train.amp``, loss, backward, clipping, AdamW).
+
+    ``fwd`` is the model or its ``torch.compile`` wrapper. Returns the loss parts and the gradient
+    norm as detached 0-d tensors: nothing here waits for the device (the caller converts them when
+    it logs). The learning-rate schedule is the caller's.
+    """
+    ctx = _autocast(cfg, device)
+    with ctx if ctx is not None else contextlib.nullcontext():
+        out = fwd(batch)
+    out = {k: v.float() for k, v in out.items()}  # the loss in float32 (autocast: bf16 outputs)
+    loss, parts = total_loss(out, batch, cfg.model, as_tensors=True)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    gnorm = torch.nn.utils.clip_grad_norm_(trainable, cfg.train.grad_clip)
+    optimizer.step()
+    return parts, gnorm.detach()
 
 
 class _CurveEval:

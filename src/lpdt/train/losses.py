@@ -35,16 +35,18 @@ def expectile_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
 
 
 def total_loss(
-    out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor], cfg: ModelConfig
+    out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor], cfg: ModelConfig, as_tensors: bool = False
 ) -> tuple[torch.Tensor, dict[str, float]]:
-    """The training loss and its parts (for logging)."""
+    """The training loss and its parts (for logging): floats, or with ``as_tensors`` detached 0-d
+    tensors (no host-device sync; the training loop converts them only when it logs)."""
+    value = (lambda x: x.detach()) if as_tensors else (lambda x: float(x.detach()))
     action = masked_action_mse(out["action"], batch["actions"], batch["mask"])
     loss = action
-    parts = {"action_mse": float(action.detach())}
+    parts = {"action_mse": value(action)}
     if "return" in out:  # Reinformer / EDT: R_t predicted at s_t, target R_t of the same step
         ret = expectile_loss(out["return"], batch["rtg"][..., 0], batch["mask"], cfg.expectile)
         loss = loss + cfg.return_weight * ret
-        parts["return_loss"] = float(ret.detach())
+        parts["return_loss"] = value(ret)
     if cfg.reg == "classifier":
         reg = classifier_loss(out["task_logits"], batch["task_index"])
     elif cfg.reg == "infonce":
@@ -53,6 +55,6 @@ def total_loss(
         reg = None
     if reg is not None:
         loss = loss + cfg.reg_weight * reg
-        parts[f"{cfg.reg}_loss"] = float(reg.detach())
-    parts["loss"] = float(loss.detach())
+        parts[f"{cfg.reg}_loss"] = value(reg)
+    parts["loss"] = value(loss)
     return loss, parts
