@@ -204,8 +204,9 @@ class _NoPositionEmbedding(nn.Module):
         self.register_buffer("dtype_probe", torch.zeros(0), persistent=False)  # follows model.to(dtype)
 
     def forward(self, position_ids: Tensor) -> Tensor:
-        """Zeros ``[..., hidden]`` in the model's dtype; GPT-2 adds them to the input embeddings."""
-        return torch.zeros(*position_ids.shape, self.hidden, device=position_ids.device, dtype=self.dtype_probe.dtype)
+        """Zeros ``[1, 1, hidden]`` in the model's dtype; GPT-2 adds them to the input embeddings
+        (broadcast: no ``[B, L, hidden]`` tensor of zeros is made, nor its gradient)."""
+        return torch.zeros(1, 1, self.hidden, device=position_ids.device, dtype=self.dtype_probe.dtype)
 
 
 def _drop_positions(model: nn.Module, cfg: BackboneConfig, hidden: int) -> None:

@@ -74,10 +74,10 @@ class StepEmbedding(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         B, L = states.shape[:2]
         tok = {"R": self.ret(rtg), "s": self.state(states), "a": self.action(actions)}  # each [B, L, E]
-        tokens = torch.stack([tok[c] for c in self.order], dim=2).reshape(B, 3 * L, -1)  # [B, 3L, E] in self.order
-        t = self.timestep(timesteps).repeat_interleave(3, dim=1)  # [B, 3L, E]: step t's time on its 3 tokens
+        tokens = self.norm(torch.stack([tok[c] for c in self.order], dim=2))  # [B, L, 3, E] in self.order
+        t = self.timestep(timesteps).unsqueeze(2)  # [B, L, 1, E]: step t's time, broadcast over its 3 tokens
         tok_mask = mask.repeat_interleave(3, dim=1)  # [B, 3L]
-        return self.norm(tokens) + t, tok_mask
+        return (tokens + t).reshape(B, 3 * L, -1), tok_mask  # [B, 3L, E]
 
 
 def prompt_embedding(
