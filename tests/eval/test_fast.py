@@ -53,11 +53,12 @@ def _prompts(short: bool) -> list[dict[str, np.ndarray]]:
     return [prompt_window(eps[t][0], KP, rng) for t in tasks for _ in range(2)]
 
 
-def _rollout(model: torch.nn.Module, variant: str, fast: bool, short: bool = False, **ekw: object) -> np.ndarray:
+def _rollout(model: torch.nn.Module, variant: str, fast: bool, short: bool = False, device: str = "cpu",
+             **ekw: object) -> np.ndarray:
     fam = get_family("point_robot")
     norm = StateNorm(np.zeros(2, np.float32), np.full(2, 0.5, np.float32))
     ecfg = EvalConfig(fast=fast, **ekw)
-    pol = make_policy(model, model.cfg, ecfg, _prompts(short), norm, 10.0, 0.0, fam.max_episode_steps, 2)
+    pol = make_policy(model, model.cfg, ecfg, _prompts(short), norm, 10.0, 0.0, fam.max_episode_steps, 2, device)
     assert supports_fast(model) and isinstance(pol, (FastDTPolicy, FastReinformerPolicy, FastEDTPolicy)) == fast
     run_batched(fam, fam.test_tasks[:2], 2, pol, seed=0)
     return pol.actions.copy()  # [N, T, act]

@@ -149,6 +149,7 @@ def test_a_run_killed_before_its_first_checkpoint_restarts_cleanly(tmp_path, fak
         assert not list((dead / "checkpoints").glob(".step_*"))  # the stale temporary folder is gone
 
 
+@pytest.mark.gpu
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU")
 def test_cuda_resume_continues_the_same_loss_curve(tmp_path, fake_data):
     full = loop.train(tiny_cfg(tmp_path, "name=full", "device=cuda", "train.amp=none"), progress=False)

@@ -94,16 +94,16 @@ def test_train_step_does_not_sync(tmp_path, fake_data) -> None:
     assert float(parts["loss"]) == pytest.approx(ref["loss"], rel=1e-6)
 
 
-def _fixed_batch_losses(tmp_path, amp: str, steps: int = 80) -> list[float]:
+def _fixed_batch_losses(tmp_path, amp: str, steps: int = 80, device: str = "cpu") -> list[float]:
     """Loss over ``steps`` train_step calls on one fixed batch (memorising it), under ``train.amp=amp``."""
     cfg = tiny_cfg(tmp_path, f"train.amp={amp}", "train.lr=3e-3", "model.backbone.dropout=0.0",
-                   "model.embed_dropout=0.0")
+                   "model.embed_dropout=0.0", f"device={device}")
     sampler, info = loop.make_sampler(cfg)
-    model = loop.build_model(cfg, info)
+    model = loop.build_model(cfg, info).to(device)
     opt = loop.make_optimizer(model, cfg)
-    batch = sampler.sample_torch()
+    batch = sampler.sample_torch(device)
     trainable = [p for p in model.parameters() if p.requires_grad]
-    return [float(loop.train_step(cfg, model, batch, opt, trainable, torch.device("cpu"))[0]["loss"])
+    return [float(loop.train_step(cfg, model, batch, opt, trainable, torch.device(device))[0]["loss"])
             for _ in range(steps)]
 
 
