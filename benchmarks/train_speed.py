@@ -3,7 +3,7 @@
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/train_speed.py [--models pdt,lpdt-gpt2]
         [--device cpu|cuda] [--steps 20] [--batch-per-task 8] [--lpdt-layers 12] [--amp auto]
         [--compile] [--peak-tflops 989] [--json out.json]
-    .venv/bin/python benchmarks/train_speed.py --device cpu --steps 2     # the smoke mode (seconds)
+    .venv/bin/python benchmarks/train_speed.py --device cpu --steps 2 --tasks 3 --lpdt-layers 1   # smoke
 
 At the paper's batch (``--batch-per-task 8`` × 45 training tasks = 360 sequences, K* = 5, K = 20,
 i.e. 75 tokens a sequence) and for each model:
@@ -117,11 +117,12 @@ def bench_model(name: str, args: argparse.Namespace, device: torch.device, lm_di
     cfg = make_config(overrides=model_overrides(name, lm_dir, args.lpdt_layers) + [
         f"train.batch_per_task={args.batch_per_task}", f"train.amp={args.amp}", "model.reg=classifier",
         f"train.compile={str(args.compile).lower()}", f"device={device.type}"])
-    eps = make_episodes(list(range(N_TASKS)), n_eps=20, T=20, obs_dim=2, act_dim=2)
-    sampler = PromptBatchSampler(eps, eps, list(range(N_TASKS)), context_len=cfg.model.context_len,
+    tasks = list(range(args.tasks))
+    eps = make_episodes(tasks, n_eps=20, T=20, obs_dim=2, act_dim=2)
+    sampler = PromptBatchSampler(eps, eps, tasks, context_len=cfg.model.context_len,
                                  prompt_len=cfg.model.prompt_len, batch_per_task=args.batch_per_task, rtg_scale=10.0)
     torch.manual_seed(0)
-    model = PromptDT(cfg.model, 2, 2, 20, N_TASKS, action_high=torch.tensor([0.1, 0.1])).to(device).train()
+    model = PromptDT(cfg.model, 2, 2, 20, len(tasks), action_high=torch.tensor([0.1, 0.1])).to(device).train()
     opt = loop.make_optimizer(model, cfg)
     sched = loop.warmup_schedule(opt, cfg.train.warmup_steps)
     fwd = torch.compile(model) if args.compile else model
@@ -225,7 +226,8 @@ def main() -> None:
     ap.add_argument("--device", default="cpu", help="cpu or cuda")
     ap.add_argument("--steps", type=int, default=20, help="timed steps per measurement (after 2 warm-up steps)")
     ap.add_argument("--repeats", type=int, default=2, help="interleaved step/bare measurements (best kept)")
-    ap.add_argument("--batch-per-task", type=int, default=8, help="sequences per training task (45 tasks)")
+    ap.add_argument("--batch-per-task", type=int, default=8, help="sequences per training task")
+    ap.add_argument("--tasks", type=int, default=N_TASKS, help="training tasks (45: the paper's batch is 8 x 45)")
     ap.add_argument("--lpdt-layers", type=int, default=12, help="GPT-2-124M layers kept (12 = all)")
     ap.add_argument("--amp", default="auto", choices=["auto", "bf16", "none"], help="train.amp")
     ap.add_argument("--compile", action="store_true", help="torch.compile the model (train.compile=true)")
