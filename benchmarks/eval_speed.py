@@ -138,6 +138,48 @@ def bare_forward_s(model: PromptDT, n: int, tokens: int, device: torch.device, r
     return best
 
 
+def sliding_step_costs(make, model: PromptDT, n: int, obs_dim: int, K: int, Kp: int, device: torch.device,
+                       reps: int = 15) -> dict[str, float]:
+    """Seconds of one sliding-window step (t ≥ K), alternated and best of ``reps`` (robust to machine load):
+    the fast and the plain policy's ``act``, the fast path's own backbone call alone (the cached prompt +
+    3K − 1 window tokens) and the bare backbone forward of the plain path's full ``[n, 3(K*+K), E]``."""
+    rng = np.random.default_rng(0)
+    pols = {"fast": make("fast"), "plain": make("plain")}
+    for pol in pols.values():
+        pol.reset(n)
+        pol.states[:] = rng.normal(size=pol.states.shape)
+        pol.actions[:] = rng.uniform(-1, 1, size=pol.actions.shape)
+    t = K + 3
+    obs = rng.normal(size=(n, obs_dim)).astype(np.float32)
+    kv = pols["fast"].kv
+    tok = torch.randn(n, 3 * K - 1, model.embed_dim, device=device)
+    full = torch.randn(n, 3 * (Kp + K), model.embed_dim, device=device)
+    ones = torch.ones(n, 3 * (Kp + K), dtype=torch.long, device=device)
+
+    def fast_act() -> None:
+        kv.reset_window()  # as when t advances: the window slid, so it is recomputed
+        pols["fast"].act(obs, t)
+
+    def fast_model() -> None:
+        kv.reset_window()
+        kv.extend(tok, 0, 0)
+
+    fns = {"fast_act": fast_act, "plain_act": lambda: pols["plain"].act(obs, t),
+           "fast_backbone_call": fast_model, "bare_full_forward": lambda: model.backbone(full, ones)}
+    best = dict.fromkeys(fns, float("inf"))
+    with torch.inference_mode():
+        for _ in range(reps + 1):
+            for k, fn in fns.items():
+                if device.type == "cuda":
+                    torch.cuda.synchronize()
+                tic = time.perf_counter()
+                fn()
+                if device.type == "cuda":
+                    torch.cuda.synchronize()
+                best[k] = min(best[k], time.perf_counter() - tic)
+    return best
+
+
 def bench_family(name: str, episodes: int, repeats: int, device: torch.device, one_at_a_time: bool) -> dict:
     fam = get_family(name)
     cfg = make_config(overrides=["model.embed_dropout=0.0"])
@@ -189,6 +231,7 @@ def bench_family(name: str, episodes: int, repeats: int, device: torch.device, o
         res[kind]["action_check_steps"] = steps
     bare = bare_forward_s(model, n, 3 * (Kp + K), device, reps=10)
     fast = res["fast"]
+    slide = sliding_step_costs(make, model, n, fam.obs_dim, K, Kp, device)
     out = {
         "family": name, "envs": n, "steps": T, "device": str(device), "threads": torch.get_num_threads(),
         "results": res,
@@ -197,6 +240,10 @@ def bench_family(name: str, episodes: int, repeats: int, device: torch.device, o
         "fast_act_over_bare_full_forward": fast["act_s_per_step"] / bare,
         "plain_act_over_bare_full_forward": res["plain"]["act_s_per_step"] / bare,
         "speedup_fast_vs_plain": res["plain"]["wall_s"] / fast["wall_s"],
+        "sliding_step_s": slide,
+        "sliding_fast_act_over_its_backbone_call": slide["fast_act"] / slide["fast_backbone_call"],
+        "sliding_fast_act_over_bare_full_forward": slide["fast_act"] / slide["bare_full_forward"],
+        "sliding_plain_act_over_fast_act": slide["plain_act"] / slide["fast_act"],
     }
     if one_at_a_time:
         out["speedup_fast_vs_one_at_a_time"] = res["one-at-a-time"]["wall_s"] / fast["wall_s"]
@@ -218,6 +265,17 @@ def table(rows: list[dict]) -> str:
             f"| {res['plain']['wall_s']:.2f} s | {one_s} | {one_x} | {r['speedup_fast_vs_plain']:.1f}× "
             f"| {r['fast_act_over_its_model_calls']:.2f} | {r['fast_act_over_bare_full_forward']:.2f} "
             f"| {r['plain_act_over_bare_full_forward']:.2f} |")
+    lines.append("")
+    lines.append("| family, envs | sliding step (t ≥ K), best of 15 alternated: fast act | plain act | fast's backbone "
+                 "call | bare full forward | plain / fast | fast act / its backbone call | fast act / bare full |")
+    lines.append("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        s = r["sliding_step_s"]
+        lines.append(f"| {r['family']}, {r['envs']} | {1e3 * s['fast_act']:.1f} ms | {1e3 * s['plain_act']:.1f} ms "
+                     f"| {1e3 * s['fast_backbone_call']:.1f} ms | {1e3 * s['bare_full_forward']:.1f} ms "
+                     f"| {r['sliding_plain_act_over_fast_act']:.2f}× "
+                     f"| {r['sliding_fast_act_over_its_backbone_call']:.2f} "
+                     f"| {r['sliding_fast_act_over_bare_full_forward']:.2f} |")
     return "\n".join(lines)
 
 

@@ -205,7 +205,8 @@ def breakdown(cfg, model, fwd, sampler, opt, trainable, device, n: int) -> dict[
 
 
 def table(rows: list[dict]) -> str:
-    lines = ["| model, batch × tokens | device | step | bare fwd+bwd | step / bare | steps/s | tokens/s | TFLOP/s | MFU |",
+    lines = ["| model, batch × tokens | device | step | bare fwd+bwd | step / bare | steps/s | tokens/s | TFLOP/s "
+             "| MFU |",
              "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         mfu = f"{100 * r['mfu']:.1f} %" if "mfu" in r else "—"

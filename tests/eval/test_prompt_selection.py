@@ -124,6 +124,7 @@ def test_evaluate_run_with_selection_reports_the_budget(tmp_path: Path, monkeypa
     assert res["online_episodes_used"] == 5 * 3 * 2 and res["online_episodes_per_task"] == 6
     assert res["prompt"] == "select" and res["variant"] == "edt"
     assert set(res["seeds"][0]["selected"]) == set(range(45, 50))
-    assert seen == [(30, 4 + SELECT_SEED_OFFSET, "EDTPolicy"), (5, 4, "EDTPolicy")]
+    # eval.fast (the default) gives EDTPolicy's exact KV-cached twin
+    assert seen == [(30, 4 + SELECT_SEED_OFFSET, "FastEDTPolicy"), (5, 4, "FastEDTPolicy")]
     saved = json.loads((run / "eval" / "last_select.json").read_text())
     assert saved["mean"] == res["mean"] and np.isfinite(res["mean"])

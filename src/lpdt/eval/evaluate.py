@@ -14,7 +14,7 @@ expert-data returns (:func:`lpdt.data.references.reference_returns`, ``{"random"
 "expert": {task: float}}``; None with a ``references_note`` when the data cannot give them), so
 normalised scores need only the eval file; and ``timing`` — the wall time of each seed's batched
 rollout (``rollout_s``, one trajectory per task × episode, prompt selection excluded), the batch
-size and the device.
+size, the device and whether the exact fast path ran (``fast``, ``eval.fast``).
 """
 
 from __future__ import annotations
@@ -123,7 +123,7 @@ def evaluate_model(
         "online_episodes_per_task": ecfg.select_candidates * ecfg.select_episodes if ecfg.prompt == "select" else 0,
     }
     result["timing"] = {"rollout_s": [s["rollout_s"] for s in per_seed], "batch": len(tasks) * ecfg.episodes,
-                        "device": device_name(dev)}
+                        "device": device_name(dev), "fast": ecfg.fast}
     if ecfg.prompt == "select":
         result.update(select_candidates=ecfg.select_candidates, select_episodes=ecfg.select_episodes)
     return result
