@@ -129,3 +129,18 @@ def test_bf16_autocast_really_runs_matmuls_in_bf16(tmp_path, fake_data) -> None:
     with ctx:
         y = torch.nn.Linear(4, 3)(torch.randn(2, 4))
     assert y.dtype == torch.bfloat16
+
+
+def test_resuming_a_checkpoint_with_other_optimiser_groups_is_one_clear_error(tmp_path, fake_data) -> None:
+    """A run begun before decay / no-decay groups (2 groups) cannot load into 4: one DataError, not a traceback."""
+    from lpdt.errors import DataError
+    from lpdt.train.checkpoint import load_training_state, save_checkpoint
+
+    cfg = tiny_cfg(tmp_path)
+    _, info = loop.make_sampler(cfg)
+    model = loop.build_model(cfg, info)
+    old = torch.optim.AdamW([{"params": model.new_parameters(), "name": "new"},
+                             {"params": model.lm_parameters(), "name": "lm"}])
+    path = save_checkpoint(tmp_path / "r", 1, model, old)
+    with pytest.raises(DataError, match="optimiser parameter groups"):
+        load_training_state(path, loop.make_optimizer(model, cfg), None)

@@ -167,6 +167,13 @@ def load_training_state(
         for i, st in sorted(cuda.items()):
             if i < torch.cuda.device_count():
                 torch.cuda.set_rng_state(st, i)
+    saved = len(meta["optimizer"]["param_groups"])
+    if saved != len(optimizer.param_groups):  # e.g. a run begun before AdamW had decay / no-decay groups
+        raise DataError(
+            f"checkpoint {ckpt} holds {saved} optimiser parameter groups but this lpdt makes "
+            f"{len(optimizer.param_groups)} (decay / no-decay per learning rate): it was written by an older "
+            "lpdt; evaluate it as it is, or continue it with the lpdt version that wrote it"
+        )
     optimizer.load_state_dict(_unflatten_optim(tensors, meta["optimizer"]))
     if scheduler is not None and "scheduler" in meta:
         scheduler.load_state_dict(meta["scheduler"])
