@@ -231,7 +231,8 @@ def bench_family(name: str, episodes: int, repeats: int, device: torch.device, o
         res[kind]["action_check_steps"] = steps
     bare = bare_forward_s(model, n, 3 * (Kp + K), device, reps=10)
     fast = res["fast"]
-    slide = sliding_step_costs(make, model, n, fam.obs_dim, K, Kp, device)
+    # Point-robot's 20-step episodes never slide a K = 20 window: no sliding step to time
+    slide = sliding_step_costs(make, model, n, fam.obs_dim, K, Kp, device) if T > K + 3 else None
     out = {
         "family": name, "envs": n, "steps": T, "device": str(device), "threads": torch.get_num_threads(),
         "results": res,
@@ -241,10 +242,11 @@ def bench_family(name: str, episodes: int, repeats: int, device: torch.device, o
         "plain_act_over_bare_full_forward": res["plain"]["act_s_per_step"] / bare,
         "speedup_fast_vs_plain": res["plain"]["wall_s"] / fast["wall_s"],
         "sliding_step_s": slide,
-        "sliding_fast_act_over_its_backbone_call": slide["fast_act"] / slide["fast_backbone_call"],
-        "sliding_fast_act_over_bare_full_forward": slide["fast_act"] / slide["bare_full_forward"],
-        "sliding_plain_act_over_fast_act": slide["plain_act"] / slide["fast_act"],
     }
+    if slide is not None:
+        out.update(sliding_fast_act_over_its_backbone_call=slide["fast_act"] / slide["fast_backbone_call"],
+                   sliding_fast_act_over_bare_full_forward=slide["fast_act"] / slide["bare_full_forward"],
+                   sliding_plain_act_over_fast_act=slide["plain_act"] / slide["fast_act"])
     if one_at_a_time:
         out["speedup_fast_vs_one_at_a_time"] = res["one-at-a-time"]["wall_s"] / fast["wall_s"]
         out["speedup_plain_vs_one_at_a_time"] = res["one-at-a-time"]["wall_s"] / res["plain"]["wall_s"]
@@ -269,7 +271,7 @@ def table(rows: list[dict]) -> str:
     lines.append("| family, envs | sliding step (t ≥ K), best of 15 alternated: fast act | plain act | fast's backbone "
                  "call | bare full forward | plain / fast | fast act / its backbone call | fast act / bare full |")
     lines.append("|---|---|---|---|---|---|---|---|")
-    for r in rows:
+    for r in (r for r in rows if r["sliding_step_s"] is not None):
         s = r["sliding_step_s"]
         lines.append(f"| {r['family']}, {r['envs']} | {1e3 * s['fast_act']:.1f} ms | {1e3 * s['plain_act']:.1f} ms "
                      f"| {1e3 * s['fast_backbone_call']:.1f} ms | {1e3 * s['bare_full_forward']:.1f} ms "

@@ -29,7 +29,7 @@ PY=${PYTHON:-python3}
 DEV=${GPU_CHECK_DEVICE:-cuda}
 START=$(date +%s)
 
-if ls .whl/*.whl >/dev/null 2>&1; then
+if ! "$PY" -c "import gymnasium, mujoco" 2>/dev/null && ls .whl/*.whl >/dev/null 2>&1; then  # the device lacks them
   "$PY" -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/lpdt-site \
     .whl/*.whl >>"$LOG" 2>&1 || { echo "wheel install failed (see $LOG)"; exit 1; }
   export PYTHONPATH=/tmp/lpdt-site
@@ -55,16 +55,16 @@ if [ "$DEV" = cuda ]; then
   PYTEST_K=()
   TRAIN=(--device cuda --steps 20 --repeats 2 --batch-per-task 8 --lpdt-layers 12)
   EVAL=(--device cuda --episodes 20 --repeats 2)
-  LIM_TEST=220 LIM_TRAIN=70 LIM_COMPILE=110 LIM_EVAL=90
+  LIM_ENV=30 LIM_TEST=200 LIM_TRAIN=60 LIM_COMPILE=130 LIM_EVAL=30 LIM_EVAL_CH=45  # 495 s at most
 else  # smoke: the same commands, tiny, on the CPU (torch.compile and the 1,200-step SAC left out)
   PYTEST_ENV=(env LPDT_GPU_TEST_DEVICE=cpu)
   PYTEST_K=(-k "not compiled and not sac_ensemble")
   TRAIN=(--device cpu --steps 2 --repeats 1 --batch-per-task 2 --tasks 3 --lpdt-layers 1)
   EVAL=(--device cpu --episodes 2 --repeats 1)
-  LIM_TEST=280 LIM_TRAIN=200 LIM_COMPILE=0 LIM_EVAL=200
+  LIM_ENV=60 LIM_TEST=280 LIM_TRAIN=200 LIM_COMPILE=0 LIM_EVAL=100 LIM_EVAL_CH=100
 fi
 
-part env 60 "$PY" -c "import torch, transformers, gymnasium, mujoco; print('torch', torch.__version__, 'cuda',
+part env "$LIM_ENV" "$PY" -c "import torch, transformers, gymnasium, mujoco; print('torch', torch.__version__, 'cuda',
 torch.cuda.is_available(), torch.cuda.get_device_name(0) if torch.cuda.is_available() else '-', 'transformers',
 transformers.__version__, 'gymnasium', gymnasium.__version__, 'mujoco', mujoco.__version__)"
 [ "$DEV" = cuda ] && nvidia-smi >>"$LOG" 2>&1
@@ -76,8 +76,10 @@ if [ "$LIM_COMPILE" -gt 0 ]; then
   part train_compile "$LIM_COMPILE" "$PY" benchmarks/train_speed.py --models pdt,lpdt-gpt2 "${TRAIN[@]}" \
     --steps 10 --repeats 1 --compile --json "$OUT/train_compile.json"
 fi
-part eval "$LIM_EVAL" "$PY" benchmarks/eval_speed.py --families cheetah_vel,point_robot "${EVAL[@]}" \
-  --json "$OUT/eval.json"
+part eval_point_robot "$LIM_EVAL" "$PY" benchmarks/eval_speed.py --families point_robot "${EVAL[@]}" \
+  --json "$OUT/eval_point_robot.json"
+part eval_cheetah_vel "$LIM_EVAL_CH" "$PY" benchmarks/eval_speed.py --families cheetah_vel "${EVAL[@]}" \
+  --no-one-at-a-time --json "$OUT/eval_cheetah_vel.json"  # 100 episodes; batch-1 forwards would take minutes
 
 RCS=$(for k in "${!RC[@]}"; do printf '"%s": [%s, %s], ' "$k" "${RC[$k]}" "${SECS[$k]}"; done)
 "$PY" - "$OUT" "$DEV" "$(($(date +%s) - START))" "{${RCS%, }}" <<'EOF' 2>>"$LOG"
@@ -98,11 +100,11 @@ if x.is_file():
     summary["pytest"] = {k: int(s.get(k, 0)) for k in ("tests", "failures", "errors", "skipped")}
     summary["pytest"]["failed"] = [c.get("name") for c in s.iter("testcase")
                                    if c.find("failure") is not None or c.find("error") is not None]
-for name in ("train_eager", "train_compile", "eval"):
+for name in ("train_eager", "train_compile", "eval_point_robot", "eval_cheetah_vel"):
     f = out / f"{name}.json"
     if f.is_file():
         summary[name] = json.loads(f.read_text())
-ev = {r["family"]: r for r in summary.get("eval", [])}
+ev = {r["family"]: r for k in ("eval_point_robot", "eval_cheetah_vel") for r in summary.get(k, [])}
 if "cheetah_vel" in ev:
     r = ev["cheetah_vel"]
     summary["cheetah_vel_eval"] = {
