@@ -56,15 +56,18 @@ def test_fused_adamw_on_cuda_matches_the_unfused_step(tmp_path, fake_data) -> No
     for fused in (True, False):
         model = loop.build_model(cfg, info).to(DEVICE)
         opt = loop.make_optimizer(model, cfg)
-        if not fused:  # the reference: the same groups, the default (foreach / for-loop) implementation
-            opt = torch.optim.AdamW(opt.param_groups, lr=cfg.train.lr)
+        if not fused:  # the reference: the same groups, the plain for-loop implementation
+            groups = [{"params": g["params"], "lr": g["lr"], "weight_decay": g["weight_decay"]}
+                      for g in opt.param_groups]
+            opt = torch.optim.AdamW(groups, lr=cfg.train.lr, foreach=False, fused=False)
         for _ in range(3):
             loop.train_step(cfg, model, batch, opt, [p for p in model.parameters() if p.requires_grad],
                             torch.device(DEVICE))
         models.append(model)
         opts.append(opt)
     if DEVICE == "cuda":
-        assert opts[0].defaults.get("fused") is True
+        assert opts[0].defaults.get("fused") is True and all(g["fused"] for g in opts[0].param_groups)
+    assert not opts[1].defaults.get("fused") and not any(g.get("fused") for g in opts[1].param_groups)
     for (n, a), b in zip(models[0].named_parameters(), models[1].parameters(), strict=True):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6, msg=n)
 
@@ -82,7 +85,10 @@ def test_cuda_resume_reproduces_the_loss_curve(tmp_path, fake_data, amp: str) ->
     full = loop.train(_cfg(tmp_path, "name=full", f"train.amp={amp}"), progress=False)
     part = loop.train(_cfg(tmp_path, "name=part", f"train.amp={amp}", "train.steps=3"), progress=False)
     loop.train(loop.resume_config(part, ["train.steps=6"]), resume=True, progress=False)
-    assert _losses(part) == pytest.approx(_losses(full), rel=1e-5, abs=1e-6)
+    # fp32: to float round-off; bf16 autocast: to bf16 precision (CUDA attention backward kernels may
+    # accumulate in a nondeterministic order, which bf16 rounding can make visible)
+    rel = 1e-5 if amp == "none" else 1e-2
+    assert _losses(part) == pytest.approx(_losses(full), rel=rel, abs=1e-6)
 
 
 def test_sac_ensemble_learns_point_robot_on_cuda() -> None:
