@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
 # Issue 10's Cheetah study, resumable piece by piece (every step skips what is already done):
+#   0. cells already finished and committed under results/cheetah-cpu/ are restored into runs/ (done)
 #   1-2. the sweep configs/sweeps/cheetah_cpu.yaml, which first collects the data of the families it
 #      runs (= configs/cpu/cheetah_{dir,vel}_data.yaml); extra arguments go to `lpdt sweep`, e.g.
 #      sweep.only=family=cheetah_dir
@@ -15,6 +16,14 @@ lpdt=${LPDT:-.venv/bin/lpdt}
 study=cheetah-cpu
 runs=runs/$study
 out=results/$study
+# cells finished in an earlier session (on any machine) are committed under results/: their small files
+# are all a finished cell needs, so they count as done here and are not trained again
+if [ -d "$out" ]; then
+  for r in "$out"/*/; do
+    r=${r%/}
+    if [ -f "$r/config.yaml" ] && [ ! -e "$runs/$(basename "$r")" ]; then mkdir -p "$runs" && cp -r "$r" "$runs/"; fi
+  done
+fi
 "$lpdt" sweep -c configs/sweeps/cheetah_cpu.yaml "$@"
 for run in "$runs"/*_cheetah_dir_*/; do
   run=${run%/}

@@ -370,6 +370,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # output piped into e.g. `head`, which closed early: not an error of ours
+        sys.stderr = open(os.devnull, "w")  # noqa: SIM115 - keep Python's exit-time flush quiet
+        return 0
     return 0
 
 
