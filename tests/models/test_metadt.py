@@ -18,19 +18,23 @@ from lpdt.envs import get_family
 from lpdt.models.metadt import MetaDT, WorldModel, history_offsets, segment_scores, select_start, world_model_loss
 
 
-def toy_episode(goal: np.ndarray, task: int, rng: np.random.Generator, T: int = 20) -> Episode:
-    """A noisy goal-seeking point_robot episode (the env's own dynamics and reward)."""
-    pos = np.zeros(2)
-    gain = rng.uniform(0.2, 1.0)
-    obs, acts, rews = [], [], []
+def walk(goal: np.ndarray, task: int, T: int, action) -> Episode:  # noqa: ANN001
+    """A point_robot episode from the origin under ``action(pos)`` (the env's own dynamics and reward)."""
+    pos, obs, acts, rews = np.zeros(2), [], [], []
     for _ in range(T):
-        a = np.clip(gain * (goal - pos) + rng.normal(0, 0.05, 2), -0.1, 0.1)
+        a = action(pos)
         obs.append(pos.copy())
         pos = pos + a
         acts.append(a)
         rews.append(-np.linalg.norm(pos - goal))
     return Episode(np.asarray(obs, np.float32), np.asarray(acts, np.float32), np.asarray(rews, np.float32), task,
                    last_observation=pos.astype(np.float32))
+
+
+def toy_episode(goal: np.ndarray, task: int, rng: np.random.Generator, T: int = 20) -> Episode:
+    """A noisy goal-seeking point_robot episode."""
+    gain = rng.uniform(0.2, 1.0)
+    return walk(goal, task, T, lambda pos: np.clip(gain * (goal - pos) + rng.normal(0, 0.05, 2), -0.1, 0.1))
 
 
 def toy_data(tasks: list[int], n_eps: int = 4, n_prompts: int = 2, seed: int = 0):
@@ -118,15 +122,7 @@ def test_sampler_prompt_is_the_world_models_worst_window(tmp_path, toy_store):
 
 def random_walk_episode(goal: np.ndarray, task: int, rng: np.random.Generator, T: int = 20) -> Episode:
     """Uniform random actions: states and actions carry nothing of the task, only rewards do."""
-    pos, obs, acts, rews = np.zeros(2), [], [], []
-    for _ in range(T):
-        a = rng.uniform(-0.1, 0.1, 2)
-        obs.append(pos.copy())
-        pos = pos + a
-        acts.append(a)
-        rews.append(-np.linalg.norm(pos - goal))
-    return Episode(np.asarray(obs, np.float32), np.asarray(acts, np.float32), np.asarray(rews, np.float32), task,
-                   last_observation=pos.astype(np.float32))
+    return walk(goal, task, T, lambda pos: rng.uniform(-0.1, 0.1, 2))
 
 
 def test_world_model_loss_falls_and_representation_separates_unseen_tasks():

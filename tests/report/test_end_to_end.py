@@ -51,6 +51,7 @@ def test_train_eval_report_two_seeds(tmp_path: Path, fake_data, monkeypatch: pyt
     saved = json.loads((runs / "pr-a" / "eval" / "last.json").read_text())
     assert saved["references"] == REFS and saved["timing"]["batch"] == 10 and saved["timing"]["device"] == "cpu"
     assert len(saved["timing"]["rollout_s"]) == 2 and all(s["rollout_s"] > 0 for s in saved["seeds"])
+    assert saved["timing"]["fast"] is True and not any("fast" in s for s in saved["seeds"])  # the KV-cached path ran
     # a second evaluation under a label (another target) keeps the first file
     other = make_config(overrides=["eval.episodes=2", "eval.seeds=[0,1]", "eval.target=-1", "eval.label=t-1"]).eval
     evaluate.evaluate_run(trained[0], other, device="cpu")

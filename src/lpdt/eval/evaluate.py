@@ -36,6 +36,7 @@ from lpdt.envs import family_from_config, get_family
 from lpdt.envs.base import TaskFamily
 from lpdt.envs.tasks_file import first_mismatch
 from lpdt.errors import DataError
+from lpdt.eval.fast import is_fast
 from lpdt.eval.policies import make_policy
 from lpdt.eval.prompt_selection import draw_candidates, select_prompts
 from lpdt.eval.rollout import Policy, RandomPolicy, prompt_window, run_batched
@@ -123,7 +124,7 @@ def evaluate_model(
         res = run_batched(fam, tasks, ecfg.episodes, pol, seed, vector_env=ecfg.vector_env)
         entry = {"seed": seed, "score": res.score, "per_task": res.per_task(),
                  "online_episodes_used": sel.online_episodes if sel else own,
-                 "rollout_s": time.perf_counter() - tic}
+                 "rollout_s": time.perf_counter() - tic, "fast": is_fast(pol)}
         if prompt_s is not None:
             entry["prompt_s"] = prompt_s
         if sel:
@@ -142,8 +143,7 @@ def evaluate_model(
         "online_episodes_per_task": ecfg.select_candidates * ecfg.select_episodes if ecfg.prompt == "select" else 0,
     }
     result["timing"] = {"rollout_s": [s["rollout_s"] for s in per_seed], "batch": len(tasks) * ecfg.episodes,
-                        "device": device_name(dev),
-                        "fast": ecfg.fast and cfg.model.variant != "metadt"}  # Meta-DT: full forward
+                        "device": device_name(dev), "fast": all([s.pop("fast") for s in per_seed])}
     if cfg.model.variant == "metadt":  # the world model's prompt choice, once per seed before the rollout
         result["timing"]["prompt_s"] = [s.get("prompt_s", 0.0) for s in per_seed]
         result["metadt_prompt"] = cfg.model.metadt.prompt

@@ -159,6 +159,11 @@ class _FastMixin:
         return h_step
 
 
+def is_fast(policy: object) -> bool:
+    """Whether ``policy`` runs the KV-cached path (what an eval file records as ``timing.fast``)."""
+    return isinstance(policy, _FastMixin)
+
+
 class FastDTPolicy(_FastMixin, DTPolicy):
     """:class:`DTPolicy` with the cached prompt and incremental decoding (same actions)."""
 
