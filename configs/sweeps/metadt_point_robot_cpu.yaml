@@ -11,21 +11,21 @@ collect: true
 overrides:
   - runs_dir=runs/cpu
   - data_dir=data/cpu
-  - train.steps=2000
-  - train.warmup_steps=200
+  - train.steps=500
+  - train.warmup_steps=50
   - train.lr=1.0e-3
-  - train.batch_per_task=2
-  - train.eval_every=500
+  - train.batch_per_task=1                # 45 sequences per step
+  - train.eval_every=250
   - eval.episodes=20
   - eval.seeds=[0,1,2]
   - model.metadt.wm_steps=1000
   - model.metadt.wm_batch_size=128
-  - model.metadt.no_prompt_steps=400      # Meta-DT: the first 20 % of the steps without a prompt
+  - model.metadt.no_prompt_steps=100      # Meta-DT: the first 20 % of the steps without a prompt
 methods:
   lpdt-classifier: [model.backbone.kind=pretrained, model.backbone.lm=smollm2-135m, model.backbone.n_layers_keep=2,
                     model.backbone.finetune=lora, model.reg=classifier]
-grid:
-  method: [prompt-dt, lpdt-classifier, meta-dt, meta-dt-zero-shot]
+grid:                      # cells in this order: seed, then method (a partial run stays balanced)
   family: [point_robot]
   train.seed: [0, 1, 2]
-sweep: {executor: process, workers: 1}
+  method: [prompt-dt, lpdt-classifier, meta-dt, meta-dt-zero-shot]
+sweep: {executor: serial, workers: 1}
