@@ -2,9 +2,11 @@
 # seeds. Same data, budget, batch and evaluation for every method; Meta-DT adds its world-model stage
 # (model.metadt.*, applied to Meta-DT cells only: other methods ignore it and keep their run names).
 # LPDT is SmolLM2-135M (offline) truncated to its first 2 layers, LoRA, classifier (as table1_cpu).
-# Expect about an hour per method on 2 cores; cells resume across sessions.
-#   lpdt sweep  -c configs/sweeps/metadt_point_robot_cpu.yaml [sweep.workers=2]
-#   lpdt report --runs-dir runs/cpu/metadt-point-robot-cpu --table 1
+# 500 steps of batch 45 per method (the paper: ~50k-100k): measured 47 min for all 12 cells with one
+# torch thread beside another job (LPDT ~9 min a cell, the others 1.5-2.5 min; docs/results.md);
+# cells resume across sessions. Results: results/metadt-point-robot-cpu/ (report.md).
+#   OMP_NUM_THREADS=1 lpdt sweep -c configs/sweeps/metadt_point_robot_cpu.yaml
+#   lpdt report --runs-dir runs/cpu/metadt-point-robot-cpu --table all
 name: metadt-point-robot-cpu
 base: ../cpu/point_robot.yaml
 collect: true
