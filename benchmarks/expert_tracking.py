@@ -7,7 +7,7 @@ its expert (``lpdt data info``'s "SAC checkpoints chosen") is rolled out twice w
 seeds: with actions sampled from the squashed Gaussian (how the expert datasets are collected,
 as in Meta-DT's ``get_datasets.py``) and with its mean action (deterministic; how checkpoints are
 scored). Printed per task: mean return, and on Cheetah-vel the mean |v − v*| of the episodes
-(:func:`lpdt.envs.cheetah.velocity_error`). The gap between the two rows is the exploration
+(``multitask_vs_pertask.summarise``, shared with that benchmark). The gap between the two rows is the exploration
 noise of SAC's fixed temperature (``collect.ent_coef``) that the behaviour data carry.
 """
 
@@ -23,11 +23,12 @@ import numpy as np
 
 def measure(data_dir: str, family: str, tasks: list[int] | None, episodes: int) -> dict[str, Any]:
     """``{"tasks": [...], "sampled": {...}, "mean": {...}}``, each ``{"returns": [...], "vel_err": [...] | None}``."""
+    from multitask_vs_pertask import summarise  # benchmarks/ is sys.path[0] when run as a script
+
     from lpdt.collect.jobs import checkpoint_path
     from lpdt.collect.policy import Policy, load_task_checkpoints, rollout
     from lpdt.data.storage import read_manifest
     from lpdt.envs import get_family
-    from lpdt.envs.cheetah import velocity_error
 
     fam = get_family(family)
     man = read_manifest(data_dir, family)
@@ -42,12 +43,7 @@ def measure(data_dir: str, family: str, tasks: list[int] | None, episodes: int) 
                            "expert_step": [steps[t] for t in tasks], "episodes": episodes}
     for name, det in (("sampled", False), ("mean", True)):
         eps = rollout(pol, fam, tasks, episodes, det, [7000 + t for t in tasks])
-        rets = [float(np.mean([e.ret for e in row])) for row in eps]
-        err = None
-        if family == "cheetah_vel":
-            err = [float(np.mean([velocity_error(e.observations, e.last_observation, fam.task_params(t)["velocity"])
-                                  for e in row])) for t, row in zip(tasks, eps, strict=True)]
-        out[name] = {"returns": rets, "vel_err": err}
+        out[name] = summarise(fam, tasks, eps)
     return out
 
 

@@ -36,22 +36,29 @@ class TenPercent:
             print(f"  {self.name}: {self.done} / {self.total} steps, {took:.0f} s", flush=True)
 
 
+def summarise(fam: Any, tasks: list[int], eps: list[list[Any]]) -> dict[str, Any]:
+    """``{"returns": [...], "vel_err": [...] | None}``: per task (row of ``eps``), the mean return and on
+    Cheetah-vel the mean |v − v*| (:func:`lpdt.envs.cheetah.velocity_error`) of its episodes."""
+    from lpdt.envs.cheetah import velocity_error
+
+    rets = [float(np.mean([e.ret for e in row])) for row in eps]
+    err = None
+    if fam.name == "cheetah_vel":
+        err = [float(np.mean([velocity_error(e.observations, e.last_observation, fam.task_params(t)["velocity"])
+                              for e in row])) for t, row in zip(tasks, eps, strict=True)]
+    return {"returns": rets, "vel_err": err}
+
+
 def score(fam: Any, res: Any, rows: list[int], tasks: list[int], episodes: int) -> dict[int, dict[str, Any]]:
     """``{step: {"returns": [...], "vel_err": [...] | None}}`` of the result's checkpoints on ``tasks``."""
     from lpdt.collect.policy import Policy, rollout
-    from lpdt.envs.cheetah import velocity_error
 
     out: dict[int, dict[str, Any]] = {}
     envs: dict[int, list[Any]] = {}
     for s in res.steps:
         w = {k: v[rows] for k, v in res.actor[s].items()}
         eps = rollout(Policy(w, res.low, res.high), fam, tasks, episodes, True, [1000 + t for t in tasks], envs)
-        rets = [float(np.mean([e.ret for e in row])) for row in eps]
-        err = None
-        if fam.name == "cheetah_vel":
-            err = [float(np.mean([velocity_error(e.observations, e.last_observation, fam.task_params(t)["velocity"])
-                                  for e in row])) for t, row in zip(tasks, eps, strict=True)]
-        out[s] = {"returns": rets, "vel_err": err}
+        out[s] = summarise(fam, tasks, eps)
     for group in envs.values():
         for env in group:
             env.close()
