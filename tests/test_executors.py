@@ -42,3 +42,104 @@ def test_a_failing_job_raises(executor):
 def test_unknown_executor():
     with pytest.raises(ConfigError, match="not one of"):
         run_jobs(square, [(1,)], "threads")
+
+
+# ---------------------------------------------------------------- pool workers never outlive their parent
+
+_PARENT = """
+import sys
+from lpdt.executors import run_jobs
+from slow_job import write_pid_and_sleep
+run_jobs(write_pid_and_sleep, [(sys.argv[1],)], "process", workers=1)
+"""
+
+_JOB = """
+import os, time
+
+def write_pid_and_sleep(path, progress=None):
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        f.write(str(os.getpid()))
+    os.replace(tmp, path)
+    time.sleep(600)  # a long job (SAC) the parent is stopped in the middle of
+"""
+
+
+def _alive(pid: int) -> bool:
+    import os
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie (exited, not yet reaped by its new parent) counts as gone
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(") ", 1)[1][0] != "Z"
+    except OSError:
+        return True
+
+
+def _start_parent(tmp_path):
+    import os
+    import subprocess
+    import sys
+    import time
+    (tmp_path / "slow_job.py").write_text(_JOB)
+    pidfile = tmp_path / "worker.pid"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])}
+    parent = subprocess.Popen([sys.executable, "-c", _PARENT, str(pidfile)], env=env)
+    deadline = time.time() + 120
+    while not pidfile.exists():
+        assert parent.poll() is None, "the parent exited before its worker started"
+        assert time.time() < deadline, "the pool worker did not start within 120 s"
+        time.sleep(0.1)
+    return parent, int(pidfile.read_text())
+
+
+def _wait_gone(pid: int, seconds: float) -> bool:
+    import time
+    deadline = time.time() + seconds
+    while time.time() < deadline:
+        if not _alive(pid):
+            return True
+        time.sleep(0.1)
+    return False
+
+
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="needs /proc and POSIX signals")
+@pytest.mark.parametrize("signal_name", ["SIGKILL", "SIGTERM"])
+def test_a_killed_parent_leaves_no_worker_running(tmp_path, signal_name):
+    """A parent killed with no chance to clean up: its pool worker ends itself (the watchdog)."""
+    import os
+    import signal
+    parent, worker = _start_parent(tmp_path)
+    try:
+        assert _alive(worker)
+        os.kill(parent.pid, getattr(signal, signal_name))
+        parent.wait(timeout=30)
+        assert _wait_gone(worker, 15), f"pool worker {worker} still runs after its parent got {signal_name}"
+    finally:
+        parent.kill()
+        if _alive(worker):
+            os.kill(worker, signal.SIGKILL)
+
+
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="needs /proc and POSIX signals")
+def test_ctrl_c_stops_the_running_job_at_once(tmp_path):
+    """Ctrl-C in the parent: it exits promptly (it does not wait the job's 600 s) and the worker is gone."""
+    import os
+    import signal
+    import subprocess
+    parent, worker = _start_parent(tmp_path)
+    try:
+        os.kill(parent.pid, signal.SIGINT)  # the parent only, as when a supervisor interrupts it
+        try:
+            parent.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            pytest.fail("after Ctrl-C the parent still waits for its running job")
+        assert parent.returncode != 0
+        assert _wait_gone(worker, 15), f"pool worker {worker} still runs after Ctrl-C in its parent"
+    finally:
+        parent.kill()
+        if _alive(worker):
+            os.kill(worker, signal.SIGKILL)

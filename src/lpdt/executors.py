@@ -12,11 +12,20 @@ plain function of picklable arguments, called as ``fn(*args, progress=callback)`
 
 Results come back in job order; ``on_result(index, result)`` is called as each job finishes.
 A failing job cancels the jobs not yet started and re-raises its error.
+
+Pool workers never outlive their parent: an interrupt in the parent (Ctrl-C, SystemExit)
+terminates the running workers instead of waiting for their jobs to end, and each worker
+exits by itself within a second when its parent is gone (killed with SIGTERM/SIGKILL, which
+leaves no chance to clean up). Without this, a killed ``lpdt collect`` left its SAC worker
+training on for hours, taking the cores of whatever ran next.
 """
 
 from __future__ import annotations
 
+import os
 import queue as queue_mod
+import threading
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any
@@ -45,6 +54,32 @@ def _drain(q: Any, on_progress: Progress | None) -> None:
             return
         if on_progress is not None:
             on_progress(kind, n)
+
+
+def _exit_with_parent(parent_pid: int, interval: float) -> None:
+    """Watchdog body: end this process as soon as ``parent_pid`` is no longer its parent."""
+    while os.getppid() == parent_pid:
+        time.sleep(interval)
+    os._exit(1)  # the parent died: nobody wants this job's result; no cleanup that could block
+
+
+def _pool_worker_init(parent_pid: int, initializer: Callable[[], None] | None, interval: float = 1.0) -> None:
+    """First thing in every pool worker: the parent watchdog (a daemon thread), then ``initializer``."""
+    threading.Thread(target=_exit_with_parent, args=(parent_pid, interval), daemon=True,
+                     name="lpdt-parent-watchdog").start()
+    if initializer is not None:
+        initializer()
+
+
+def _terminate_pool(pool: ProcessPoolExecutor) -> None:
+    """Stop a pool now: cancel queued jobs and terminate the workers still running one."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())  # CPython's pid -> Process map
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        if proc.is_alive():
+            proc.terminate()
+    for proc in procs:
+        proc.join(timeout=5)
 
 
 def _with_initializer(fn: Callable[..., Any], initializer: Callable[[], None] | None, args: tuple) -> Any:
@@ -110,18 +145,26 @@ def _run_pool(fn: Callable[..., Any], jobs: Sequence[tuple], workers: int, on_pr
     ctx = mp.get_context("spawn")
     with ctx.Manager() as manager:
         q = manager.Queue()
-        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx, initializer=initializer) as pool:
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx,
+                                   initializer=_pool_worker_init, initargs=(os.getpid(), initializer))
+        try:
             futures: dict[Future, int] = {pool.submit(fn, *args, progress=QueueProgress(q)): i
                                           for i, args in enumerate(jobs)}
             pending = set(futures)
-            try:
-                while pending:
-                    finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-                    _drain(q, on_progress)
-                    for f in finished:
-                        done(futures[f], f.result())
-            except BaseException:
-                for f in pending:
-                    f.cancel()
-                raise
-            _drain(q, on_progress)
+            while pending:
+                finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                _drain(q, on_progress)
+                for f in finished:
+                    done(futures[f], f.result())
+        except Exception:
+            # a job failed: the jobs not yet started are dropped, the running ones may finish
+            # (collection jobs write their own datasets, which a resumed run then keeps)
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+        except BaseException:
+            # Ctrl-C / SystemExit: stop now; not `with pool:`, whose exit would wait for the running
+            # jobs (hours of SAC) to end
+            _terminate_pool(pool)
+            raise
+        pool.shutdown(wait=True)
+        _drain(q, on_progress)
