@@ -47,7 +47,10 @@ def test_unknown_executor():
 # ---------------------------------------------------------------- pool workers never outlive their parent
 
 _PARENT = """
-import sys
+import signal, sys
+# a shell's background job starts with SIGINT ignored, so Python would not turn it into
+# KeyboardInterrupt; a terminal's Ctrl-C always does
+signal.signal(signal.SIGINT, signal.default_int_handler)
 from lpdt.executors import run_jobs
 from slow_job import write_pid_and_sleep
 run_jobs(write_pid_and_sleep, [(sys.argv[1],)], "process", workers=1)
