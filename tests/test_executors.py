@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
+import time
+
 import pytest
 
 from lpdt.errors import ConfigError
@@ -68,8 +74,10 @@ def write_pid_and_sleep(path, progress=None):
 """
 
 
+LINUX_ONLY = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs /proc and POSIX signals")
+
+
 def _alive(pid: int) -> bool:
-    import os
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -83,10 +91,6 @@ def _alive(pid: int) -> bool:
 
 
 def _start_parent(tmp_path):
-    import os
-    import subprocess
-    import sys
-    import time
     (tmp_path / "slow_job.py").write_text(_JOB)
     pidfile = tmp_path / "worker.pid"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])}
@@ -100,7 +104,6 @@ def _start_parent(tmp_path):
 
 
 def _wait_gone(pid: int, seconds: float) -> bool:
-    import time
     deadline = time.time() + seconds
     while time.time() < deadline:
         if not _alive(pid):
@@ -109,12 +112,10 @@ def _wait_gone(pid: int, seconds: float) -> bool:
     return False
 
 
-@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="needs /proc and POSIX signals")
+@LINUX_ONLY
 @pytest.mark.parametrize("signal_name", ["SIGKILL", "SIGTERM"])
 def test_a_killed_parent_leaves_no_worker_running(tmp_path, signal_name):
     """A parent killed with no chance to clean up: its pool worker ends itself (the watchdog)."""
-    import os
-    import signal
     parent, worker = _start_parent(tmp_path)
     try:
         assert _alive(worker)
@@ -127,12 +128,9 @@ def test_a_killed_parent_leaves_no_worker_running(tmp_path, signal_name):
             os.kill(worker, signal.SIGKILL)
 
 
-@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="needs /proc and POSIX signals")
+@LINUX_ONLY
 def test_ctrl_c_stops_the_running_job_at_once(tmp_path):
     """Ctrl-C in the parent: it exits promptly (it does not wait the job's 600 s) and the worker is gone."""
-    import os
-    import signal
-    import subprocess
     parent, worker = _start_parent(tmp_path)
     try:
         os.kill(parent.pid, signal.SIGINT)  # the parent only, as when a supervisor interrupts it
