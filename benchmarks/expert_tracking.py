@@ -9,6 +9,8 @@ as in Meta-DT's ``get_datasets.py``) and with its mean action (deterministic; ho
 scored). Printed per task: mean return, and on Cheetah-vel the mean |v − v*| of the episodes
 (``multitask_vs_pertask.summarise``, shared with that benchmark). The gap between the two rows is the exploration
 noise of SAC's fixed temperature (``collect.ent_coef``) that the behaviour data carry.
+``--noise-scales 0.5 0.25`` adds a row per lower temperature (``collect.rollout_noise``: the
+policy's std scaled by that factor, the same draws), to choose a collection's rollout noise.
 """
 
 from __future__ import annotations
@@ -21,8 +23,15 @@ from typing import Any
 import numpy as np
 
 
-def measure(data_dir: str, family: str, tasks: list[int] | None, episodes: int) -> dict[str, Any]:
-    """``{"tasks": [...], "sampled": {...}, "mean": {...}}``, each ``{"returns": [...], "vel_err": [...] | None}``."""
+def mode_name(scale: float) -> str:
+    """The result key of one noise scale: ``sampled`` (1), ``mean`` (0), else ``noise_<scale>``."""
+    return {1.0: "sampled", 0.0: "mean"}.get(float(scale), f"noise_{float(scale):g}")
+
+
+def measure(data_dir: str, family: str, tasks: list[int] | None, episodes: int,
+            noise_scales: tuple[float, ...] = ()) -> dict[str, Any]:
+    """``{"tasks": [...], "sampled": {...}, "mean": {...}, "noise_0.5": {...}, "modes": [...]}``,
+    each mode ``{"returns": [...], "vel_err": [...] | None}``."""
     from multitask_vs_pertask import summarise  # benchmarks/ is sys.path[0] when run as a script
 
     from lpdt.collect.jobs import checkpoint_path
@@ -41,27 +50,32 @@ def measure(data_dir: str, family: str, tasks: list[int] | None, episodes: int) 
     pol = Policy.stack([cks[t].policy(steps[t]) for t in tasks])
     out: dict[str, Any] = {"family": family, "data_dir": data_dir, "tasks": tasks,
                            "expert_step": [steps[t] for t in tasks], "episodes": episodes}
-    for name, det in (("sampled", False), ("mean", True)):
-        eps = rollout(pol, fam, tasks, episodes, det, [7000 + t for t in tasks])
-        out[name] = summarise(fam, tasks, eps)
+    scales = [1.0, *[float(z) for z in noise_scales if float(z) not in (0.0, 1.0)], 0.0]
+    out["modes"] = [mode_name(z) for z in scales]
+    for z in scales:  # the same env seeds and noise draws in every mode
+        eps = rollout(pol, fam, tasks, episodes, z == 0.0, [7000 + t for t in tasks], noise_scale=z)
+        out[mode_name(z)] = summarise(fam, tasks, eps)
     return out
 
 
 def table(res: dict[str, Any]) -> str:
-    """A markdown table of :func:`measure`'s result, one row per task and a mean row."""
-    vel = res["sampled"]["vel_err"] is not None
-    head = "| task | expert checkpoint | return, sampled | return, mean action |"
-    head += " \\|v − v*\\|, sampled | \\|v − v*\\|, mean action |" if vel else ""
-    lines = [head, "|" + "---|" * (6 if vel else 4)]
-    rows = list(zip(res["tasks"], res["expert_step"], res["sampled"]["returns"], res["mean"]["returns"], strict=True))
-    for i, (t, s, a, b) in enumerate(rows):
-        line = f"| {t} | {s} | {a:.1f} | {b:.1f} |"
-        if vel:
-            line += f" {res['sampled']['vel_err'][i]:.3f} | {res['mean']['vel_err'][i]:.3f} |"
-        lines.append(line)
-    line = f"| mean | | {np.mean(res['sampled']['returns']):.1f} | {np.mean(res['mean']['returns']):.1f} |"
+    """A markdown table of :func:`measure`'s result, one row per task and a mean row, a column pair per mode."""
+    modes = res.get("modes", ["sampled", "mean"])
+    label = {"sampled": "sampled", "mean": "mean action"}
+    names = [label.get(m, m.replace("noise_", "noise × ")) for m in modes]
+    vel = res[modes[0]]["vel_err"] is not None
+    head = "| task | expert checkpoint |" + "".join(f" return, {n} |" for n in names)
     if vel:
-        line += f" {np.mean(res['sampled']['vel_err']):.3f} | {np.mean(res['mean']['vel_err']):.3f} |"
+        head += "".join(f" \\|v − v*\\|, {n} |" for n in names)
+    lines = [head, "|" + "---|" * (2 + len(modes) * (2 if vel else 1))]
+    for i, (t, s) in enumerate(zip(res["tasks"], res["expert_step"], strict=True)):
+        line = f"| {t} | {s} |" + "".join(f" {res[m]['returns'][i]:.1f} |" for m in modes)
+        if vel:
+            line += "".join(f" {res[m]['vel_err'][i]:.3f} |" for m in modes)
+        lines.append(line)
+    line = "| mean | |" + "".join(f" {np.mean(res[m]['returns']):.1f} |" for m in modes)
+    if vel:
+        line += "".join(f" {np.mean(res[m]['vel_err']):.3f} |" for m in modes)
     lines.append(line)
     return "\n".join(lines)
 
@@ -72,9 +86,11 @@ def main() -> None:
     p.add_argument("--family", default="cheetah_vel")
     p.add_argument("--tasks", type=int, nargs="+", default=None, help="default: the family's test tasks")
     p.add_argument("--episodes", type=int, default=10, help="episodes per task and mode")
+    p.add_argument("--noise-scales", type=float, nargs="*", default=[],
+                   help="extra rollout noise scales between 0 (mean) and 1 (sampled), e.g. 0.5 0.25")
     p.add_argument("--json", type=Path)
     a = p.parse_args()
-    res = measure(a.data_dir, a.family, a.tasks, a.episodes)
+    res = measure(a.data_dir, a.family, a.tasks, a.episodes, tuple(a.noise_scales))
     print(table(res))
     if a.json:
         a.json.write_text(json.dumps(res, indent=2) + "\n")

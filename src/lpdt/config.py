@@ -55,7 +55,7 @@ _RANGES: dict[str, str] = {
     **{f"collect.{k}": ">=1" for k in ("sac_steps", "batch_size", "hidden", "checkpoint_every",
                                         "checkpoint_eval_episodes", "episodes", "prompt_episodes", "workers",
                                         "buffer_size")},
-    **{f"collect.{k}": ">=0" for k in ("learning_starts", "ent_coef", "seed", "tasks")},
+    **{f"collect.{k}": ">=0" for k in ("learning_starts", "ent_coef", "seed", "tasks", "rollout_noise")},
     **{f"collect.{k}": "[0,1]" for k in ("gamma", "medium_fraction", "mixed_expert_share")},
     "collect.lr": ">0", "collect.tau": "(0,1]",
     **{f"model.backbone.{k}": ">=1" for k in ("n_layer", "n_head", "hidden", "n_layers_keep", "lora_r")},
@@ -164,6 +164,13 @@ class CollectConfig(_Checked):
     the first checkpoint's score to the best one's."""
     mixed_expert_share: float = 0.3
     """Share of expert episodes in the ``mixed`` quality (the rest are medium)."""
+    rollout_noise: float = 1.0
+    """Scale of the Gaussian noise of the data rollouts (medium, expert, mixed, prompt), in units
+    of the policy's own std: 1.0 samples the SAC policy as it is (Meta-DT's ``get_datasets.py``,
+    our default); 0 takes its mean action; in between, a lower temperature. A deliberate option
+    beyond the reference code: at a fixed entropy coefficient the sampling noise alone costs
+    Cheetah-vel's expert data ~0.3 m/s of velocity tracking (docs/results.md). Only the
+    rollouts change, so SAC checkpoints are reused when this is all that differs."""
     qualities: tuple[str, ...] = ("medium", "expert", "mixed")
     """Dataset qualities to write; any of medium, expert, mixed, replay."""
     tasks: tuple[int, ...] | None = None

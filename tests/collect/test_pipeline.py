@@ -92,6 +92,35 @@ def test_resume_rolls_out_missing_datasets_without_retraining(tmp_path: Path) ->
         np.testing.assert_array_equal(a.actions, b.actions)
 
 
+def test_rollout_noise_rerolls_the_data_but_reuses_the_sac_checkpoints(tmp_path: Path) -> None:
+    import shutil
+
+    from lpdt.collect.jobs import fingerprint
+    from lpdt.config import to_dict
+
+    cfg = tiny(tmp_path, "collect.tasks=[4]", "collect.qualities=[expert]")
+    collect(cfg, progress=False)
+    # rollout_noise at its default (1.0) is left out of the fingerprint: data written before the key existed stay valid
+    assert "rollout_noise" not in st.dataset_info(tmp_path, FAM, 4, "expert")["fingerprint"]
+    assert "rollout_noise" not in fingerprint(to_dict(cfg.collect), 60)
+    before = st.load_episodes(tmp_path, FAM, "expert", [4])[4]
+    ck = checkpoint_path(tmp_path, FAM, 4)
+    ck_mtime = ck.stat().st_mtime_ns
+    cool = tiny(tmp_path, "collect.tasks=[4]", "collect.qualities=[expert]", "collect.rollout_noise=0.5")
+    with pytest.raises(DataError, match="other settings.*rollout_noise: None -> 0.5"):
+        collect(cool, progress=False)  # the data on disk were sampled at full noise
+    for q in ("expert", st.PROMPT):
+        shutil.rmtree(st.dataset_path(tmp_path, FAM, 4, q))
+    collect(cool, progress=False)
+    assert ck.stat().st_mtime_ns == ck_mtime  # only the rollouts changed: SAC was not retrained
+    info = st.dataset_info(tmp_path, FAM, 4, "expert")
+    assert info["fingerprint"]["rollout_noise"] == 0.5 and info["rollout_noise"] == 0.5
+    after = st.load_episodes(tmp_path, FAM, "expert", [4])[4]
+    assert not np.array_equal(before[0].actions, after[0].actions)
+    with pytest.raises(ConfigError, match="rollout_noise"):
+        tiny(tmp_path, "collect.rollout_noise=-1")
+
+
 def test_other_settings_are_an_error_not_a_mix(tmp_path: Path) -> None:
     collect(tiny(tmp_path, "collect.tasks=[5]"), progress=False)
     with pytest.raises(DataError, match="other settings.*episodes"):

@@ -221,3 +221,19 @@ def test_sb3_honours_buffer_size_and_learning_starts(fam, monkeypatch) -> None:
     model = made[0]
     assert model.replay_buffer.buffer_size == 16 and model.replay_buffer.full
     assert model.learning_starts == 20 and model._n_updates == 40
+
+
+def test_rollout_noise_scale_interpolates_between_the_mean_and_the_policy(fam) -> None:
+    pol = Policy(EnsembleSAC(1, 2, 2, hidden=16, seed=6).actor_state(), *fam.action_bounds())
+    mean = rollout(pol, fam, [3], 2, True, [7])[0]
+    full = rollout(pol, fam, [3], 2, False, [7])[0]
+    one = rollout(pol, fam, [3], 2, False, [7], noise_scale=1.0)[0]
+    zero = rollout(pol, fam, [3], 2, False, [7], noise_scale=0.0)[0]
+    half = rollout(pol, fam, [3], 2, False, [7], noise_scale=0.5)[0]
+    for a, b, c, d in zip(mean, full, one, zero, strict=True):
+        np.testing.assert_array_equal(b.actions, c.actions)  # 1.0 is the policy as it is
+        np.testing.assert_allclose(d.actions, a.actions, atol=1e-6)  # 0 is the mean action
+    # the first step starts from the same state in every rollout: the half-noise action lies between
+    # the mean and the full-noise one (tanh is monotone, the same draw z), strictly, per dimension
+    a0, h0, f0 = mean[0].actions[0], half[0].actions[0], full[0].actions[0]
+    assert np.all(np.abs(h0 - a0) < np.abs(f0 - a0)) and np.all(np.sign(h0 - a0) == np.sign(f0 - a0))

@@ -37,11 +37,24 @@ NON_DATA_KEYS = ("tasks", "workers", "executor", "qualities", "references")
 _PURPOSE = {"eval": 1, "medium": 2, "expert": 3, "mixed-medium": 4, "mixed-expert": 5, PROMPT: 6, "train": 7}
 
 
+#: keys added after data had been written with this format, and the value all that data was made
+#: with: at that value a key is left out of the fingerprint, so earlier datasets and checkpoints stay valid
+ADDED_KEYS: dict[str, Any] = {"rollout_noise": 1.0}
+#: fingerprint keys that change only the rollouts, not SAC training: not part of a checkpoint's fingerprint
+ROLLOUT_ONLY_KEYS = ("rollout_noise",)
+
+
 def fingerprint(collect_cfg: dict[str, Any], sac_steps: int) -> dict[str, Any]:
-    """The settings that determine a task's data; stored with every dataset and checkpoint file."""
-    fp = {k: v for k, v in collect_cfg.items() if k not in NON_DATA_KEYS}
+    """The settings that determine a task's data; stored with every dataset (checkpoints: :func:`sac_fingerprint`)."""
+    fp = {k: v for k, v in collect_cfg.items()
+          if k not in NON_DATA_KEYS and not (k in ADDED_KEYS and v == ADDED_KEYS[k])}
     fp["sac_steps"] = int(sac_steps)
     return fp
+
+
+def sac_fingerprint(fp: dict[str, Any]) -> dict[str, Any]:
+    """The part of a data fingerprint that determines a task's SAC checkpoints (no rollout-only keys)."""
+    return {k: v for k, v in fp.items() if k not in ROLLOUT_ONLY_KEYS}
 
 
 def task_seed(seed: int, task_id: int, purpose: str) -> int:
@@ -184,13 +197,14 @@ def _train(cfg: Any, fam: Any, tasks: list[int], steps: int, fp: dict[str, Any],
 
 
 def _roll(fam: Any, cks: dict[int, TaskCheckpoints], choice: dict[int, int], tasks: list[int], n: int,
-          purpose: str, seed: int, envs: dict, deterministic: bool = False) -> dict[int, list[Episode]]:
+          purpose: str, seed: int, envs: dict, deterministic: bool = False,
+          noise_scale: float = 1.0) -> dict[int, list[Episode]]:
     """``n`` episodes per task from the chosen checkpoint step of each task."""
     if n <= 0 or not tasks:
         return {t: [] for t in tasks}
     pol = Policy.stack([cks[t].policy(choice[t]) for t in tasks])
     seeds = [task_seed(seed, t, purpose) for t in tasks]
-    out = rollout(pol, fam, tasks, n, deterministic, seeds, envs)
+    out = rollout(pol, fam, tasks, n, deterministic, seeds, envs, noise_scale=noise_scale)
     return dict(zip(tasks, out, strict=True))
 
 
@@ -205,6 +219,7 @@ def train_sac(cfg: Any, fam: Any, tasks: list[int], steps: int, fp: dict[str, An
     quality and its file kept no training episodes. Reused files count as done in ``progress``.
     """
     path = {t: checkpoint_path(cfg.data_dir, fam.name, t) for t in tasks}
+    fp = sac_fingerprint(fp)
     cks = {t: _load_valid(path[t], fp, fam.task_params(t)) for t in tasks}
     to_train = [t for t in tasks if cks[t] is None or ("replay" in needed.get(t, []) and not cks[t].episodes)]
     if progress is not None and len(to_train) < len(tasks):
@@ -252,20 +267,22 @@ def roll_out(fam: Any, cks: dict[int, TaskCheckpoints], med: dict[int, int], exp
              needed: dict[int, list[str]], c: Any, envs: dict[int, list[Any]]) -> dict[str, dict[int, list[Episode]]]:
     """Stage 4: ``{quality: {task: episodes}}`` for the ``needed`` qualities and the prompt set.
 
-    medium / expert / prompt: stochastic episodes of the chosen checkpoint; mixed: fresh
-    episodes of both, interleaved by :func:`mixed_order`; replay: the last kept training episodes.
+    medium / expert / prompt: stochastic episodes of the chosen checkpoint (noise scaled by
+    ``c.rollout_noise``); mixed: fresh episodes of both, interleaved by :func:`mixed_order`;
+    replay: the last kept training episodes.
     """
+    z = float(c.rollout_noise)
     want = {q: [t for t in tasks if q in needed.get(t, [])] for q in ("medium", "expert", "mixed", "replay", PROMPT)}
     n = c.episodes
     order = mixed_order(n, c.mixed_expert_share)
     n_exp = int(order.sum())
     got: dict[str, dict[int, list[Episode]]] = {
-        "medium": _roll(fam, cks, med, want["medium"], n, "medium", c.seed, envs),
-        "expert": _roll(fam, cks, exp, want["expert"], n, "expert", c.seed, envs),
-        PROMPT: _roll(fam, cks, exp, want[PROMPT], c.prompt_episodes, PROMPT, c.seed, envs),
+        "medium": _roll(fam, cks, med, want["medium"], n, "medium", c.seed, envs, noise_scale=z),
+        "expert": _roll(fam, cks, exp, want["expert"], n, "expert", c.seed, envs, noise_scale=z),
+        PROMPT: _roll(fam, cks, exp, want[PROMPT], c.prompt_episodes, PROMPT, c.seed, envs, noise_scale=z),
     }
-    mix_m = _roll(fam, cks, med, want["mixed"], n - n_exp, "mixed-medium", c.seed, envs)
-    mix_e = _roll(fam, cks, exp, want["mixed"], n_exp, "mixed-expert", c.seed, envs)
+    mix_m = _roll(fam, cks, med, want["mixed"], n - n_exp, "mixed-medium", c.seed, envs, noise_scale=z)
+    mix_e = _roll(fam, cks, exp, want["mixed"], n_exp, "mixed-expert", c.seed, envs, noise_scale=z)
     got["mixed"] = {}
     for t in want["mixed"]:
         it_m, it_e = iter(mix_m[t]), iter(mix_e[t])
@@ -299,7 +316,9 @@ def write_datasets(cfg: Any, fam: Any, tasks: list[int], cks: dict[int, TaskChec
                 step = med[t] if q == "medium" else exp[t]
                 extra = {"checkpoint_step": step, "checkpoint_score": scores[t][step],
                          "rollout_seed": task_seed(c.seed, t, q)}
-            write_task_dataset(cfg.data_dir, fam, t, q, got[q][t], {**base, **extra, "stochastic": q != "replay"})
+            write_task_dataset(cfg.data_dir, fam, t, q, got[q][t],
+                               {**base, **extra, "stochastic": q != "replay",
+                                "rollout_noise": None if q == "replay" else c.rollout_noise})
             written.append(q)
             if progress is not None:
                 progress("data", 1)

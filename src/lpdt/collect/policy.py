@@ -208,12 +208,14 @@ def rollout(
     deterministic: bool,
     seeds: Sequence[int],
     envs: dict[int, list[Any]] | None = None,
+    noise_scale: float = 1.0,
 ) -> list[list[Episode]]:
     """``n_episodes`` episodes of each policy row ``r`` on task ``task_ids[r]``, all stepped together.
 
     Row ``r`` draws its env reset seeds and action noise from ``seeds[r]`` only, so a task's
     episodes do not depend on which other tasks share the batch. ``envs`` caches env
-    instances per task between calls. Returns ``[row][episode]``.
+    instances per task between calls. Stochastic actions are ``tanh(mu + noise_scale * std * z)``
+    (1: the policy as it is; the same draws ``z`` for every scale). Returns ``[row][episode]``.
     """
     assert len(task_ids) == policy.n_rows == len(seeds)
     envs = {} if envs is None else envs
@@ -245,6 +247,8 @@ def rollout(
             for r in np.unique(row_of[live]):
                 m = row_of[live] == r
                 noise[m] = rngs[r].standard_normal((int(m.sum()), policy.act_dim))
+            if noise_scale != 1.0:
+                noise *= noise_scale
         acts = policy.act(obs[live], row_of[live], deterministic=deterministic, noise=noise)
         for j, i in enumerate(live):
             o2, rew, te, tr, _ = slots[i][1].step(acts[j])
