@@ -43,8 +43,8 @@ family_overrides:
                 collect.episodes=100, collect.prompt_episodes=5, "collect.qualities=[medium,expert]",
                 collect.workers=2, train.batch_per_task=8, eval.target=700]
   # = configs/cpu/cheetah_vel_data.yaml; one sequence per task and step (45 per batch)
-  cheetah_vel: [collect.backend=multitask, collect.sac_steps=60000, collect.learning_starts=2000, collect.hidden=256,
-                collect.batch_size=256, collect.checkpoint_every=6000, collect.checkpoint_eval_episodes=3,
+  cheetah_vel: [collect.backend=multitask, collect.sac_steps=150000, collect.learning_starts=2000, collect.hidden=256,
+                collect.batch_size=256, collect.checkpoint_every=15000, collect.checkpoint_eval_episodes=3,
                 collect.episodes=100, collect.prompt_episodes=5, "collect.qualities=[medium,expert]",
                 collect.workers=2, train.batch_per_task=1]
 grid:
