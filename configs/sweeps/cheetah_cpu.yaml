@@ -46,7 +46,7 @@ family_overrides:
   cheetah_vel: [collect.backend=multitask, collect.sac_steps=150000, collect.learning_starts=2000, collect.hidden=256,
                 collect.batch_size=256, collect.checkpoint_every=15000, collect.checkpoint_eval_episodes=3,
                 collect.episodes=100, collect.prompt_episodes=5, "collect.qualities=[medium,expert]",
-                collect.workers=2, train.batch_per_task=1]
+                collect.rollout_noise=0.25, collect.workers=2, train.batch_per_task=1]
 grid:
   family: [cheetah_dir, cheetah_vel]
   train.seed: [0, 1, 2]
