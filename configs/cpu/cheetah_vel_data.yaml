@@ -19,7 +19,7 @@ collect:
   episodes: 100             # per task and quality
   prompt_episodes: 5
   rollout_noise: 0.25       # data rollouts at a quarter of the policy's std: a deliberate difference from
-                            # Meta-DT (full std), since at fixed alpha 0.2 the noise alone costs ~0.15 m/s
+                            # Meta-DT (full std), since at fixed alpha 0.2 the noise alone costs 0.12-0.16 m/s
                             # of tracking (docs/results.md, docs/fidelity.md)
   qualities: [medium, expert]
   workers: 2                # one job (one network); its updates use 2 torch threads

@@ -169,7 +169,7 @@ class CollectConfig(_Checked):
     of the policy's own std: 1.0 samples the SAC policy as it is (Meta-DT's ``get_datasets.py``,
     our default); 0 takes its mean action; in between, a lower temperature. A deliberate option
     beyond the reference code: at a fixed entropy coefficient the sampling noise alone costs
-    Cheetah-vel's expert data ~0.3 m/s of velocity tracking (docs/results.md). Only the
+    Cheetah-vel's expert data 0.12–0.16 m/s of velocity tracking (docs/results.md). Only the
     rollouts change, so SAC checkpoints are reused when this is all that differs."""
     qualities: tuple[str, ...] = ("medium", "expert", "mixed")
     """Dataset qualities to write; any of medium, expert, mixed, replay."""
