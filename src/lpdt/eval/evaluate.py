@@ -22,6 +22,7 @@ size, the device and whether the exact fast path ran (``fast``, ``eval.fast``).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -71,10 +72,14 @@ def evaluate_run(
 def evaluate_model(
     model: torch.nn.Module, cfg: Config, info: RunInfo, ecfg: EvalConfig, data_dir: str | None = None,
     device: torch.device | str = "cpu", tasks: list[int] | None = None, run_label: str = "this run",
+    wrap_policy: Callable[[Policy], Policy] | None = None,
 ) -> dict[str, Any]:
     """Evaluate a model in memory (eval mode is the caller's business) under ``ecfg``; nothing is saved.
 
     Used by :func:`evaluate_run` and by the training loop's ``train.eval_every`` curves.
+    ``wrap_policy``, if given, wraps each seed's evaluated policy (not the prompt-selection
+    candidates) before its rollout, e.g. to record what it sees (``benchmarks/dt_tracking.py``); a
+    wrapper that passes ``act``/``observe`` through leaves every return unchanged.
     """
     dev = torch.device(device)
     fam = family_from_config(cfg)
@@ -120,11 +125,14 @@ def evaluate_model(
                        for t in tasks}
         env_prompts = [windows[t] for t in tasks for _ in range(ecfg.episodes)]
         pol = policy(env_prompts)
+        fast = is_fast(pol)
+        if wrap_policy is not None:
+            pol = wrap_policy(pol)
         tic = time.perf_counter()
         res = run_batched(fam, tasks, ecfg.episodes, pol, seed, vector_env=ecfg.vector_env)
         entry = {"seed": seed, "score": res.score, "per_task": res.per_task(),
                  "online_episodes_used": sel.online_episodes if sel else own,
-                 "rollout_s": time.perf_counter() - tic, "fast": is_fast(pol)}
+                 "rollout_s": time.perf_counter() - tic, "fast": fast}
         if prompt_s is not None:
             entry["prompt_s"] = prompt_s
         if sel:

@@ -1,0 +1,77 @@
+"""evaluate_model's policy wrapper, and benchmarks/dt_tracking.py's velocity from recorded observations."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import lpdt.eval.evaluate as evaluate
+import lpdt.train.loop as loop
+from lpdt.config import make_config
+from lpdt.envs import get_family
+from lpdt.eval.rollout import run_batched
+from tests.eval.test_rollout import ConstantPolicy
+
+TINY = ["train.steps=2", "train.batch_per_task=1", "train.warmup_steps=1", "train.log_every=1",
+        "train.ckpt_every=2", "model.backbone.n_layer=1", "model.backbone.hidden=24", "model.backbone.n_head=3",
+        "model.context_len=4", "model.prompt_len=2", "device=cpu"]
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _tracking():
+    spec = importlib.util.spec_from_file_location("dt_tracking", ROOT / "benchmarks" / "dt_tracking.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture
+def tiny_run(tmp_path, fake_data, monkeypatch):
+    monkeypatch.setattr(evaluate, "load_prompts", fake_data.load_prompts)
+    cfg = make_config(overrides=[f"runs_dir={tmp_path}/runs", f"data_dir={tmp_path}/data", "name=tiny", *TINY])
+    return loop.load_run(loop.train(cfg, progress=False))
+
+
+def test_a_pass_through_wrapper_changes_nothing_and_sees_every_step(tiny_run):
+    model, cfg, info = tiny_run
+    ecfg = make_config(overrides=["eval.episodes=2", "eval.seeds=[0,1]"]).eval
+    plain = evaluate.evaluate_model(model, cfg, info, ecfg)
+    recs = []
+
+    def wrap(pol):
+        recs.append(_tracking().Recorder(pol))
+        return recs[-1]
+
+    wrapped = evaluate.evaluate_model(model, cfg, info, ecfg, wrap_policy=wrap)
+    assert [s["per_task"] for s in wrapped["seeds"]] == [s["per_task"] for s in plain["seeds"]]
+    assert wrapped["mean"] == plain["mean"] and wrapped["timing"]["fast"] == plain["timing"]["fast"] is True
+    fam = get_family("point_robot")
+    assert len(recs) == 2  # one per eval seed
+    for r in recs:
+        obs = np.stack(r.obs)
+        assert obs.shape == (fam.max_episode_steps, len(fam.test_tasks) * 2, 2)
+        np.testing.assert_allclose(obs[0], 0.0)  # point_robot starts at the origin
+
+
+def test_the_wrapped_policy_is_the_one_rolled_out(tiny_run):
+    model, cfg, info = tiny_run
+    ecfg = make_config(overrides=["eval.episodes=2", "eval.seeds=[3]"]).eval
+    fam = get_family("point_robot")
+    res = evaluate.evaluate_model(model, cfg, info, ecfg, wrap_policy=lambda pol: ConstantPolicy([0.0, 0.0]))
+    still = run_batched(fam, fam.test_tasks, 2, ConstantPolicy([0.0, 0.0]), seed=3)
+    assert res["mean"] == pytest.approx(still.score)
+    goals = [np.linalg.norm(fam.task_params(t)["goal"]) for t in fam.test_tasks]
+    assert res["mean"] == pytest.approx(-fam.max_episode_steps * np.mean(goals), rel=1e-5)  # stood at the origin
+
+
+def test_tracking_velocity_is_the_torso_x_difference_over_dt():
+    T, dt = 6, 0.05
+    obs = np.zeros((T, 2, 20))
+    obs[:, 0, 17] = 0.1 * np.arange(T)  # env 0: 2 m/s throughout
+    obs[:, 1, 17] = 0.05 * np.arange(T) ** 2  # env 1: v_t = (2t + 1) m/s, t = 0..4
+    v, err = _tracking().speeds(obs, np.array([1.5, 3.0]), dt)
+    np.testing.assert_allclose(v, [2.0, 5.0])
+    np.testing.assert_allclose(err, [0.5, np.mean(np.abs(np.array([1, 3, 5, 7, 9]) - 3.0))])
