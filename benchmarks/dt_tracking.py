@@ -81,7 +81,9 @@ def measure(run: str, checkpoint: str, overrides: list[str], data_dir: str | Non
     res = evaluate_model(model, cfg, info, ecfg, data_dir, "cpu", run_label=run, wrap_policy=wrap)
     tasks = res["tasks"]
     targets = np.repeat([fam.task_params(t)["velocity"] for t in tasks], ecfg.episodes)  # env i: task i // episodes
-    dt = float(fam.make_env(tasks[0]).unwrapped.dt)
+    env = fam.make_env(tasks[0])
+    dt = float(env.unwrapped.dt)  # 5 frames x 0.01 s
+    env.close()
     per = [speeds(np.stack(r.obs), targets, dt) for r in recs]  # one per eval seed
     v = np.stack([p[0] for p in per]).reshape(len(per), len(tasks), ecfg.episodes).mean((0, 2))
     e = np.stack([p[1] for p in per]).reshape(len(per), len(tasks), ecfg.episodes).mean((0, 2))
