@@ -59,7 +59,7 @@ def measure(run: str, checkpoint: str, overrides: list[str], data_dir: str | Non
 
     from lpdt.config import make_config
     from lpdt.envs import family_from_config
-    from lpdt.eval.evaluate import evaluate_model
+    from lpdt.eval.evaluate import evaluate_model, result_label
     from lpdt.train.loop import load_run
 
     bad = [o for o in overrides if not o.startswith("eval.")]
@@ -92,13 +92,11 @@ def measure(run: str, checkpoint: str, overrides: list[str], data_dir: str | Non
            "seeds": list(ecfg.seeds), "target": res["target"],
            "target_velocity": [float(fam.task_params(t)["velocity"]) for t in tasks],
            "velocity": v.tolist(), "vel_err": e.tolist(), "return": rets, "score": res["mean"], "eval_file": None}
-    label = checkpoint + (f"_{ecfg.label}" if ecfg.label else "")
-    saved = Path(run) / "eval" / f"{label}.json"
+    saved = Path(run) / "eval" / f"{result_label(ecfg, res)}.json"  # the file `lpdt eval` would have written
     if saved.is_file():
         old = json.loads(saved.read_text())
-        keys = ("episodes", "target", "prompt", "metadt_prompt_source")
-        if [old.get(k) for k in keys] == [res.get(k) for k in keys] and \
-                [s["seed"] for s in old["seeds"]] == list(ecfg.seeds):
+        if (old["episodes"], old["target"], [s["seed"] for s in old["seeds"]]) == (ecfg.episodes, res["target"],
+                                                                                    list(ecfg.seeds)):
             out["eval_file"] = {"path": str(saved), "score": old["mean"], "matches": bool(np.isclose(old["mean"],
                                                                                                       res["mean"]))}
     return out
@@ -118,15 +116,15 @@ def table(results: list[dict[str, Any]]) -> str:
 def main(argv: list[str] | None = None) -> None:
     """Measure every run given, print the table and the eval-file checks, optionally write JSON."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("runs", nargs="+", help="run folders (with checkpoints) of cheetah_vel runs")
+    ap.add_argument("items", nargs="+", metavar="RUN | eval.KEY=VALUE",
+                    help="run folders (with checkpoints) of cheetah_vel runs, and eval settings that replace "
+                         "the runs' own (e.g. eval.episodes=5)")
     ap.add_argument("--checkpoint", default="last", help="checkpoint to evaluate (default: last)")
     ap.add_argument("--data-dir", default=None, help="data folder (default: the run's data_dir)")
     ap.add_argument("--json", default=None, help="also write the results to this JSON file")
-    ap.add_argument("overrides", nargs="*", default=[], metavar="eval.KEY=VALUE",
-                    help="eval settings that replace the run's own (e.g. eval.episodes=5)")
-    args, extra = ap.parse_known_args(argv)
-    runs = [a for a in args.runs if "=" not in a]
-    overrides = [a for a in [*args.runs, *args.overrides, *extra] if "=" in a]
+    args = ap.parse_args(argv)
+    runs = [a for a in args.items if "=" not in a]
+    overrides = [a for a in args.items if "=" in a]
     results = [measure(r, args.checkpoint, overrides, args.data_dir) for r in runs]
     print(table(results))
     for r in results:

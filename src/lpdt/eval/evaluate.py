@@ -61,12 +61,17 @@ def evaluate_run(
     except DataError as e:  # e.g. no expert data collected: the report says the run has no normalised score
         result.update(references=None, references_note=str(e))
     if save:
-        label = f"{ecfg.checkpoint}_select" if ecfg.prompt == "select" else f"{ecfg.checkpoint}"
-        if result.get("metadt_prompt_source") == "own" and ecfg.prompt != "select":
-            label = f"{ecfg.checkpoint}_own"  # Meta-DT from its own rollouts: beside, not over, the demos result
-        label += f"_{ecfg.label}" if ecfg.label else ""
-        atomic_write_json(run_dir / "eval" / f"{label}.json", result)
+        atomic_write_json(run_dir / "eval" / f"{result_label(ecfg, result)}.json", result)
     return result
+
+
+def result_label(ecfg: EvalConfig, result: dict[str, Any]) -> str:
+    """The name (without ``.json``) of an evaluation's file under ``runs/<name>/eval/``:
+    ``<checkpoint>[_select|_own][_<eval.label>]``."""
+    label = f"{ecfg.checkpoint}_select" if ecfg.prompt == "select" else f"{ecfg.checkpoint}"
+    if result.get("metadt_prompt_source") == "own" and ecfg.prompt != "select":
+        label = f"{ecfg.checkpoint}_own"  # Meta-DT from its own rollouts: beside, not over, the demos result
+    return label + (f"_{ecfg.label}" if ecfg.label else "")
 
 
 def evaluate_model(
