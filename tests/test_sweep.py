@@ -80,6 +80,15 @@ def test_run_skip_resume_refuse(tmp_path, fake_data, monkeypatch):
     # a cell whose saved config differs is refused, naming the key
     with pytest.raises(ConfigError, match="train.steps: 4 -> 6"):
         sw.run_sweep(sw.load_sweep(path, ["train.steps=6"]))
+    # a key the saved config lacks (an option newer than the run) counts as its default: still done,
+    # but refused where the cell sets it to something else
+    saved_path = cells[1].run_dir / "config.yaml"
+    saved = yaml.safe_load(saved_path.read_text())
+    del saved["collect"]["rollout_noise"]
+    saved_path.write_text(yaml.safe_dump(saved))
+    assert sw.cell_state(sw.load_sweep(path).cells[1]) == "done"
+    with pytest.raises(ConfigError, match="collect.rollout_noise: 1.0 -> 0.25"):
+        sw.cell_state(sw.load_sweep(path, ["collect.rollout_noise=0.25"]).cells[1])
 
 
 def test_cli_lists_cells(tmp_path, capsys):
@@ -125,6 +134,28 @@ def test_cheetah_study_collects_exactly_what_its_data_presets_collect():
     ctrl = next(c for c in s.cells if c.method == "random-init").config.model.backbone
     assert (lpdt.n_layers_keep, lpdt.finetune, lpdt.init) == (ctrl.n_layers_keep, "lora", "pretrained")
     assert (ctrl.finetune, ctrl.init) == ("full", "random")
+
+
+def test_committed_cheetah_study_counts_as_done(tmp_path, monkeypatch):
+    """Every cell of the study has its small files under results/cheetah-cpu/, and the sweep takes each
+    as done: a clone can regenerate the report and extend the study without retraining a cell.
+
+    If this fails after a change of a default, the committed cells no longer match what the sweep file
+    would train: keep the old behaviour as the default, or rerun the study.
+    """
+    import shutil
+
+    root = Path(__file__).resolve().parents[1]
+    results = root / "results" / "cheetah-cpu"
+    s = sw.load_sweep(root / "configs" / "sweeps" / "cheetah_cpu.yaml")
+    monkeypatch.chdir(tmp_path)  # the cells' runs_dir is relative: runs/cheetah-cpu here
+    for c in s.cells:
+        src = results / c.run_dir.name
+        assert (src / "config.yaml").is_file() and (src / "eval" / "last.json").is_file(), c.run_dir.name
+        (c.run_dir / "eval").mkdir(parents=True)
+        shutil.copy(src / "config.yaml", c.run_dir / "config.yaml")
+        shutil.copy(src / "eval" / "last.json", c.run_dir / "eval" / "last.json")
+    assert [sw.cell_state(c) for c in s.cells] == ["done"] * len(s.cells) == ["done"] * 48
 
 
 @pytest.mark.slow

@@ -3,8 +3,9 @@
 # control) vs Meta-DT (few-shot, scratch backbone); data ratios 1.0 and 0.1; 3 training seeds; 20 eval episodes x 3 eval seeds on the test tasks;
 # learning curves every 500 steps. Data: configs/cpu/cheetah_{dir,vel}_data.yaml (collected first when
 # missing; the collect.* keys below must equal those presets', a test checks it).
-# Cost (2 cores): about 7.5 CPU-hours at the machine's usual speed (docs/results.md), so it runs over
-# several sessions: re-running skips finished cells, and
+# Cost (2 cores, one torch thread per cell, two cells at a time), measured from the committed files:
+# Cheetah-vel ~14 CPU-hours, Cheetah-dir ~9 (some cells on a loaded machine), data collection apart
+# (docs/results.md), so it runs over several sessions: re-running skips finished cells, and
 #   benchmarks/cheetah_study.sh            # sweep, extra Cheetah-dir eval at target 1500, export, report
 # commits nothing itself; results/cheetah-cpu/ holds the small files of every finished cell.
 # Cells are ordered family, seed, ratio, method, so a partial study is balanced across methods.
@@ -30,6 +31,8 @@ methods:
                     model.backbone.lora_alpha=128, model.reg=classifier]
   random-init: [model.backbone.kind=pretrained, model.backbone.lm=smollm2-135m, model.backbone.n_layers_keep=2,
                 model.backbone.init=random, model.backbone.finetune=full, model.reg=classifier]
+  # LPDT with InfoNCE: defined, but not in the grid (not run: the CPU budget went to 3 seeds of the
+  # four methods); add it to grid.method, or run it with sweep.only after doing so
   lpdt-infonce: [model.backbone.kind=pretrained, model.backbone.lm=smollm2-135m, model.backbone.n_layers_keep=2,
                  model.backbone.init=pretrained, model.backbone.finetune=lora, model.backbone.lora_r=64,
                  model.backbone.lora_alpha=128, model.reg=infonce]

@@ -133,7 +133,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Every combination of the sweep file's grid (methods × families × ratios × "
                        "qualities × seeds) is one run: train, then evaluate, under RUNS_DIR/<sweep name>/. "
                        "Re-running skips finished cells and resumes stopped ones; a cell whose saved config "
-                       "differs is refused. sweep.executor=process|serial|ray, sweep.workers=N, "
+                       "differs is refused (an option newer than the run counts as its default). "
+                       "sweep.executor=process|serial|ray, sweep.workers=N, "
                        "sweep.ray_address=ADDR set how cells run; other KEY=VALUE apply to every cell. "
                        "Sweep files: configs/sweeps/.", epilog=keys_help("sweep"),
                        formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -224,10 +224,28 @@ def _differences(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> list
     return out
 
 
+def _with_defaults(saved: dict[str, Any], defaults: dict[str, Any]) -> dict[str, Any]:
+    """``saved`` with every key it lacks taken from ``defaults`` (nested sections too).
+
+    A key missing from a saved run config is an option added after the run was made. An option is
+    added with a default that keeps the earlier behaviour (``collect.rollout_noise=1.0``, the
+    policy's full noise, as before), so the run had that default. Comparing without it would refuse
+    every run older than the option.
+    """
+    out = dict(saved)
+    for k, v in defaults.items():
+        if k not in out:
+            out[k] = v
+        elif isinstance(v, dict) and isinstance(out[k], dict):
+            out[k] = _with_defaults(out[k], v)
+    return out
+
+
 def cell_state(cell: Cell) -> str:
     """``done`` (evaluated), ``stopped`` (trained partly or fully, not evaluated) or ``new``.
 
-    A saved config that differs from the cell's is a ConfigError naming the differences.
+    A saved config that differs from the cell's is a ConfigError naming the differences; keys the
+    saved config lacks (options newer than the run) count as their defaults (:func:`_with_defaults`).
     """
     from lpdt.train.loop import resolve_seeds
 
@@ -237,11 +255,13 @@ def cell_state(cell: Cell) -> str:
         return "new"
     saved = yaml.safe_load(saved_path.read_text()) or {}
     want = to_dict(resolve_seeds(cell.config))
+    have = _with_defaults(saved, to_dict(Config()))
     if "metadt" not in (saved.get("model") or {}) and cell.config.model.variant != "metadt":
-        want["model"].pop("metadt", None)  # written before Meta-DT's options existed; they do not apply
-        for k in ("metadt_prompt_source", "metadt_own_episodes"):
-            want.get("eval", {}).pop(k, None)
-    diff = _differences(saved, want)
+        for d in (want, have):  # written before Meta-DT's options existed; they do not apply
+            d["model"].pop("metadt", None)
+            for k in ("metadt_prompt_source", "metadt_own_episodes"):
+                d.get("eval", {}).pop(k, None)
+    diff = _differences(have, want)
     if diff:
         raise ConfigError(
             f"sweep cell {run} was run with another config ({'; '.join(diff[:4])}); delete that folder to rerun it, "
