@@ -91,6 +91,25 @@ def test_run_skip_resume_refuse(tmp_path, fake_data, monkeypatch):
         sw.cell_state(sw.load_sweep(path, ["collect.rollout_noise=0.25"]).cells[1])
 
 
+def test_extends_takes_the_other_files_keys_under_its_own(tmp_path):
+    base = write_sweep(tmp_path)
+    child = tmp_path / "arm.yaml"
+    narrow = ["model.backbone.kind=scratch", "model.backbone.hidden=12"]
+    child.write_text(yaml.safe_dump({"extends": base.name, "grid": {"method": ["wide", "narrow"]},
+                                     "methods": {"narrow": narrow}}))
+    s = sw.load_sweep(child)
+    assert s.name == "t" and [c.method for c in s.cells] == ["wide", "narrow"]  # grid replaced, name kept
+    wide, narrow = (c.config.model.backbone.hidden for c in s.cells)
+    assert (wide, narrow) == (36, 12)  # methods merged: the base's "wide" and the arm's "narrow"
+    assert all(c.config.train.steps == 4 for c in s.cells)  # the base's overrides
+    child.write_text(yaml.safe_dump({"extends": "nope.yaml", "grid": {"method": ["wide"]}}))
+    with pytest.raises(ConfigError, match="is not a file"):
+        sw.load_sweep(child)
+    child.write_text(yaml.safe_dump({"extends": "arm.yaml", "grid": {"method": ["wide"]}}))
+    with pytest.raises(ConfigError, match="cycle"):
+        sw.load_sweep(child)
+
+
 def test_cli_lists_cells(tmp_path, capsys):
     assert main(["sweep", "-c", str(write_sweep(tmp_path)), "--list"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()

@@ -43,7 +43,8 @@ from lpdt.errors import ConfigError
 from lpdt.executors import EXECUTORS, run_jobs
 from lpdt.methods import METHODS
 
-_SPEC_KEYS = ("name", "base", "overrides", "methods", "grid", "family_overrides", "collect", "sweep", "description")
+_SPEC_KEYS = ("name", "base", "extends", "overrides", "methods", "grid", "family_overrides", "collect", "sweep",
+              "description")
 _SWEEP_KEYS = ("executor", "workers", "ray_address", "only")
 
 
@@ -164,15 +165,37 @@ def _fmt(v: Any) -> str:
     return str(v).replace("/", "-")
 
 
+def _read_spec(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """A sweep file's keys; with ``extends: OTHER.yaml`` (beside it), OTHER's keys under them.
+
+    The file's own keys replace OTHER's, except ``methods`` and ``family_overrides``, which merge entry by
+    entry. So an arm of a study (another grid over the same settings) is a few lines, not a copy.
+    """
+    spec = load_yaml(path)
+    unknown = sorted(set(spec) - set(_SPEC_KEYS))
+    if unknown:
+        raise ConfigError(f"sweep {path}: unknown key(s) {unknown}; valid: {', '.join(_SPEC_KEYS)}")
+    parent = spec.pop("extends", None)
+    if not parent:
+        return spec
+    ppath = path.parent / str(parent)
+    if not ppath.is_file():
+        raise ConfigError(f"sweep {path}: extends {parent!r}, but {ppath} is not a file")
+    if ppath.resolve() in seen or ppath.resolve() == path.resolve():
+        raise ConfigError(f"sweep {path}: extends {parent!r} in a cycle")
+    out = _read_spec(ppath, (*seen, path.resolve()))
+    for k in ("methods", "family_overrides"):
+        if k in spec:
+            spec[k] = {**(out.get(k) or {}), **(spec[k] or {})}
+    return {**out, **spec}
+
+
 def load_sweep(path: str | Path, overrides: list[str] | None = None) -> Sweep:
     """Read a sweep file and build every cell's config (validated: a bad cell fails before any runs)."""
     from lpdt.train.loop import config_hash
 
     path = Path(path)
-    spec = load_yaml(path)
-    unknown = sorted(set(spec) - set(_SPEC_KEYS))
-    if unknown:
-        raise ConfigError(f"sweep {path}: unknown key(s) {unknown}; valid: {', '.join(_SPEC_KEYS)}")
+    spec = _read_spec(path)
     name = str(spec.get("name") or path.stem)
     sweep_over, cell_over = _split_overrides(list(overrides or []))
     options = _options({**(spec.get("sweep") or {}), **sweep_over})
