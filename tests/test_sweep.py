@@ -156,15 +156,16 @@ def test_cheetah_study_collects_exactly_what_its_data_presets_collect():
 
 
 def test_cheetah_infonce_arm_equals_the_study_but_for_its_regulariser():
-    """configs/sweeps/cheetah_cpu_infonce.yaml's cells are the study's LPDT cells on Cheetah-dir at ratio
-    1.0 with ``model.reg=infonce``, and land in the same runs folder, so they can be reported beside them."""
+    """configs/sweeps/cheetah_cpu_infonce.yaml's cells are the study's LPDT cells (both families, both
+    ratios, 3 seeds) with ``model.reg=infonce``, and land in the same runs folder, so they can be reported
+    beside them."""
     from lpdt.config import to_dict
 
     root = Path(__file__).resolve().parents[1]
     arm = sw.load_sweep(root / "configs" / "sweeps" / "cheetah_cpu_infonce.yaml").cells
     study = [c for c in sw.load_sweep(root / "configs" / "sweeps" / "cheetah_cpu.yaml").cells
-             if c.method == "lpdt-classifier" and c.config.family == "cheetah_dir" and c.config.train.ratio == 1.0]
-    assert len(arm) == len(study) == 3 and {c.method for c in arm} == {"lpdt-infonce"}
+             if c.method == "lpdt-classifier"]
+    assert len(arm) == len(study) == 12 and {c.method for c in arm} == {"lpdt-infonce"}
     for a, b in zip(arm, study, strict=True):
         assert a.run_dir.parent == b.run_dir.parent
         assert sw._differences(to_dict(a.config), to_dict(b.config)) == [
