@@ -322,7 +322,9 @@ class ModelConfig(_Checked):
     reg_hidden: int = 128
     """Width of the 2-layer MLP prompt encoder g and the classifier."""
     infonce_temperature: float = 1.0
-    """τ of InfoNCE (the paper's table: 1)."""
+    """τ of InfoNCE (the paper's table: 1). Cosine similarity bounds the loss below by
+    ln(1 + N e^(-2/τ)) for N negatives; at τ = 1 with few tasks it reaches that floor early and then
+    pulls little (Cheetah-dir, 8 negatives: 0.7337 from step ~500; docs/results.md)."""
     expectile: float = 0.99
     """m of the expectile loss on the predicted return (reinformer, edt); m > 0.5 favours
     over-estimation, i.e. the maximum achievable return."""

@@ -48,6 +48,19 @@ def test_infonce_is_low_for_separated_tasks_and_high_for_collapsed():
     assert good < 0.01 and math.isclose(float(bad), math.log(4), rel_tol=1e-5)
 
 
+def test_infonce_floor_with_two_tasks_of_eight_is_the_value_the_cheetah_dir_runs_log():
+    """Cosine similarity bounds the logits to [-1/τ, 1/τ], so with N negatives the loss cannot go below
+    ln(1 + N e^(-2/τ)). Cheetah-dir at τ = 1, 2 tasks × 8 sequences: each prompt has 8 negatives (its 7
+    same-task neighbours are masked out), floor ln(1 + 8 e^-2) = 0.7337, what every run logs from step
+    ~500 (docs/results.md). Counting the neighbours as negatives would raise it to ln(1 + 7 + 8 e^-2)."""
+    tasks = torch.tensor([0] * 8 + [1] * 8)
+    z = torch.tensor([[1.0, 0.0]] * 8 + [[-1.0, 0.0]] * 8)  # the two tasks at opposite poles
+    loss = infonce_loss(z, z.clone(), tasks, 1.0)
+    assert math.isclose(float(loss), math.log(1 + 8 * math.exp(-2)), rel_tol=1e-6)
+    assert math.isclose(float(loss), 0.7337, abs_tol=1e-4)
+    assert math.isclose(float(infonce_loss(z, z.clone(), tasks, 0.5)), math.log(1 + 8 * math.exp(-4)), rel_tol=1e-5)
+
+
 def test_total_loss_adds_lambda_times_regulariser():
     out = {"action": torch.zeros(2, 1, 1), "task_logits": torch.tensor([[0.0, 0.0], [0.0, 0.0]])}
     batch = {"actions": torch.ones(2, 1, 1), "mask": torch.ones(2, 1), "task_index": torch.tensor([0, 1])}
