@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Issue 10's Cheetah study, resumable piece by piece (every step skips what is already done):
 #   0. cells already finished and committed under results/cheetah-cpu/ are restored into runs/ (done)
-#   1-2. the sweep configs/sweeps/cheetah_cpu.yaml, which first collects the data of the families it
+#   1-2. the sweep configs/sweeps/cheetah_cpu.yaml (SWEEP=FILE for another sweep file of the study,
+#      e.g. its InfoNCE arm configs/sweeps/cheetah_cpu_infonce.yaml), which first collects the data of the families it
 #      runs (= configs/cpu/cheetah_{dir,vel}_data.yaml); extra arguments go to `lpdt sweep`, e.g.
 #      sweep.only=family=cheetah_dir
 #   3. every finished Cheetah-dir cell evaluated again at the family's target 1500 (eval/last_target1500.json;
@@ -9,7 +10,7 @@
 #   4. the small files of every run copied to results/cheetah-cpu/ (scripts/export_results.sh)
 #   5. the report of results/cheetah-cpu (tables, rliable aggregates, plots under docs/img/cheetah-cpu/)
 #      to results/cheetah-cpu/report.md and report_target1500.md
-# Usage: benchmarks/cheetah_study.sh [KEY=VALUE ...]      (LPDT=path/to/lpdt to pick the binary)
+# Usage: [SWEEP=FILE] benchmarks/cheetah_study.sh [KEY=VALUE ...]      (LPDT=path/to/lpdt to pick the binary)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 lpdt=${LPDT:-.venv/bin/lpdt}
@@ -24,7 +25,7 @@ if [ -d "$out" ]; then
     if [ -f "$r/config.yaml" ] && [ ! -e "$runs/$(basename "$r")" ]; then mkdir -p "$runs" && cp -r "$r" "$runs/"; fi
   done
 fi
-"$lpdt" sweep -c configs/sweeps/cheetah_cpu.yaml "$@"
+"$lpdt" sweep -c "${SWEEP:-configs/sweeps/cheetah_cpu.yaml}" "$@"
 for run in "$runs"/*_cheetah_dir_*/; do
   run=${run%/}
   if [ -f "$run/eval/last.json" ] && [ ! -f "$run/eval/last_target1500.json" ]; then

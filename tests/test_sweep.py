@@ -179,19 +179,42 @@ def test_committed_cheetah_study_counts_as_done(tmp_path, monkeypatch):
     If this fails after a change of a default, the committed cells no longer match what the sweep file
     would train: keep the old behaviour as the default, or rerun the study.
     """
+    s = sw.load_sweep(ROOT / "configs" / "sweeps" / "cheetah_cpu.yaml")
+    monkeypatch.chdir(tmp_path)  # the cells' runs_dir is relative: runs/cheetah-cpu here
+    assert _restore_committed(s.cells) == len(s.cells)
+    assert [sw.cell_state(c) for c in s.cells] == ["done"] * len(s.cells) == ["done"] * 48
+
+
+def test_committed_infonce_arm_cells_count_as_done(tmp_path, monkeypatch):
+    """The InfoNCE arm's 9 committed cells are done and its 3 unrun ones (Cheetah-vel, ratio 0.1) new, so
+    a clone finishes the arm without retraining what ran (docs/results.md reports those 9)."""
+    s = sw.load_sweep(ROOT / "configs" / "sweeps" / "cheetah_cpu_infonce.yaml")
+    monkeypatch.chdir(tmp_path)
+    assert _restore_committed(s.cells) == 9
+    new = [c for c in s.cells if sw.cell_state(c) == "new"]
+    assert len(new) == 3 and {(c.config.family, c.config.train.ratio) for c in new} == {("cheetah_vel", 0.1)}
+    assert sum(sw.cell_state(c) == "done" for c in s.cells) == 9
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _restore_committed(cells) -> int:
+    """Copy each cell's committed config and eval file from results/cheetah-cpu/ into its run folder (as
+    ``benchmarks/cheetah_study.sh`` does); returns how many cells had them."""
     import shutil
 
-    root = Path(__file__).resolve().parents[1]
-    results = root / "results" / "cheetah-cpu"
-    s = sw.load_sweep(root / "configs" / "sweeps" / "cheetah_cpu.yaml")
-    monkeypatch.chdir(tmp_path)  # the cells' runs_dir is relative: runs/cheetah-cpu here
-    for c in s.cells:
-        src = results / c.run_dir.name
-        assert (src / "config.yaml").is_file() and (src / "eval" / "last.json").is_file(), c.run_dir.name
+    n = 0
+    for c in cells:
+        src = ROOT / "results" / "cheetah-cpu" / c.run_dir.name
+        if not (src / "config.yaml").is_file():
+            continue
+        assert (src / "eval" / "last.json").is_file(), c.run_dir.name
         (c.run_dir / "eval").mkdir(parents=True)
         shutil.copy(src / "config.yaml", c.run_dir / "config.yaml")
         shutil.copy(src / "eval" / "last.json", c.run_dir / "eval" / "last.json")
-    assert [sw.cell_state(c) for c in s.cells] == ["done"] * len(s.cells) == ["done"] * 48
+        n += 1
+    return n
 
 
 @pytest.mark.slow

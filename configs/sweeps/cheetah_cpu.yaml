@@ -31,7 +31,7 @@ methods:
                     model.backbone.lora_alpha=128, model.reg=classifier]
   random-init: [model.backbone.kind=pretrained, model.backbone.lm=smollm2-135m, model.backbone.n_layers_keep=2,
                 model.backbone.init=random, model.backbone.finetune=full, model.reg=classifier]
-  # LPDT with InfoNCE: not in this grid; configs/sweeps/cheetah_cpu_infonce.yaml runs it on Cheetah-dir
+  # LPDT with InfoNCE: not in this grid; configs/sweeps/cheetah_cpu_infonce.yaml runs it on every LPDT cell
   lpdt-infonce: [model.backbone.kind=pretrained, model.backbone.lm=smollm2-135m, model.backbone.n_layers_keep=2,
                  model.backbone.init=pretrained, model.backbone.finetune=lora, model.backbone.lora_r=64,
                  model.backbone.lora_alpha=128, model.reg=infonce]
