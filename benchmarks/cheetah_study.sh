@@ -2,7 +2,8 @@
 # Issue 10's Cheetah study, resumable piece by piece (every step skips what is already done):
 #   0. cells already finished and committed under results/cheetah-cpu/ are restored into runs/ (done)
 #   1-2. the sweep configs/sweeps/cheetah_cpu.yaml (SWEEP=FILE for another sweep file of the study,
-#      e.g. its InfoNCE arm configs/sweeps/cheetah_cpu_infonce.yaml), which first collects the data of the families it
+#      e.g. its InfoNCE arm configs/sweeps/cheetah_cpu_infonce.yaml, or fidelity round two's
+#      configs/sweeps/cheetah_cpu_r2.yaml; runs/<sweep name>/ and results/<sweep name>/), which first collects the data of the families it
 #      runs (= configs/cpu/cheetah_{dir,vel}_data.yaml); extra arguments go to `lpdt sweep`, e.g.
 #      sweep.only=family=cheetah_dir
 #   3. every finished Cheetah-dir cell evaluated again at the family's target 1500 (eval/last_target1500.json;
@@ -14,7 +15,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 lpdt=${LPDT:-.venv/bin/lpdt}
-study=cheetah-cpu
+sweep=${SWEEP:-configs/sweeps/cheetah_cpu.yaml}
+# the sweep's name names the runs folder and the results folder (cheetah-cpu, cheetah-cpu-r2, ...)
+study=$("$(dirname "$lpdt")/python" -c "import sys; from lpdt.sweep import load_sweep; print(load_sweep(sys.argv[1]).name)" "$sweep")
 runs=runs/$study
 out=results/$study
 # cells finished in an earlier session (on any machine) are committed under results/: their small files
@@ -25,7 +28,7 @@ if [ -d "$out" ]; then
     if [ -f "$r/config.yaml" ] && [ ! -e "$runs/$(basename "$r")" ]; then mkdir -p "$runs" && cp -r "$r" "$runs/"; fi
   done
 fi
-"$lpdt" sweep -c "${SWEEP:-configs/sweeps/cheetah_cpu.yaml}" "$@"
+"$lpdt" sweep -c "$sweep" "$@"
 for run in "$runs"/*_cheetah_dir_*/; do
   run=${run%/}
   if [ -f "$run/eval/last.json" ] && [ ! -f "$run/eval/last_target1500.json" ]; then

@@ -65,3 +65,44 @@ def test_one_table_covers_every_string_choice_and_number():
         if key in free or default in ("True", "False"):
             continue
         assert key in _CHOICES or key in _RANGES or key == "eval.checkpoint", f"{key} has no allowed values"
+
+
+def test_prompt_form_resolves_to_each_methods_reference_code():
+    from lpdt.config import make_config, resolve_prompt_form
+    from lpdt.methods import method_overrides
+
+    want = {"prompt-dt": ("episode", "end"), "lpdt-classifier": ("window", "random"),
+            "lpdt-infonce": ("window", "random"), "random-init": ("window", "random"),
+            "prompt-rein": ("window", "random"), "meta-dt": ("episode", "random")}
+    for method, form in want.items():
+        assert resolve_prompt_form(make_config(overrides=method_overrides(method)).model) == form, method
+    explicit = make_config(overrides=["model.prompt_rtg=window", "model.prompt_window=end"]).model
+    assert resolve_prompt_form(explicit) == ("window", "end")
+
+
+def test_a_saved_run_without_the_round_two_keys_reads_as_what_it_ran():
+    """Runs made before fidelity round two lack its keys; they ran the pre-round-two forms (the committed
+    study's cells keep their names: tests/test_sweep.py::test_committed_cheetah_study_counts_as_done)."""
+    from lpdt.config import LEGACY_VALUES, config_from_dict, saved_run_config, to_dict
+    from lpdt.train.loop import config_hash
+
+    old = to_dict(make_config(overrides=["model.reg=infonce", "model.reg_hidden=128", "model.infonce_temperature=1.0"]))
+    for key in LEGACY_VALUES:
+        old["model"].pop(key.split(".")[1])
+    cfg = config_from_dict(saved_run_config(old))
+    assert (cfg.model.reg_arch, cfg.model.infonce_pairs, cfg.model.prompt_rtg, cfg.model.prompt_window) == (
+        "deep", "all", "episode", "random")
+    assert cfg.model.reg_head_trainable is True
+    assert "reg_arch" not in old["model"]  # a copy: the saved dict is left as it was
+    # the defaults (the reference forms) name another run than the pre-round-two forms
+    new = make_config(overrides=["model.reg=infonce", "model.reg_hidden=128", "model.infonce_temperature=1.0"])
+    assert config_hash(new) != config_hash(cfg)
+
+
+def test_eval_target_takes_a_number_the_family_default_or_dataset_max():
+    from lpdt.config import EvalConfig
+
+    assert EvalConfig(target="dataset_max").target == "dataset_max"
+    assert make_config(overrides=["eval.target=1500"]).eval.target == 1500.0
+    with pytest.raises(ConfigError, match="dataset_max"):
+        make_config(overrides=["eval.target=best"])

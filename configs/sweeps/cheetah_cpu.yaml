@@ -25,6 +25,14 @@ overrides:
   - eval.curve_episodes=5
   - eval.episodes=20
   - eval.seeds=[0,1,2]
+  # what lpdt did before fidelity round two, pinned so the committed cells stay this study ("before");
+  # configs/sweeps/cheetah_cpu_r2.yaml runs the same cells on the reference path ("after")
+  - model.reg_hidden=128
+  - model.reg_arch=deep
+  - model.infonce_temperature=1.0
+  - model.infonce_pairs=all
+  - model.prompt_rtg=episode
+  - model.prompt_window=random
 methods:
   lpdt-classifier: [model.backbone.kind=pretrained, model.backbone.lm=smollm2-135m, model.backbone.n_layers_keep=2,
                     model.backbone.init=pretrained, model.backbone.finetune=lora, model.backbone.lora_r=64,

@@ -397,7 +397,7 @@ def _report(args: argparse.Namespace) -> None:
 def _eval(run_dir: Path, overrides: list[str]) -> None:
     import yaml
 
-    from lpdt.config import make_config
+    from lpdt.config import make_config, saved_run_config
     from lpdt.errors import DataError
     from lpdt.eval.evaluate import evaluate_run
 
@@ -406,7 +406,8 @@ def _eval(run_dir: Path, overrides: list[str]) -> None:
     bad = [o for o in overrides if not o.startswith("eval.") and not o.startswith("device=")]
     if bad:
         raise LpdtError(f"`lpdt eval` takes only eval.* and device= overrides, got {', '.join(bad)}")
-    cfg = make_config(base=yaml.safe_load((run_dir / "config.yaml").read_text()), overrides=overrides)
+    cfg = make_config(base=saved_run_config(yaml.safe_load((run_dir / "config.yaml").read_text()) or {}),
+                      overrides=overrides)
     res = evaluate_run(run_dir, cfg.eval, device=cfg.device)
     print(f"{res['run']}: return {res['mean']:.2f} ± {res['std']:.2f} over seeds {list(cfg.eval.seeds)} "
           f"on tasks {res['tasks']} ({res['episodes']} episodes each)")

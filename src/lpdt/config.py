@@ -36,6 +36,10 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "model.metadt.select": ("max", "proportional"),
     "model.prompt_embed": ("learned", "text"),
     "model.reg": ("none", "classifier", "infonce"),
+    "model.reg_arch": ("reference", "deep"),
+    "model.infonce_pairs": ("per_task", "all"),
+    "model.prompt_rtg": ("auto", "window", "episode"),
+    "model.prompt_window": ("auto", "random", "end"),
     "model.backbone.kind": ("scratch", "pretrained"),
     "model.backbone.init": ("pretrained", "random"),
     "model.backbone.finetune": ("lora", "full", "frozen"),
@@ -319,12 +323,42 @@ class ModelConfig(_Checked):
     ``infonce`` (contrastive, two prompts of one task are a positive pair)."""
     reg_weight: float = 0.1
     """λ: weight of the prompt regulariser in the loss."""
-    reg_hidden: int = 128
-    """Width of the 2-layer MLP prompt encoder g and the classifier."""
-    infonce_temperature: float = 1.0
-    """τ of InfoNCE (the paper's table: 1). Cosine similarity bounds the loss below by
-    ln(1 + N e^(-2/τ)) for N negatives; at τ = 1 with few tasks it reaches that floor early and then
-    pulls little (Cheetah-dir, 8 negatives: 0.7337 from step ~500; docs/results.md)."""
+    reg_hidden: int | None = None
+    """Hidden width of the regulariser's head; None (empty) = the backbone's width, as in
+    panxulab/LPDT (768 on GPT-2)."""
+    reg_arch: str = "reference"
+    """Shape of the regulariser's head on the mean prompt token embedding (E wide):
+    ``reference`` = panxulab/LPDT's: classifier ``Linear(E, h) → ReLU → Linear(h, n_tasks)``, InfoNCE
+    encoder ``Linear(E, h) → ReLU → Linear(h, h)``; ``deep`` = lpdt before fidelity round two:
+    ``Linear(E, h) → ReLU → Linear(h, h)``, then for the classifier one more ``Linear(h, n_tasks)``."""
+    reg_head_trainable: bool = True
+    """Train the regulariser's head with the model (the paper's eq. 7, lpdt's default). ``false`` is
+    panxulab/LPDT's code exactly: its ``classifier_head`` / ``prompt_encoder`` match none of its unfreeze
+    patterns, so they stay at their random init; the loss still trains the prompt embeddings through
+    the fixed head (docs/fidelity.md)."""
+    infonce_temperature: float = 0.1
+    """τ of InfoNCE. The paper's table says 1, but its code calls ``info_nce.InfoNCE()`` without
+    arguments, so the package's default 0.1 runs (its ``--temperature`` flag feeds only commented-out
+    code). Cosine similarity bounds the loss below by ln(1 + N e^(-2/τ)) for N negatives: at τ = 1
+    with few tasks it reaches that floor early and then pulls little (Cheetah-dir, ``infonce_pairs=all``,
+    8 negatives: 0.7337 from step ~500; docs/results.md)."""
+    infonce_pairs: str = "per_task"
+    """Which InfoNCE pairs: ``per_task`` (panxulab/LPDT): one query per training task (the prompt of
+    its first sequence) and one key (an independently drawn prompt of the same task); the other tasks'
+    keys are its negatives, one row per task. ``all`` (lpdt before round two): every sequence of the
+    batch is a query, its key a second prompt of its task, every other-task key a negative."""
+    prompt_rtg: str = "auto"
+    """Return-to-go inside a prompt window: ``window`` — the sum of the window's own rewards from each
+    step to the window's end (panxulab/LPDT's ``discount_cumsum(rewards[window])``); ``episode`` — the
+    episode's return-to-go from each step (mxu34/prompt-dt, Meta-DT); ``auto`` — the method's reference
+    code: ``episode`` for Prompt-DT (scratch backbone, ``variant=dt``) and Meta-DT, ``window`` for every
+    method of LPDT's code (pre-trained backbones, the random-init control, Prompt-Rein). The same in
+    training and at test time; a run stores the resolved value."""
+    prompt_window: str = "auto"
+    """Where a prompt window lies in its episode: ``random`` (panxulab/LPDT's ``--segment random``) or
+    ``end`` (mxu34/prompt-dt: the K* steps before the episode's last, ``start = T − K* − 1``); ``auto``
+    — ``end`` for Prompt-DT, ``random`` otherwise. Meta-DT picks its own (complementary) window and
+    ignores it. The same in training and at test time; a run stores the resolved value."""
     expectile: float = 0.99
     """m of the expectile loss on the predicted return (reinformer, edt); m > 0.5 favours
     over-estimation, i.e. the maximum achievable return."""
@@ -417,8 +451,10 @@ class EvalConfig(_Checked):
     """Episodes per test task of each evaluation during training (``train.eval_every``)."""
     seeds: tuple[int, ...] = (0, 1, 2)
     """Evaluation seeds; the score is reported as mean ± std over them."""
-    target: float | None = None
-    """Initial return-to-go; None takes the family's eval target."""
+    target: float | str | None = None
+    """Initial return-to-go: a number, None (the family's eval target) or ``dataset_max`` — each test
+    task's highest episode return in its own offline data at ``train.quality`` (Meta-DT's
+    ``return_scale[1]``; the values used are stored in the eval file as ``targets``)."""
     prompt: str = "random"
     """Prompt choice: ``random`` expert prompt episode and a random K*-step window of it, or
     ``select`` (paper Table 7): ``select_candidates`` random prompts per test task, each scored
@@ -453,6 +489,9 @@ class EvalConfig(_Checked):
     def __post_init__(self) -> None:
         """Check fields against the tables; ``checkpoint`` is ``last`` or a step number."""
         super().__post_init__()
+        if isinstance(self.target, str) and self.target != "dataset_max":
+            raise ConfigError(f"eval.target={self.target!r} must be a number, empty (the family's target) or "
+                              "dataset_max (each test task's best offline return)")
         if self.checkpoint != "last" and not str(self.checkpoint).isdigit():
             raise ConfigError(f"eval.checkpoint={self.checkpoint!r} must be 'last' or a step number (e.g. 5000)")
         if self.label and not all(ch.isalnum() or ch in "-." for ch in self.label):
@@ -658,6 +697,72 @@ def make_config(
 def config_from_dict(data: dict[str, Any]) -> Config:
     """Rebuild a :class:`Config` from :func:`to_dict` output (e.g. a run's config.yaml)."""
     return _build(Config, data)
+
+
+# --------------------------------------------------------------------------- options newer than a run
+
+LEGACY_VALUES: dict[str, Any] = {
+    "model.reg_arch": "deep",
+    "model.reg_head_trainable": True,
+    "model.infonce_pairs": "all",
+    "model.prompt_rtg": "episode",
+    "model.prompt_window": "random",
+}
+"""Options added after runs were made, whose default is *not* what those runs did, with the value that
+reproduces them (fidelity round two: the regulariser's head, InfoNCE's pairs, the prompt's window and
+return-to-go). A saved run config that lacks such a key ran with this value: :func:`saved_run_config`
+fills it in, and :func:`lpdt.train.loop.config_hash` leaves a key at this value out of the hash, so runs
+made before the option existed keep their names. An option whose default keeps the old behaviour needs
+no entry (a missing key is its default)."""
+
+
+def _get(d: dict[str, Any], dotted: str) -> tuple[bool, Any]:
+    node: Any = d
+    for part in dotted.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return False, None
+        node = node[part]
+    return True, node
+
+
+def saved_run_config(saved: dict[str, Any]) -> dict[str, Any]:
+    """A run's saved ``config.yaml`` dict with every :data:`LEGACY_VALUES` key it lacks set to the value
+    that run had (a copy; other missing keys are left to the defaults). Every reader of a run's config
+    (eval, resume, report, the sweep's done-check) goes through it."""
+    import copy
+
+    out = copy.deepcopy(saved)
+    for key, value in LEGACY_VALUES.items():
+        parts = key.split(".")
+        node = out
+        for p in parts[:-1]:
+            if not isinstance(node.get(p), dict):
+                node[p] = {}
+            node = node[p]
+        node.setdefault(parts[-1], value)
+    return out
+
+
+def resolve_prompt_form(m: ModelConfig) -> tuple[str, str]:
+    """``(prompt_rtg, prompt_window)`` of a model config, ``auto`` replaced by the reference code's choice.
+
+    ======================================  ===========  ==========  ===============================
+    method                                  prompt_rtg   window      reference
+    ======================================  ===========  ==========  ===============================
+    Prompt-DT (scratch backbone, ``dt``)    episode      end         mxu34/prompt-dt ``get_prompt``
+    Meta-DT (``metadt``)                    episode      (its own)   NJU-RL/Meta-DT ``meta_dt/dataset.py``
+    everything else (LPDT, random-init,     window       random      panxulab/LPDT ``utils.get_prompt``
+    Prompt-Rein, EDT)
+    ======================================  ===========  ==========  ===============================
+    """
+    if m.variant == "metadt":
+        ref = ("episode", "random")
+    elif m.backbone.kind == "scratch" and m.variant == "dt":
+        ref = ("episode", "end")
+    else:
+        ref = ("window", "random")
+    return (ref[0] if m.prompt_rtg == "auto" else m.prompt_rtg,
+            ref[1] if m.prompt_window == "auto" else m.prompt_window)
 
 
 def replace(cfg: Any, **changes: Any) -> Any:

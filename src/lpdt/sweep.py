@@ -38,7 +38,7 @@ from typing import Any
 
 import yaml
 
-from lpdt.config import Config, config_from_dict, load_yaml, make_config, to_dict
+from lpdt.config import Config, config_from_dict, load_yaml, make_config, saved_run_config, to_dict
 from lpdt.errors import ConfigError
 from lpdt.executors import EXECUTORS, run_jobs
 from lpdt.methods import METHODS
@@ -250,10 +250,11 @@ def _differences(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> list
 def _with_defaults(saved: dict[str, Any], defaults: dict[str, Any]) -> dict[str, Any]:
     """``saved`` with every key it lacks taken from ``defaults`` (nested sections too).
 
-    A key missing from a saved run config is an option added after the run was made. An option is
+    A key missing from a saved run config is an option added after the run was made. Most options are
     added with a default that keeps the earlier behaviour (``collect.rollout_noise=1.0``, the
-    policy's full noise, as before), so the run had that default. Comparing without it would refuse
-    every run older than the option.
+    policy's full noise, as before), so the run had that default; those whose default changed the
+    behaviour are in :data:`lpdt.config.LEGACY_VALUES`, filled in first (:func:`saved_run_config`).
+    Comparing without them would refuse every run older than the option.
     """
     out = dict(saved)
     for k, v in defaults.items():
@@ -278,7 +279,7 @@ def cell_state(cell: Cell) -> str:
         return "new"
     saved = yaml.safe_load(saved_path.read_text()) or {}
     want = to_dict(resolve_seeds(cell.config))
-    have = _with_defaults(saved, to_dict(Config()))
+    have = _with_defaults(saved_run_config(saved), to_dict(Config()))
     if "metadt" not in (saved.get("model") or {}) and cell.config.model.variant != "metadt":
         for d in (want, have):  # written before Meta-DT's options existed; they do not apply
             d["model"].pop("metadt", None)

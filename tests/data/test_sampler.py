@@ -96,3 +96,58 @@ def test_missing_task_is_a_clear_error():
     eps = make_episodes([0], n_eps=1, T=5)
     with pytest.raises(Exception, match="no episodes for task 1"):
         PromptBatchSampler(eps, eps, [0, 1], context_len=3, prompt_len=2, batch_per_task=1, rtg_scale=1.0)
+
+
+def _form_sampler(rtg, window, T=9, Kp=3):
+    eps = make_episodes((2, 5), n_eps=3, T=T)
+    prompts = make_episodes((2, 5), n_eps=2, T=T, seed=1)
+    norm = StateNorm(np.zeros(5, np.float32), np.ones(5, np.float32))
+    s = PromptBatchSampler(eps, prompts, [2, 5], context_len=4, prompt_len=Kp, batch_per_task=64, rtg_scale=2.0,
+                           norm=norm, prompt_rtg=rtg, prompt_window=window, seed=4)
+    return s, prompts
+
+
+@pytest.mark.parametrize("window", ["random", "end"])
+def test_window_return_to_go_is_the_sum_of_the_windows_own_rewards(window):
+    """panxulab/LPDT's prompt: R at a prompt step = the rewards from it to the window's last step only."""
+    s, prompts = _form_sampler("window", window)
+    b = s.sample()
+    for i in range(len(b["task_index"])):
+        code = b["prompt_states"][i][:, 0].astype(int)
+        task, ep, steps = code // 1000, (code % 1000) // 100, code % 100
+        r = prompts[task[0]][ep[0]].rewards[steps]  # the window's rewards [K*]
+        np.testing.assert_allclose(b["prompt_rtg"][i][:, 0] * 2.0, np.cumsum(r[::-1])[::-1], rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(b["prompt_rtg"][i][-1, 0] * 2.0, r[-1], rtol=1e-5)  # last step: its own reward
+
+
+def test_episode_return_to_go_and_prompt_dts_window_before_the_last_step():
+    """mxu34/prompt-dt's prompt: the K* steps from T - K* - 1 (not the last one), the episode's R."""
+    s, prompts = _form_sampler("episode", "end", T=9, Kp=3)
+    b = s.sample()
+    for i in range(len(b["task_index"])):
+        code = b["prompt_states"][i][:, 0].astype(int)
+        task, ep, steps = code // 1000, (code % 1000) // 100, code % 100
+        np.testing.assert_array_equal(steps, [5, 6, 7])  # 9 - 3 - 1 = 5
+        e = prompts[task[0]][ep[0]]
+        np.testing.assert_allclose(b["prompt_rtg"][i][:, 0] * 2.0, returns_to_go(e.rewards)[steps], rtol=1e-5)
+        assert not np.allclose(returns_to_go(e.rewards)[steps], returns_to_go(e.rewards[steps]))
+
+
+def test_evaluation_prompts_are_drawn_as_the_sampler_draws_them():
+    """The test-time prompt (``eval.rollout.prompt_window``) has the training sampler's form."""
+    from lpdt.eval.rollout import prompt_window
+
+    ep = make_episodes((3,), n_eps=1, T=12)[3][0]
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        w = prompt_window(ep, 4, rng, rtg="window", window="random")
+        steps = w["states"][:, 0].astype(int) % 100
+        np.testing.assert_allclose(w["rtg"], np.cumsum(ep.rewards[steps][::-1])[::-1], rtol=1e-5, atol=1e-6)
+        np.testing.assert_array_equal(w["timesteps"], steps)
+    w = prompt_window(ep, 4, rng, rtg="episode", window="end")
+    np.testing.assert_array_equal(w["timesteps"], [7, 8, 9, 10])
+    np.testing.assert_allclose(w["rtg"], returns_to_go(ep.rewards)[7:11], rtol=1e-6)
+    short = make_episodes((3,), n_eps=1, T=2)[3][0]  # shorter than K*: left-padded, whole episode
+    w = prompt_window(short, 4, rng, rtg="window", window="end")
+    np.testing.assert_array_equal(w["mask"], [0, 0, 1, 1])
+    np.testing.assert_allclose(w["rtg"][2:], returns_to_go(short.rewards), rtol=1e-6)

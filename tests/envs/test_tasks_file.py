@@ -108,8 +108,13 @@ def test_pickled_lists_of_dicts_of_the_mujoco_families(tmp_path: Path) -> None:
         fam = get_family("cheetah_dir", tasks_file=d2)
     assert fam.make_env(0).unwrapped.direction == -1.0
     d4 = _pickle(tmp_path / "dir4.pkl", [{"direction": d} for d in (1, -1, 1, -1)])  # Meta-DT's 4 tasks
+    with pytest.warns(UserWarning, match="pickle"):
+        fam = get_family("cheetah_dir", tasks_file=d4)  # its train 0-1 and test 2-3 are our two MDPs
+    assert [fam.task_params(t) for t in fam.all_tasks] == [{"direction": 1.0}, {"direction": -1.0}]
+    assert fam.make_env(1).unwrapped.direction == -1.0 and fam.tasks_source() is not None
+    bad = _pickle(tmp_path / "dir4b.pkl", [{"direction": d} for d in (1, -1, -1, 1)])  # halves differ: not a repeat
     with pytest.warns(UserWarning, match="pickle"), pytest.raises(ConfigError, match="has 4 tasks.*has 2"):
-        get_family("cheetah_dir", tasks_file=d4)
+        get_family("cheetah_dir", tasks_file=bad)
 
 
 def test_meta_world_tasks_cannot_come_from_a_file(tmp_path: Path) -> None:

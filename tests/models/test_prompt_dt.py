@@ -43,11 +43,10 @@ def test_output_shapes_and_action_bounds():
 def test_regulariser_outputs(reg):
     m = tiny_model(reg)
     out = m(batch(B=5, second=True))
-    assert out["z"].shape == (5, 16)
     if reg == "classifier":
         assert out["task_logits"].shape == (5, 4)
     else:
-        assert out["z_pos"].shape == (5, 16)
+        assert out["z"].shape == out["z_pos"].shape == (5, 16)
     assert set(m(batch(B=5, second=True), with_reg=False)) == {"action"}
 
 
@@ -102,7 +101,7 @@ def test_parameter_groups_partition_trainable_parameters():
     ids = {id(p) for p in new} | {id(p) for p in lm}
     assert len(ids) == len(new) + len(lm)
     assert ids == {id(p) for p in m.parameters() if p.requires_grad}
-    assert any(p is m.classifier.weight for p in new) and any(p is m.action_head.weight for p in new)
+    assert any(p is m.prompt_encoder.mlp[2].weight for p in new) and any(p is m.action_head.weight for p in new)
 
 
 def test_config_is_frozen():
@@ -163,3 +162,41 @@ def test_embeddings_are_dropped_once(lm_dirs):
     drops = [m for m in scratch.modules() if isinstance(m, torch.nn.Dropout) and m.p > 0]
     # embd_pdrop once + per layer attn/resid dropouts; none of ours on the embeddings
     assert sum(1 for m in drops if m is scratch.backbone.model.drop) == 1
+
+
+def _head_model(reg, **kw):
+    bbc = BackboneConfig(kind="scratch", n_layer=1, n_head=3, hidden=24, dropout=0.0)
+    cfg = ModelConfig(context_len=K, prompt_len=KP, embed_dropout=0.0, reg=reg, backbone=bbc, **kw)
+    torch.manual_seed(0)
+    return PromptDT(cfg, OBS, ACT, max_timestep=30, n_train_tasks=4)
+
+
+def _linear_shapes(module):
+    return [tuple(m.weight.shape) for m in module.modules() if isinstance(m, torch.nn.Linear)]
+
+
+def test_regulariser_heads_have_panxulab_lpdts_layer_shapes():
+    """Reference: Linear(E, h) -> ReLU -> Linear(h, n_tasks) (classifier) / Linear(h, h) (InfoNCE), h = the
+    backbone width E (24 here) when reg_hidden is empty; ``deep`` keeps lpdt's earlier E -> h -> h -> n."""
+    clf = _head_model("classifier")
+    assert _linear_shapes(clf.prompt_encoder) == [(24, 24), (4, 24)] and clf.classifier is None
+    nce = _head_model("infonce")
+    assert _linear_shapes(nce.prompt_encoder) == [(24, 24), (24, 24)]
+    deep = _head_model("classifier", reg_arch="deep", reg_hidden=16)
+    assert _linear_shapes(deep.prompt_encoder) == [(16, 24), (16, 16)] and _linear_shapes(deep.classifier) == [(4, 16)]
+    assert isinstance(clf.prompt_encoder.mlp[1], torch.nn.ReLU)
+    out = clf(batch(B=3))
+    torch.testing.assert_close(out["task_logits"], clf.prompt_encoder(*clf.embed_prompt(batch(B=3))))
+
+
+def test_a_frozen_head_still_trains_the_prompt_embeddings():
+    """``reg_head_trainable=false`` (LPDT's code): the head keeps its init, but the regulariser's gradient
+    reaches the prompt embeddings through it."""
+    m = _head_model("classifier", reg_head_trainable=False)
+    assert not any(p.requires_grad for p in m.prompt_encoder.parameters())
+    assert not any(p is q for p in m.new_parameters() for q in m.prompt_encoder.parameters())
+    b = batch(B=4)
+    loss = torch.nn.functional.cross_entropy(m(b)["task_logits"], b["task_index"])
+    loss.backward()
+    assert all(p.grad is None for p in m.prompt_encoder.parameters())
+    assert m.prompt_embed.state.weight.grad is not None and m.prompt_embed.state.weight.grad.abs().sum() > 0

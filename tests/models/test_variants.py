@@ -101,8 +101,7 @@ def test_rein_prompt_tokens_are_state_return_action() -> None:
 @pytest.mark.parametrize("reg", ["classifier", "infonce"])
 def test_rein_regulariser_outputs(reg: str) -> None:
     out = tiny("reinformer", reg)(batch(B=5, second=True))
-    assert out["z"].shape == (5, 16)
-    assert ("task_logits" if reg == "classifier" else "z_pos") in out
+    assert out["task_logits" if reg == "classifier" else "z_pos"].shape == ((5, 4) if reg == "classifier" else (5, 16))
 
 
 # ----------------------------------------------------------------------------- EDT history search

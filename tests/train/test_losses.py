@@ -37,15 +37,16 @@ def test_infonce_by_hand_with_same_task_entries_excluded():
     # sample 2: positive zp2, negative zp1; zp0 excluded
     l2 = -sim[2, 2] + torch.logsumexp(torch.stack([sim[2, 2], sim[2, 1]]), 0)
     expected = (l0 + l1 + l2) / 3
-    torch.testing.assert_close(infonce_loss(z * 3, zp, tasks, tau), expected)  # scale-invariant (cosine)
+    torch.testing.assert_close(infonce_loss(z * 3, zp, tasks, tau, "all"), expected)  # scale-invariant (cosine)
 
 
 def test_infonce_is_low_for_separated_tasks_and_high_for_collapsed():
     tasks = torch.arange(4)
     e = torch.eye(4)
-    good = infonce_loss(e, e, tasks, 0.1)
-    bad = infonce_loss(torch.ones(4, 4), torch.ones(4, 4), tasks, 0.1)
-    assert good < 0.01 and math.isclose(float(bad), math.log(4), rel_tol=1e-5)
+    for pairs in ("per_task", "all"):  # one row per task: both forms agree
+        good = infonce_loss(e, e, tasks, 0.1, pairs)
+        bad = infonce_loss(torch.ones(4, 4), torch.ones(4, 4), tasks, 0.1, pairs)
+        assert good < 0.01 and math.isclose(float(bad), math.log(4), rel_tol=1e-5)
 
 
 def test_infonce_floor_with_two_tasks_of_eight_is_the_value_the_cheetah_dir_runs_log():
@@ -55,10 +56,42 @@ def test_infonce_floor_with_two_tasks_of_eight_is_the_value_the_cheetah_dir_runs
     ~500 (docs/results.md). Counting the neighbours as negatives would raise it to ln(1 + 7 + 8 e^-2)."""
     tasks = torch.tensor([0] * 8 + [1] * 8)
     z = torch.tensor([[1.0, 0.0]] * 8 + [[-1.0, 0.0]] * 8)  # the two tasks at opposite poles
-    loss = infonce_loss(z, z.clone(), tasks, 1.0)
+    loss = infonce_loss(z, z.clone(), tasks, 1.0, "all")
     assert math.isclose(float(loss), math.log(1 + 8 * math.exp(-2)), rel_tol=1e-6)
     assert math.isclose(float(loss), 0.7337, abs_tol=1e-4)
-    assert math.isclose(float(infonce_loss(z, z.clone(), tasks, 0.5)), math.log(1 + 8 * math.exp(-4)), rel_tol=1e-5)
+    assert math.isclose(float(infonce_loss(z, z.clone(), tasks, 0.5, "all")), math.log(1 + 8 * math.exp(-4)),
+                        rel_tol=1e-5)
+
+
+def test_infonce_per_task_at_perfect_separation_of_two_tasks():
+    """panxulab/LPDT's form (one query and one key per task, the other task's key the only negative) on
+    two perfectly separated tasks: ln(1 + e^(-2/τ)), ≈ 0 at its τ = 0.1 (the ``info_nce`` default it runs)
+    and 0.127 at the paper's table's τ = 1, against today's all-pairs floor of 0.7337 at τ = 1."""
+    tasks = torch.tensor([0] * 8 + [1] * 8)
+    z = torch.tensor([[1.0, 0.0]] * 8 + [[-1.0, 0.0]] * 8)
+    assert float(infonce_loss(z, z.clone(), tasks, 0.1)) < 1e-8  # default pairs: per_task
+    assert math.isclose(float(infonce_loss(z, z.clone(), tasks, 1.0, "per_task")), math.log(1 + math.exp(-2)),
+                        rel_tol=1e-6)
+    assert math.isclose(math.log(1 + math.exp(-2)), 0.1269, abs_tol=1e-4)
+    assert math.isclose(float(ModelConfig().infonce_temperature), 0.1) and ModelConfig().infonce_pairs == "per_task"
+
+
+def test_infonce_per_task_reads_only_each_tasks_first_row_by_hand():
+    """One query (the first row's z) and one key (that row's z_pos) per task, in order of first appearance;
+    the other rows are not read, whatever they hold."""
+    tasks = torch.tensor([1, 1, 0, 0, 1])
+    z = torch.tensor([[1.0, 0.0], [5.0, 5.0], [0.0, 1.0], [-3.0, 2.0], [7.0, -1.0]])
+    zp = torch.tensor([[0.6, 0.8], [1.0, 1.0], [-0.8, 0.6], [2.0, 0.0], [0.0, -1.0]])
+    tau = 0.5
+    q, k = z[[0, 2]], zp[[0, 2]]  # task 1's row 0, task 0's row 2 (all unit vectors)
+    sim = q @ k.T / tau  # [2, 2]
+    expected = (torch.logsumexp(sim, 1) - sim.diag()).mean()
+    torch.testing.assert_close(infonce_loss(z, zp, tasks, tau, "per_task"), expected)
+    z2, zp2 = z.clone(), zp.clone()
+    z2[[1, 3, 4]] = torch.randn(3, 2)
+    zp2[[1, 3, 4]] = torch.randn(3, 2)
+    torch.testing.assert_close(infonce_loss(z2, zp2, tasks, tau, "per_task"), expected)
+    assert not torch.allclose(infonce_loss(z2, zp2, tasks, tau, "all"), infonce_loss(z, zp, tasks, tau, "all"))
 
 
 def test_total_loss_adds_lambda_times_regulariser():

@@ -32,7 +32,7 @@ def test_one_step_trains_exactly_the_trainable_set(tmp_path, fake_data, lm_dirs,
         assert backbone_trainable == {n for n, _ in model.named_parameters() if n.startswith("backbone.")}
     # new layers always train, regulariser heads included (the reference left them frozen)
     for prefix in ("traj_embed.", "traj_embed.norm.", "prompt_embed.", "action_head.") + (
-            ("prompt_encoder.",) if reg != "none" else ()) + (("classifier.",) if reg == "classifier" else ()):
+            ("prompt_encoder.mlp.0.", "prompt_encoder.mlp.2.") if reg != "none" else ()):
         assert any(n.startswith(prefix) for n in trainable), prefix
     before = {n: p.detach().clone() for n, p in model.named_parameters()}
     opt = loop.make_optimizer(model, cfg)

@@ -34,7 +34,8 @@ def test_scratch_groups_decay_only_matmul_weights(tmp_path, fake_data) -> None:
         assert must in flat, must
     # matmul weights decay: attention and MLP, the linear R/s/a embeddings, heads, regulariser
     for must in ("backbone.model.h.0.attn.c_attn.weight", "backbone.model.h.0.mlp.c_fc.weight",
-                 "traj_embed.state.weight", "prompt_embed.ret.weight", "action_head.weight", "classifier.weight"):
+                 "traj_embed.state.weight", "prompt_embed.ret.weight", "action_head.weight",
+                 "prompt_encoder.mlp.2.weight"):
         assert must in decay, must
     assert all(p.ndim >= 2 for n, p in model.named_parameters() if n in decay)
 

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from lpdt.config import Config
-from lpdt.data.sampler import EpisodeTable, PromptBatchSampler, StateNorm, returns_to_go
+from lpdt.data.sampler import EpisodeTable, PromptBatchSampler, StateNorm
 from lpdt.data.storage import Episode
 from lpdt.errors import DataError
 from lpdt.models.metadt import history_offsets, segment_scores
@@ -85,24 +85,6 @@ def episode_errors(world: torch.nn.Module, ep: Episode, norm: StateNorm, horizon
     return step_errors(world, batch, state_weight).float().cpu().numpy()
 
 
-def window_at(ep: Episode, start: int, length: int) -> dict[str, np.ndarray]:
-    """The ``length``-step window of ``ep`` from ``start`` (left-padded), with its own returns-to-go —
-    the raw-array layout of :func:`lpdt.eval.rollout.prompt_window`."""
-    T = len(ep.rewards)
-    n = min(length, T - start)
-    sl, pad = slice(start, start + n), length - n
-    rtg = returns_to_go(ep.rewards)
-
-    def lp(x: np.ndarray) -> np.ndarray:
-        return np.concatenate([np.zeros((pad, *x.shape[1:]), x.dtype), x], axis=0)
-
-    return {
-        "states": lp(ep.observations[sl].astype(np.float32)), "actions": lp(ep.actions[sl].astype(np.float32)),
-        "rtg": lp(rtg[sl].astype(np.float32)), "timesteps": lp(np.arange(start, start + n, dtype=np.int64)),
-        "mask": np.concatenate([np.zeros(pad, np.int64), np.ones(n, np.int64)]),
-    }
-
-
 class MetaDTSampler(PromptBatchSampler):
     """:class:`PromptBatchSampler` with histories, the complementary prompt and prompt-free phases."""
 
@@ -160,7 +142,7 @@ class MetaDTSampler(PromptBatchSampler):
         table = self.prompts
         ep = table.sample_episodes(task_idx, self.rng)
         idx, mask = table.windows(ep, self.prompt_starts(ep), self.Kp)
-        return table.gather(idx, mask, self.norm, self.rtg_scale)
+        return table.gather(idx, mask, self.norm, self.rtg_scale, self.prompt_rtg)
 
     def uses_prompt(self) -> bool:
         """Whether the next batch carries a prompt (few-shot, past the warm-up)."""

@@ -28,6 +28,49 @@ def returns_to_go(rewards: np.ndarray) -> np.ndarray:
     return np.cumsum(rewards[::-1], dtype=np.float64)[::-1].astype(np.float32)
 
 
+def prompt_start(ep_len: np.ndarray, length: int, window: str, rng: np.random.Generator) -> np.ndarray:
+    """Start step of a ``length``-step prompt window in episodes of ``ep_len [B]`` steps.
+
+    ``random``: uniform over the starts whose window fits the episode (0 when it is shorter), as
+    panxulab/LPDT's ``--segment random``; ``end``: mxu34/prompt-dt's ``max(0, T - K* - 1)``, the K*
+    steps before the episode's last one.
+    """
+    ep_len = np.asarray(ep_len, np.int64)
+    if window == "end":
+        return np.maximum(ep_len - length - 1, 0)
+    if window != "random":
+        raise ValueError(f"prompt window {window!r} must be random or end")
+    last = np.maximum(ep_len - length, 0)
+    return (rng.random(ep_len.shape) * (last + 1)).astype(np.int64)
+
+
+def window_at(ep: Episode, start: int, length: int, rtg: str = "episode") -> dict[str, np.ndarray]:
+    """The ``length``-step window of ``ep`` from ``start`` as raw arrays (left-padded; what
+    :class:`lpdt.eval.rollout.DTPolicy` takes as a prompt).
+
+    ``rtg``: ``episode`` — the episode's return-to-go at each step; ``window`` — the rewards summed
+    from each step to the window's last step only (panxulab/LPDT's ``discount_cumsum(rewards[window])``).
+    """
+    T = len(ep.rewards)
+    n = min(length, T - start)
+    sl, pad = slice(start, start + n), length - n
+    if rtg == "window":
+        ret = returns_to_go(ep.rewards[sl])  # [n]
+    elif rtg == "episode":
+        ret = returns_to_go(ep.rewards)[sl]
+    else:
+        raise ValueError(f"prompt return-to-go {rtg!r} must be window or episode")
+
+    def lp(x: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.zeros((pad, *x.shape[1:]), x.dtype), x], axis=0)
+
+    return {
+        "states": lp(ep.observations[sl].astype(np.float32)), "actions": lp(ep.actions[sl].astype(np.float32)),
+        "rtg": lp(ret.astype(np.float32)), "timesteps": lp(np.arange(start, start + n, dtype=np.int64)),
+        "mask": np.concatenate([np.zeros(pad, np.int64), np.ones(n, np.int64)]),
+    }
+
+
 @dataclass(frozen=True)
 class StateNorm:
     """State normalisation statistics — computed from *training* tasks only."""
@@ -119,19 +162,31 @@ class EpisodeTable:
         idx = np.where(mask, idx, 0)
         return idx, mask
 
-    def gather(self, idx: np.ndarray, mask: np.ndarray, norm: StateNorm, rtg_scale: float) -> dict[str, np.ndarray]:
-        """Normalised, masked arrays for gather indices (padding is zero everywhere)."""
-        return model_inputs(self.states[idx], self.actions[idx], self.rtg[idx], self.timesteps[idx], mask,
-                            norm, rtg_scale)
+    def gather(
+        self, idx: np.ndarray, mask: np.ndarray, norm: StateNorm, rtg_scale: float, rtg: str = "episode"
+    ) -> dict[str, np.ndarray]:
+        """Normalised, masked arrays for gather indices (padding is zero everywhere).
+
+        ``rtg="window"``: returns-to-go within each window (to its last real step, which is always the
+        right-most column) instead of the episode's: ``R_ep[i] - R_ep[last] + r[last]``.
+        """
+        ret = self.rtg[idx]  # [B, L]
+        if rtg == "window":
+            last = idx[:, -1]  # [B]: windows are left-padded, so the last column is real
+            ret = ret - (self.rtg[last] - self.rewards[last])[:, None]
+        elif rtg != "episode":
+            raise ValueError(f"prompt return-to-go {rtg!r} must be window or episode")
+        return model_inputs(self.states[idx], self.actions[idx], ret, self.timesteps[idx], mask, norm, rtg_scale)
 
 
 class PromptBatchSampler:
     """Draws Prompt-DT batches: ``batch_per_task`` sequences of every training task.
 
-    Each sequence is a prompt of ``prompt_len`` steps (a random window of a random
-    prompt-set episode of the same task) followed by ``context_len`` steps of a
-    training episode of that task. With ``second_prompt=True`` an independently
-    drawn second prompt of the same task is added (InfoNCE's positive pair).
+    Each sequence is a prompt of ``prompt_len`` steps (a window of a random prompt-set episode of
+    the same task: ``prompt_window`` random or at the episode's end, with the episode's or the
+    window's own return-to-go, ``prompt_rtg``) followed by ``context_len`` steps of a training
+    episode of that task. With ``second_prompt=True`` an independently drawn second prompt of the
+    same task is added (InfoNCE's positive pair).
     """
 
     def __init__(
@@ -147,6 +202,8 @@ class PromptBatchSampler:
         norm: StateNorm | None = None,
         max_timestep: int | None = None,
         second_prompt: bool = False,
+        prompt_rtg: str = "episode",
+        prompt_window: str = "random",
         seed: int = 0,
     ) -> None:
         self.tasks = [int(t) for t in tasks]
@@ -159,6 +216,7 @@ class PromptBatchSampler:
         self.rtg_scale = float(rtg_scale)
         self.max_timestep = max_timestep
         self.second_prompt = second_prompt
+        self.prompt_rtg, self.prompt_window = prompt_rtg, prompt_window
         self.rng = np.random.default_rng(seed)
 
     @property
@@ -168,11 +226,9 @@ class PromptBatchSampler:
     def _prompt(self, task_idx: np.ndarray) -> dict[str, np.ndarray]:
         table = self.prompts
         ep = table.sample_episodes(task_idx, self.rng)
-        # a random window of Kp steps that lies fully inside the episode when it can
-        last = np.maximum(table.ep_len[ep] - self.Kp, 0)
-        start = (self.rng.random(ep.shape) * (last + 1)).astype(np.int64)
+        start = prompt_start(table.ep_len[ep], self.Kp, self.prompt_window, self.rng)  # [B]
         idx, mask = table.windows(ep, start, self.Kp)
-        return table.gather(idx, mask, self.norm, self.rtg_scale)
+        return table.gather(idx, mask, self.norm, self.rtg_scale, self.prompt_rtg)
 
     def sample(self) -> dict[str, np.ndarray]:
         """One batch as numpy arrays (see :meth:`sample_torch` for tensors)."""

@@ -194,6 +194,7 @@ def write_task_dataset(
                     "n_steps": int(sum(len(b.rewards) for b in buffers)),
                     "mean_return": float(np.mean(returns)),
                     "std_return": float(np.std(returns)),
+                    "max_return": float(np.max(returns)),
                     "sha256": sha256_file(built / "data" / DATA_FILE),
                     "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                     "code": version,

@@ -5,7 +5,8 @@ Accepted files, one entry per task id ``0 .. n_tasks - 1`` of the family (``fam.
 * ``*.npy`` — Meta-DT's ``task_goals.npy`` (point_robot): a float array ``[n_tasks, 2]`` of
   goals ``[x, y]``; for a one-parameter family a ``[n_tasks]`` array;
 * ``*.pkl`` / ``*.pickle`` — Meta-DT's ``task_goals.pkl``: a pickled list of dicts,
-  ``{"velocity": v}`` (cheetah_vel), ``{"direction": ±1}`` (cheetah_dir), ``{"goal": θ}``
+  ``{"velocity": v}`` (cheetah_vel), ``{"direction": ±1}`` (cheetah_dir; Meta-DT's file lists the two
+  directions twice, as train tasks 0–1 and test tasks 2–3, and maps onto lpdt's two), ``{"goal": θ}``
   (ant_dir, whose parameter lpdt calls ``angle``). Unpickling can execute code: a warning says so;
 * ``*.json`` — Meta-DT's ``task_info.json``, ``{"task i": {"goal": [...], "return_scale": [...]}}``
   (goal ``[x, y]`` for point_robot, ``[v]`` / ``[±1]`` / ``[θ]`` otherwise), or a JSON list of
@@ -139,6 +140,8 @@ def _entries(fam: TaskFamily, path: Path) -> list[dict[str, Any]]:
 def read_tasks_file(path: str | Path, fam: TaskFamily) -> list[dict[str, Any]]:
     """Task parameters of every task id of ``fam`` from ``path`` (formats in the module docstring).
 
+    A file that lists the family's tasks twice over, the second half equal to the first (Meta-DT's
+    4-task Cheetah-dir ``task_goals.pkl``: +1, −1, +1, −1, train 0–1 and test 2–3), gives the first half.
     A missing or unreadable file, a malformed entry or a number of tasks other than
     ``fam.n_tasks`` is a :class:`ConfigError` naming the file and the fix.
     """
@@ -147,6 +150,11 @@ def read_tasks_file(path: str | Path, fam: TaskFamily) -> list[dict[str, Any]]:
         raise ConfigError(f"family_tasks file {str(path)!r} not found; give the path of a task_goals.npy / "
                           "task_goals.pkl / task_info.json, or family_tasks='' for the family's seeded tasks")
     params = _entries(fam, path)
+    n = fam.n_tasks
+    if len(params) == 2 * n and all(same_params(a, b) for a, b in zip(params[:n], params[n:], strict=True)):
+        # the family's tasks listed twice: Meta-DT's Cheetah-dir file (+1, -1, +1, -1; its train tasks 0-1 and
+        # test tasks 2-3 are the same two MDPs, with data collected separately) -> one entry per MDP
+        params = params[:n]
     if len(params) != fam.n_tasks:
         raise ConfigError(
             f"family_tasks file {path} has {len(params)} tasks but family {fam.name!r} has {fam.n_tasks} "

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from lpdt.config import Config, EvalConfig
+from lpdt.config import Config, EvalConfig, resolve_prompt_form
 from lpdt.data.references import reference_returns
 from lpdt.data.sampler import StateNorm
 from lpdt.data.storage import check_task_params, load_episodes, load_prompts
@@ -99,10 +99,18 @@ def evaluate_model(
     check_task_params(data_dir or cfg.data_dir, fam, tasks)
     prompts = load_prompts(data_dir or cfg.data_dir, fam, tasks)
     norm = StateNorm.from_dict(info.norm)
-    target = fam.eval_target if ecfg.target is None else ecfg.target
+    p_rtg, p_win = resolve_prompt_form(cfg.model)  # the run's prompt form, as its sampler drew it
+    task_targets: dict[int, float] | None = None
+    if ecfg.target == "dataset_max":  # Meta-DT's: each test task's best offline return
+        task_targets = dataset_max_returns(data_dir or cfg.data_dir, fam, cfg.train.quality, tasks)
+        target: float | np.ndarray = np.array([task_targets[t] for t in tasks], np.float32)  # [n_tasks]
+    else:
+        target = float(fam.eval_target if ecfg.target is None else ecfg.target)
 
     def policy(env_prompts: list[dict[str, np.ndarray]]) -> Policy:
-        return make_policy(model, cfg.model, ecfg, env_prompts, norm, info.rtg_scale, target,
+        """The policy over ``env_prompts`` (tasks × episodes, in task order, or any multiple of the tasks)."""
+        tgt = target if np.ndim(target) == 0 else np.repeat(target, len(env_prompts) // len(tasks))  # [n_envs]
+        return make_policy(model, cfg.model, ecfg, env_prompts, norm, info.rtg_scale, tgt,
                            fam.max_episode_steps, fam.act_dim, dev)
 
     per_seed = []
@@ -122,11 +130,13 @@ def evaluate_model(
                 windows = complementary_prompts(model, cfg, norm, prompts, tasks, rng, dev)
             prompt_s = time.perf_counter() - tic
         elif ecfg.prompt == "select":  # best of several candidates by online return (paper Table 7)
-            cands = {t: draw_candidates(prompts[t], ecfg.select_candidates, cfg.model.prompt_len, rng) for t in tasks}
+            cands = {t: draw_candidates(prompts[t], ecfg.select_candidates, cfg.model.prompt_len, rng, p_rtg, p_win)
+                     for t in tasks}
             sel = select_prompts(fam, tasks, cands, policy, ecfg.select_episodes, seed)
             windows = sel.chosen
         else:  # one random prompt per test task and seed, shared by its episodes
-            windows = {t: prompt_window(prompts[t][int(rng.integers(len(prompts[t])))], cfg.model.prompt_len, rng)
+            windows = {t: prompt_window(prompts[t][int(rng.integers(len(prompts[t])))], cfg.model.prompt_len, rng,
+                                        p_rtg, p_win)
                        for t in tasks}
         env_prompts = [windows[t] for t in tasks for _ in range(ecfg.episodes)]
         pol = policy(env_prompts)
@@ -145,7 +155,8 @@ def evaluate_model(
         per_seed.append(entry)
     scores = [s["score"] for s in per_seed]
     result = {
-        "family": fam.name, "tasks": tasks, "target": target,
+        "family": fam.name, "tasks": tasks, "target": "dataset_max" if task_targets is not None else target,
+        **({"targets": {str(t): v for t, v in task_targets.items()}} if task_targets is not None else {}),
         "episodes": ecfg.episodes, "checkpoint": str(ecfg.checkpoint),
         "train_seed": cfg.train.seed, "quality": cfg.train.quality, "ratio": cfg.train.ratio,
         "variant": cfg.model.variant, "prompt": ecfg.prompt,
@@ -178,6 +189,22 @@ def random_reference(
     low, high = fam.action_bounds()
     scores = [run_batched(fam, tasks, episodes, RandomPolicy(low, high, s), s).score for s in seeds]
     return {"mean": float(np.mean(scores)), "std": float(np.std(scores)), "seeds": list(seeds)}
+
+
+def dataset_max_returns(data_dir: str, fam: TaskFamily, quality: str, tasks: list[int]) -> dict[int, float]:
+    """Each task's highest episode return in its offline data of ``quality`` (all of it, whatever the
+    training ratio): Meta-DT's evaluation target (``task_info[...]['return_scale'][1]``). The dataset's
+    record keeps it (``max_return``) for collections made since; older ones are read once."""
+    from lpdt.data.storage import dataset_info
+
+    out = {}
+    for t in tasks:
+        info = dataset_info(data_dir, fam.name, t, quality)
+        if info is not None and "max_return" in info:
+            out[t] = float(info["max_return"])
+        else:
+            out[t] = float(max(e.rewards.sum() for e in load_episodes(data_dir, fam, quality, [t])[t]))
+    return out
 
 
 def behaviour_reference(data_dir: str, family: str | TaskFamily, quality: str,

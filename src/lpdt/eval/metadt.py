@@ -28,9 +28,9 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 import torch
 
-from lpdt.config import Config, EvalConfig
-from lpdt.data.metadt_sampler import episode_errors, window_at
-from lpdt.data.sampler import StateNorm
+from lpdt.config import Config, EvalConfig, resolve_prompt_form
+from lpdt.data.metadt_sampler import episode_errors
+from lpdt.data.sampler import StateNorm, window_at
 from lpdt.data.storage import Episode
 from lpdt.envs.base import TaskFamily
 from lpdt.eval.rollout import DTPolicy, run_batched
@@ -113,19 +113,21 @@ def complementary_prompts(
             out[t] = blank_window(Kp, ep.observations.shape[1], ep.actions.shape[1])
             continue
         err = episode_errors(model.world, ep, norm, m.horizon, m.state_weight, device)
-        out[t] = window_at(ep, select_start(err, Kp, m.horizon, m.select, rng), Kp)
+        out[t] = window_at(ep, select_start(err, Kp, m.horizon, m.select, rng), Kp, resolve_prompt_form(cfg.model)[0])
     return out
 
 
 def own_rollout_prompts(
     model: torch.nn.Module, cfg: Config, ecfg: EvalConfig, fam: TaskFamily, norm: StateNorm, rtg_scale: float,
-    target: float, tasks: Sequence[int], rng: np.random.Generator, seed: int, device: torch.device | str = "cpu",
+    target: float | np.ndarray, tasks: Sequence[int], rng: np.random.Generator, seed: int,
+    device: torch.device | str = "cpu",
 ) -> tuple[dict[int, dict[str, np.ndarray]], int]:
     """Meta-DT's code's test-time prompts: prompt-free rollouts on each test task, then the complementary
     window of one of its 3 best episodes. Returns the windows and the online episodes spent."""
     m, Kp, n = cfg.model.metadt, cfg.model.prompt_len, ecfg.metadt_own_episodes
     blank = blank_window(Kp, fam.obs_dim, fam.act_dim)
-    pol = MetaDTPolicy(model, [blank] * (len(tasks) * n), norm, rtg_scale, target, cfg.model.context_len,
+    tgt = target if np.ndim(target) == 0 else np.repeat(np.asarray(target), n)  # per task -> per env
+    pol = MetaDTPolicy(model, [blank] * (len(tasks) * n), norm, rtg_scale, tgt, cfg.model.context_len,
                        fam.max_episode_steps, fam.act_dim, device, horizon=m.horizon, use_prompt=False)
     res = run_batched(fam, tasks, n, pol, seed + 1_000_003, vector_env=ecfg.vector_env)  # its own env seeds
     eps = pol.episodes([t for t in tasks for _ in range(n)])
@@ -135,5 +137,5 @@ def own_rollout_prompts(
         best = np.argsort(-res.returns[k], kind="stable")[:3]
         ep = mine[int(best[int(rng.integers(len(best)))])]
         err = episode_errors(model.world, ep, norm, m.horizon, m.state_weight, device)
-        out[t] = window_at(ep, select_start(err, Kp, m.horizon, m.select, rng), Kp)
+        out[t] = window_at(ep, select_start(err, Kp, m.horizon, m.select, rng), Kp, resolve_prompt_form(cfg.model)[0])
     return out, len(tasks) * n

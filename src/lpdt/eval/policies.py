@@ -83,7 +83,7 @@ class EDTPolicy(DTPolicy):
 
 def make_policy(
     model: torch.nn.Module, mcfg: ModelConfig, ecfg: EvalConfig, prompts: list[dict[str, np.ndarray]],
-    norm: StateNorm, rtg_scale: float, target: float, max_steps: int, act_dim: int,
+    norm: StateNorm, rtg_scale: float, target: float | np.ndarray, max_steps: int, act_dim: int,
     device: torch.device | str = "cpu",
 ) -> DTPolicy:
     """The evaluation policy of ``mcfg.variant`` (inference options from ``ecfg``) for envs prompted by ``prompts``.

@@ -50,12 +50,14 @@ class Selection:
 
 
 def draw_candidates(
-    prompt_eps: Sequence[Episode], n: int, length: int, rng: np.random.Generator
+    prompt_eps: Sequence[Episode], n: int, length: int, rng: np.random.Generator, rtg: str = "episode",
+    window: str = "random",
 ) -> list[Window]:
-    """``n`` candidate windows: distinct episodes of the prompt set while it lasts, random windows."""
+    """``n`` candidate windows: distinct episodes of the prompt set while it lasts, each window drawn as
+    in training (``rtg``, ``window``: :func:`lpdt.eval.rollout.prompt_window`)."""
     k = len(prompt_eps)
     order = np.concatenate([rng.permutation(k) for _ in range(-(-n // k))])[:n]  # [n] episode ids
-    return [prompt_window(prompt_eps[int(i)], length, rng) for i in order]
+    return [prompt_window(prompt_eps[int(i)], length, rng, rtg, window) for i in order]
 
 
 def select_prompts(

@@ -19,7 +19,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from lpdt.data.sampler import StateNorm, model_inputs, returns_to_go
+from lpdt.data.sampler import StateNorm, model_inputs, prompt_start, window_at
 from lpdt.data.storage import Episode
 from lpdt.envs.base import TaskFamily
 
@@ -125,41 +125,37 @@ class RandomPolicy:
         pass
 
 
-def prompt_window(ep: Episode, length: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """A random ``length``-step window of a prompt episode, left-padded, with its own returns-to-go."""
+def prompt_window(
+    ep: Episode, length: int, rng: np.random.Generator, rtg: str = "episode", window: str = "random"
+) -> dict[str, np.ndarray]:
+    """A ``length``-step prompt window of a prompt episode (left-padded): ``window`` random or at the
+    episode's end, with the episode's or the window's own returns-to-go (``rtg``), as the training
+    sampler draws them (:func:`lpdt.data.sampler.prompt_start`, :func:`~lpdt.data.sampler.window_at`)."""
     T = len(ep.rewards)
-    n = min(length, T)
-    start = int(rng.integers(0, T - n + 1))
-    sl = slice(start, start + n)
-    pad = length - n
-    rtg = returns_to_go(ep.rewards)
-
-    def lp(x: np.ndarray) -> np.ndarray:
-        return np.concatenate([np.zeros((pad, *x.shape[1:]), x.dtype), x], axis=0)
-
-    return {
-        "states": lp(ep.observations[sl].astype(np.float32)),
-        "actions": lp(ep.actions[sl].astype(np.float32)),
-        "rtg": lp(rtg[sl].astype(np.float32)),
-        "timesteps": lp(np.arange(start, start + n, dtype=np.int64)),
-        "mask": np.concatenate([np.zeros(pad, np.int64), np.ones(n, np.int64)]),
-    }
+    if window == "random":  # one integer draw, as before the option existed (evaluations stay reproducible)
+        start = int(rng.integers(0, T - min(length, T) + 1))
+    else:
+        start = int(prompt_start(np.array([T]), length, window, rng)[0])
+    return window_at(ep, start, length, rtg)
 
 
 class DTPolicy:
     """Decision-transformer policy: keeps each env's history and acts from the last K steps.
 
     ``prompts[i]`` is env i's prompt (from :func:`prompt_window`). The return-to-go starts
-    at ``target`` and each reward is subtracted from it (DT's conditioning).
+    at ``target`` (a number, or one per env ``[N]``) and each reward is subtracted from it (DT's
+    conditioning).
     """
 
     def __init__(
         self, model: torch.nn.Module, prompts: list[dict[str, np.ndarray]], norm: StateNorm,
-        rtg_scale: float, target: float, context_len: int, max_steps: int, act_dim: int,
+        rtg_scale: float, target: float | np.ndarray, context_len: int, max_steps: int, act_dim: int,
         device: torch.device | str = "cpu",
     ) -> None:
         self.model, self.norm, self.scale = model, norm, float(rtg_scale)
-        self.target, self.K, self.T, self.act_dim = float(target), int(context_len), int(max_steps), act_dim
+        # one initial return-to-go for all envs, or one per env ([N]: eval.target=dataset_max)
+        self.target = np.asarray(target, np.float32) if np.ndim(target) else float(target)
+        self.K, self.T, self.act_dim = int(context_len), int(max_steps), act_dim
         self.device = torch.device(device)
         s = {k: np.stack([p[k] for p in prompts]) for k in prompts[0]}  # each [N, K*, ...]
         inputs = model_inputs(s["states"], s["actions"], s["rtg"], np.minimum(s["timesteps"], max_steps - 1),

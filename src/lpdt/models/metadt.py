@@ -185,11 +185,6 @@ class MetaDT(PromptDT):
         B, K = batch["states"].shape[:2]
         h = h[:, h.shape[1] - 3 * K:].reshape(B, K, 3, self.embed_dim)  # [B, K, 3, E]
         out = self.heads(h)
-        if with_reg and has_prompt and self.prompt_encoder is not None:
-            out["z"] = self.prompt_encoder(p_tok, p_mask)  # [B, reg_hidden]
-            if self.classifier is not None:
-                out["task_logits"] = self.classifier(out["z"])
-            elif "prompt2_states" in batch:
-                p2_tok, p2_mask = self.embed_prompt(batch, "prompt2_")
-                out["z_pos"] = self.prompt_encoder(p2_tok, p2_mask)
+        if with_reg and has_prompt:
+            out.update(self.reg_outputs(batch, p_tok, p_mask))
         return out

@@ -91,6 +91,33 @@ def prompt_embedding(
     return StepEmbedding(obs_dim, act_dim, embed_dim, max_timestep, order)
 
 
+def build_reg_head(
+    cfg: ModelConfig, embed_dim: int, n_train_tasks: int
+) -> tuple[PromptEncoder | None, nn.Linear | None]:
+    """The regulariser's head g (``models/regularizers.py``): ``(prompt_encoder, classifier)``.
+
+    ``reg_arch=reference`` (panxulab/LPDT): one ``Linear → ReLU → Linear`` whose output is the task logits
+    (classifier, ``classifier`` None) or InfoNCE's embedding; ``deep``: a 2-layer encoder, plus a linear
+    classifier on it. ``reg_hidden`` None = the backbone width. ``reg_head_trainable=false`` freezes it at
+    its initialisation (LPDT's code), the loss then trains only the prompt embeddings through it.
+    """
+    if cfg.reg == "none":
+        return None, None
+    h = cfg.reg_hidden or embed_dim
+    classifier = None
+    if cfg.reg_arch == "reference":
+        encoder = PromptEncoder(embed_dim, h, n_train_tasks if cfg.reg == "classifier" else h)
+    else:
+        encoder = PromptEncoder(embed_dim, h)
+        if cfg.reg == "classifier":
+            classifier = nn.Linear(h, n_train_tasks)
+    if not cfg.reg_head_trainable:
+        for m in (encoder, classifier):
+            if m is not None:
+                m.requires_grad_(False)
+    return encoder, classifier
+
+
 class PromptDT(nn.Module):
     """Prompt-DT with a pluggable backbone and an optional prompt regulariser.
 
@@ -122,12 +149,7 @@ class PromptDT(nn.Module):
             raise ValueError(f"action bounds need low < high elementwise, got low {low.tolist()}, high {high.tolist()}")
         self.register_buffer("action_low", low.clone(), persistent=True)
         self.register_buffer("action_high", high.clone(), persistent=True)
-        self.prompt_encoder: PromptEncoder | None = None
-        self.classifier: nn.Linear | None = None
-        if cfg.reg != "none":
-            self.prompt_encoder = PromptEncoder(E, cfg.reg_hidden)
-            if cfg.reg == "classifier":
-                self.classifier = nn.Linear(cfg.reg_hidden, n_train_tasks)
+        self.prompt_encoder, self.classifier = build_reg_head(cfg, E, n_train_tasks)
 
     # ------------------------------------------------------------------ parameters
     def lm_parameters(self) -> list[nn.Parameter]:
@@ -169,11 +191,23 @@ class PromptDT(nn.Module):
         B, K = batch["states"].shape[:2]
         h = h[:, p_tok.shape[1]:].reshape(B, K, 3, self.embed_dim)  # [B, K, 3, E] in TOKEN_ORDER
         out = self.heads(h)
-        if with_reg and self.prompt_encoder is not None:
-            out["z"] = self.prompt_encoder(p_tok, p_mask)  # [B, reg_hidden]
-            if self.classifier is not None:
-                out["task_logits"] = self.classifier(out["z"])  # [B, n_train_tasks]
-            elif "prompt2_states" in batch:
-                p2_tok, p2_mask = self.embed_prompt(batch, "prompt2_")
-                out["z_pos"] = self.prompt_encoder(p2_tok, p2_mask)  # [B, reg_hidden]
+        if with_reg:
+            out.update(self.reg_outputs(batch, p_tok, p_mask))
+        return out
+
+    def reg_outputs(
+        self, batch: dict[str, torch.Tensor], p_tok: torch.Tensor, p_mask: torch.Tensor
+    ) -> dict[str, torch.Tensor]:
+        """The regulariser's outputs from the prompt tokens ``[B, 3K*, E]``: ``task_logits [B, n_tasks]``
+        (classifier) or ``z``, ``z_pos [B, h]`` (InfoNCE, ``z_pos`` from the batch's second prompt)."""
+        if self.prompt_encoder is None:
+            return {}
+        g = self.prompt_encoder(p_tok, p_mask)  # [B, out]
+        if self.cfg.reg == "classifier":
+            logits = g if self.classifier is None else self.classifier(g)  # reference: g's output is the logits
+            return {"z": g, "task_logits": logits}  # [B, n_train_tasks]
+        out = {"z": g}  # [B, h]
+        if "prompt2_states" in batch:
+            p2_tok, p2_mask = self.embed_prompt(batch, "prompt2_")
+            out["z_pos"] = self.prompt_encoder(p2_tok, p2_mask)  # [B, h]
         return out

@@ -18,7 +18,7 @@ from typing import Any
 
 import yaml
 
-from lpdt.config import Config, config_from_dict, to_dict
+from lpdt.config import Config, config_from_dict, saved_run_config, to_dict
 from lpdt.errors import DataError, LpdtError
 from lpdt.report.stats import task_means
 from lpdt.train.loop import read_metrics
@@ -115,7 +115,7 @@ def read_config(path: Path) -> Config:
     if not isinstance(data, dict):
         raise DataError(f"{path}: not a config mapping")
     try:
-        return config_from_dict(data)
+        return config_from_dict(saved_run_config(data))
     except LpdtError as e:
         raise DataError(f"{path}: {e}") from None
 

@@ -24,7 +24,7 @@ import torch
 import yaml
 from tqdm.auto import tqdm
 
-from lpdt.config import Config, config_from_dict, replace, to_dict
+from lpdt.config import LEGACY_VALUES, Config, config_from_dict, replace, resolve_prompt_form, saved_run_config, to_dict
 from lpdt.data.sampler import PromptBatchSampler, StateNorm
 from lpdt.data.storage import check_task_params, load_episodes, load_prompts
 from lpdt.envs import family_from_config
@@ -82,6 +82,10 @@ def config_hash(cfg: Config, length: int = 6) -> str:
     import hashlib
 
     d = to_dict(cfg)
+    for key, legacy in LEGACY_VALUES.items():  # an option at the value runs had before it existed: old names
+        section, name = key.split(".")
+        if d[section].get(name) == legacy:
+            d[section].pop(name)
     if cfg.model.variant != "metadt":  # Meta-DT's options shape only Meta-DT runs (older runs keep their names)
         d["model"].pop("metadt", None)
     for key in _NAME_HASH_SKIP:
@@ -114,10 +118,16 @@ def run_name(cfg: Config) -> str:
 
 
 def resolve_seeds(cfg: Config) -> Config:
-    """``model.backbone.init_seed=None`` -> the training seed; a run stores the resolved config."""
+    """The config a run stores: ``model.backbone.init_seed=None`` -> the training seed, and
+    ``model.prompt_rtg`` / ``model.prompt_window`` ``auto`` -> the method's reference choice
+    (:func:`lpdt.config.resolve_prompt_form`)."""
+    changes: dict[str, object] = {}
     if cfg.model.backbone.init_seed is None:
-        return replace(cfg, **{"model.backbone.init_seed": cfg.train.seed})
-    return cfg
+        changes["model.backbone.init_seed"] = cfg.train.seed
+    rtg, window = resolve_prompt_form(cfg.model)
+    if (rtg, window) != (cfg.model.prompt_rtg, cfg.model.prompt_window):
+        changes.update({"model.prompt_rtg": rtg, "model.prompt_window": window})
+    return replace(cfg, **changes) if changes else cfg
 
 
 def build_model(cfg: Config, info: RunInfo) -> PromptDT:
@@ -229,6 +239,7 @@ def make_sampler(cfg: Config) -> tuple[PromptBatchSampler, RunInfo]:
             f"{fam.name!r} (obs {fam.obs_dim}, act {fam.act_dim}); re-collect it with `lpdt collect family={fam.name}`"
         )
     norm = StateNorm.from_episodes(episodes)  # training tasks only
+    p_rtg, p_win = resolve_prompt_form(cfg.model)
     kind, extra = PromptBatchSampler, {}
     if cfg.model.variant == "metadt":  # + transition histories and the complementary prompt
         from lpdt.data.metadt_sampler import MetaDTSampler, metadt_sampler_args
@@ -237,7 +248,8 @@ def make_sampler(cfg: Config) -> tuple[PromptBatchSampler, RunInfo]:
     sampler = kind(
         episodes, prompts, tasks, context_len=cfg.model.context_len, prompt_len=cfg.model.prompt_len,
         batch_per_task=cfg.train.batch_per_task, rtg_scale=fam.rtg_scale, norm=norm,
-        max_timestep=fam.max_episode_steps, second_prompt=cfg.model.reg == "infonce", seed=cfg.train.seed, **extra,
+        max_timestep=fam.max_episode_steps, second_prompt=cfg.model.reg == "infonce", prompt_rtg=p_rtg,
+        prompt_window=p_win, seed=cfg.train.seed, **extra,
     )
     low, high = fam.action_bounds()
     info = RunInfo(
@@ -261,7 +273,7 @@ def resume_config(run_dir: str | Path, overrides: list[str] | None = None) -> Co
     path = Path(run_dir) / "config.yaml"
     if not path.is_file():
         raise DataError(f"cannot resume {str(run_dir)!r}: it has no config.yaml (was it ever started?)")
-    saved = yaml.safe_load(path.read_text())
+    saved = saved_run_config(yaml.safe_load(path.read_text()) or {})
     cfg = make_config(base=saved, overrides=overrides)
     return config_from_dict({**to_dict(cfg), "name": Path(run_dir).name, "runs_dir": str(Path(run_dir).parent)})
 
@@ -473,7 +485,7 @@ def load_run(
         raise DataError(
             f"{str(run_dir)!r} is not an lpdt run folder (no config.yaml/run.json); train one with `lpdt train`"
         )
-    cfg = config_from_dict(yaml.safe_load((run_dir / "config.yaml").read_text()))
+    cfg = config_from_dict(saved_run_config(yaml.safe_load((run_dir / "config.yaml").read_text()) or {}))
     info = RunInfo(**json.loads((run_dir / "run.json").read_text()))
     model = build_model(cfg, info)
     load_model_state(model, find_checkpoint(run_dir, checkpoint))

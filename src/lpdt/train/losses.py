@@ -50,7 +50,7 @@ def total_loss(
     if cfg.reg == "classifier":
         reg = classifier_loss(out["task_logits"], batch["task_index"])
     elif cfg.reg == "infonce":
-        reg = infonce_loss(out["z"], out["z_pos"], batch["task_index"], cfg.infonce_temperature)
+        reg = infonce_loss(out["z"], out["z_pos"], batch["task_index"], cfg.infonce_temperature, cfg.infonce_pairs)
     else:
         reg = None
     if reg is not None:
