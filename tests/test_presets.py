@@ -38,3 +38,28 @@ def test_paper_presets_use_metadt_sac_settings(preset: Path) -> None:
     assert (c.learning_starts, c.lr, c.checkpoint_eval_episodes) == (start, lr, eval_episodes)
     assert (c.buffer_size, c.hidden, c.batch_size, c.gamma, c.tau, c.ent_coef) == (10_000, 128, 256, 0.99, 0.005, 0.2)
     assert (c.episodes, c.prompt_episodes, c.sac_steps) == (100, 5, None)
+
+
+METADT_POLICY = {  # NJU-RL/Meta-DT configs/args_*.py: dt_lr, max_step, warm_train, context_train_epochs
+    "point_robot": (1e-4, 100_000, 20_000, 301), "cheetah_vel": (5e-5, 200_000, 20_000, 601),
+    "cheetah_dir": (6e-6, 100_000, 20_000, 601), "ant_dir": (5e-5, 500_000, 70_000, 601),
+    "reach": (1e-7, 300_000, 100_000, 601),
+}
+
+
+@pytest.mark.parametrize("family", sorted(METADT_POLICY))
+def test_metadt_paper_presets_are_metadts_own_settings(family: str) -> None:
+    from lpdt.envs import get_family
+
+    cfg = make_config(CONFIGS / "paper" / f"{family}_metadt.yaml")
+    lr, steps, warm, epochs = METADT_POLICY[family]
+    m, t = cfg.model, cfg.train
+    assert (cfg.family, m.variant, m.reg, m.metadt.prompt, m.metadt.state_weight) == (family, "metadt", "none",
+                                                                                     "complementary", 0.0)
+    assert (t.lr, t.steps, m.metadt.no_prompt_steps, t.warmup_steps, t.weight_decay) == (lr, steps, warm, 10_000, 1e-4)
+    assert (m.metadt.context_dim, m.metadt.context_hidden, m.metadt.horizon, m.metadt.wm_lr) == (16, 128, 4, 1e-3)
+    fam = get_family(family)
+    transitions = len(fam.train_tasks) * cfg.collect.episodes * fam.max_episode_steps
+    assert m.metadt.wm_steps == epochs * -(-transitions // 128) and m.metadt.wm_batch_size == 128
+    assert abs(t.batch_per_task * len(fam.train_tasks) - 128) < len(fam.train_tasks)  # meta_dt_batch_size 128
+    assert cfg.eval.target == "dataset_max" and (m.context_len, m.prompt_len) == (20, 5)

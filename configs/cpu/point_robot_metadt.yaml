@@ -36,5 +36,6 @@ train:
   lr: 1.0e-3               # Meta-DT: 1e-4 (with 100x more steps)
   batch_per_task: 2        # Meta-DT: batch 128 over all tasks' segments
 eval:
+  target: dataset_max      # Meta-DT's: each test task's best offline return
   episodes: 20
   seeds: [0, 1, 2]

@@ -23,8 +23,8 @@ model:
   prompt_len: 5            # K*
   reg: classifier
   reg_weight: 0.1
-  reg_hidden: 128
-  infonce_temperature: 1.0
+  reg_hidden: null         # the regulariser head's width = the backbone's (panxulab/LPDT: 768 on GPT-2)
+  infonce_temperature: 0.1 # what LPDT's code runs (info_nce's default); the paper's table says 1
   backbone:
     kind: pretrained
     lm: gpt2

@@ -15,7 +15,9 @@ The pre-training control comes in two forms (docs/fidelity.md):
 Meta-DT (the paper's strongest Table 1 baseline, ``model.variant=metadt``): ``meta-dt`` (few-shot:
 the complementary prompt from the test task's demonstrations), ``meta-dt-zero-shot`` (no prompt at
 all) and ``lpdt-meta-dt`` (Meta-DT's world-model context on the pre-trained LM with LoRA); the
-world-model stage runs inside ``lpdt train`` (docs/fidelity.md, "Meta-DT").
+world-model stage runs inside ``lpdt train`` (docs/fidelity.md, "Meta-DT"). The three are evaluated at
+each test task's highest offline return (``eval.target=dataset_max``), Meta-DT's target; a sweep's
+``family_overrides`` target does not reach them, since a method's overrides come later.
 """
 
 from __future__ import annotations
@@ -36,13 +38,14 @@ METHODS: dict[str, list[str]] = {
     "prompt-rein": ["model.backbone.kind=scratch", "model.variant=reinformer", "model.reg=none"],
     "lpdt-rein": _LM + ["model.backbone.init=pretrained", "model.backbone.finetune=lora",
                         "model.variant=reinformer", "model.reg=classifier"],
-    # Meta-DT (models/metadt.py): world-model stage, then the policy with z_t in every state token
+    # Meta-DT (models/metadt.py): world-model stage, then the policy with z_t in every state token; evaluated
+    # at each test task's best offline return, as Meta-DT's code does (eval.target=dataset_max)
     "meta-dt": ["model.backbone.kind=scratch", "model.variant=metadt", "model.reg=none",
-                "model.metadt.prompt=complementary"],
+                "model.metadt.prompt=complementary", "eval.target=dataset_max"],
     "meta-dt-zero-shot": ["model.backbone.kind=scratch", "model.variant=metadt", "model.reg=none",
-                          "model.metadt.prompt=none"],
+                          "model.metadt.prompt=none", "eval.target=dataset_max"],
     "lpdt-meta-dt": _LM + ["model.backbone.init=pretrained", "model.backbone.finetune=lora", "model.variant=metadt",
-                           "model.reg=none", "model.metadt.prompt=complementary"],
+                           "model.reg=none", "model.metadt.prompt=complementary", "eval.target=dataset_max"],
 }
 """Method name -> overrides."""
 

@@ -75,3 +75,25 @@ def test_tracking_velocity_is_the_torso_x_difference_over_dt():
     v, err = _tracking().speeds(obs, np.array([1.5, 3.0]), dt)
     np.testing.assert_allclose(v, [2.0, 5.0])
     np.testing.assert_allclose(err, [0.5, np.mean(np.abs(np.array([1, 3, 5, 7, 9]) - 3.0))])
+
+
+def test_dataset_max_conditions_each_test_task_on_its_best_offline_return(tiny_run, fake_data, monkeypatch):
+    """Meta-DT's target: per test task, the highest episode return of its offline data (the run's quality),
+    one initial return-to-go per env; the values go into the result."""
+    monkeypatch.setattr(evaluate, "load_episodes", fake_data.load_episodes)
+    model, cfg, info = tiny_run
+    fam = get_family("point_robot")
+    eps = fake_data.load_episodes(cfg.data_dir, fam, cfg.train.quality, fam.test_tasks)
+    best = {t: max(float(e.rewards.sum()) for e in eps[t]) for t in fam.test_tasks}
+    assert len(set(best.values())) == len(best)  # the tasks' maxima differ, so a mix-up would show
+    seen = []
+    ecfg = make_config(overrides=["eval.episodes=2", "eval.seeds=[0]", "eval.target=dataset_max"]).eval
+    res = evaluate.evaluate_model(model, cfg, info, ecfg, wrap_policy=lambda p: seen.append(p) or p)
+    assert res["target"] == "dataset_max"
+    assert res["targets"] == {str(t): pytest.approx(v) for t, v in best.items()}
+    per_env = np.repeat([best[t] for t in fam.test_tasks], 2)  # tasks x episodes, task-major
+    np.testing.assert_allclose(seen[0].target, per_env, rtol=1e-6)
+    seen[0].reset(len(per_env))
+    np.testing.assert_allclose(seen[0].rtg[:, 0], per_env / info.rtg_scale, rtol=1e-6)
+    fixed = evaluate.evaluate_model(model, cfg, info, make_config(overrides=["eval.episodes=2", "eval.seeds=[0]"]).eval)
+    assert fixed["target"] == fam.eval_target and "targets" not in fixed
