@@ -17,7 +17,8 @@ cd "$(dirname "$0")/.."
 lpdt=${LPDT:-.venv/bin/lpdt}
 sweep=${SWEEP:-configs/sweeps/cheetah_cpu.yaml}
 # the sweep's name names the runs folder and the results folder (cheetah-cpu, cheetah-cpu-r2, ...)
-study=$("$(dirname "$lpdt")/python" -c "import sys; from lpdt.sweep import load_sweep; print(load_sweep(sys.argv[1]).name)" "$sweep")
+py="$(dirname "$(command -v "$lpdt")")/python"   # the Python of lpdt's own environment
+study=$("$py" -c "import sys; from lpdt.sweep import load_sweep; print(load_sweep(sys.argv[1]).name)" "$sweep")
 runs=runs/$study
 out=results/$study
 # cells finished in an earlier session (on any machine) are committed under results/: their small files

@@ -236,3 +236,23 @@ def test_collect_and_sweep_on_a_real_local_ray_cluster(tmp_path):
         assert sw.cell_state(c) == "done"
         res = json.loads((c.run_dir / "eval" / "last.json").read_text())
         assert res["tasks"] == [45, 46, 47, 48, 49] and res["train_seed"] == c.config.train.seed
+
+
+def test_round_two_cells_differ_from_the_committed_study_only_where_round_two_changed():
+    """configs/sweeps/cheetah_cpu_r2.yaml re-runs the study's Prompt-DT and LPDT cells ("after"); each cell
+    equals its committed "before" cell (cheetah_cpu.yaml, or its InfoNCE arm) but for round two's keys."""
+    from lpdt.config import to_dict
+
+    sweeps = ROOT / "configs" / "sweeps"
+    after = sw.load_sweep(sweeps / "cheetah_cpu_r2.yaml").cells
+    before = {(c.method, c.config.family, c.config.train.ratio, c.config.train.seed): c
+              for f in ("cheetah_cpu.yaml", "cheetah_cpu_infonce.yaml") for c in sw.load_sweep(sweeps / f).cells}
+    assert len(after) == 36 and {c.method for c in after} == {"prompt-dt", "lpdt-classifier", "lpdt-infonce"}
+    allowed = {"name", "runs_dir", "model.reg_hidden", "model.reg_arch", "model.infonce_temperature",
+               "model.infonce_pairs", "model.prompt_rtg", "model.prompt_window"}
+    for a in after:
+        b = before[(a.method, a.config.family, a.config.train.ratio, a.config.train.seed)]
+        keys = {d.split(":")[0] for d in sw._differences(to_dict(a.config), to_dict(b.config))}
+        assert keys <= allowed, (a.run_dir.name, keys - allowed)
+        assert {"model.reg_arch", "model.prompt_rtg"} <= keys
+        assert a.run_dir.parent.name == "cheetah-cpu-r2" and b.run_dir.parent.name == "cheetah-cpu"

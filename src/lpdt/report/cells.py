@@ -30,10 +30,13 @@ SETTING_KEYS = ("family", "family_tasks", "data_dir", "train.quality", "train.ra
 
 
 def _matches(flat: dict[str, Any], overrides: Sequence[str]) -> bool:
+    """Whether a run's flat config satisfies a method's overrides; ``eval.*`` ones (how a method is
+    evaluated by default, e.g. Meta-DT's ``eval.target=dataset_max``) do not make the method."""
     want = dict(IMPLIED)
     for o in overrides:
         k, v = o.split("=", 1)
-        want[k] = yaml.safe_load(v)
+        if not k.startswith("eval."):
+            want[k] = yaml.safe_load(v)
     return all(flat.get(k) == v for k, v in want.items())
 
 
