@@ -103,13 +103,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(rows, indent=1, default=float) + "\n")
-    if args.plot:
+    if args.plot and after:
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        groups = sorted({(k[0], k[1]) for k in keys if k[2] != "prompt-dt"})
+        groups = sorted({(k[0], k[1]) for k in after  # the settings run after, with a run that logs the loss
+                         if any(loss_curve(after[k], args.loss) is not None for _ in [0])})
         fig, axes = plt.subplots(1, max(1, len(groups)), figsize=(4.2 * max(1, len(groups)), 3.2), squeeze=False)
         for ax, (fam, ratio) in zip(axes[0], groups, strict=False):
             for name, cells, style in (("before", before, "--"), ("after", after, "-")):
