@@ -27,17 +27,17 @@ import numpy as np
 from lpdt.report.build import build_report
 
 
-def _cells(folder: str, methods: Sequence[str]) -> tuple[dict[tuple, Any], dict[tuple, Any]]:
+def _cells(folder: str, methods: Sequence[str], reps: int) -> tuple[dict[tuple, Any], dict[tuple, Any]]:
     """The report's cells of ``methods`` by (family, ratio, method), and P(> Prompt-DT) per family and ratio
     (rliable's probability of improvement on normalised scores, one family at a time)."""
     from lpdt.report.aggregate import aggregate
 
-    rep = build_report([folder], reps=2000, aggregates=False)
+    rep = build_report([folder], reps=reps, aggregates=False)
     cells = {(c.family, c.ratio, c.label): c for c in rep.cells if c.label in methods}
     poi = {}
     for fam in sorted({c.family for c in rep.cells}):
         np.random.seed(0)  # rliable draws from the global state too: the same CIs on every call
-        agg = aggregate([c for c in rep.cells if c.family == fam and c.label in methods], reps=2000)
+        agg = aggregate([c for c in rep.cells if c.family == fam and c.label in methods], reps=reps)
         for row in agg.rows:
             if row.poi is not None:
                 poi[(fam, float(row.setting.rsplit(" ", 1)[-1]), row.method)] = (row.poi, row.poi_ci)
@@ -84,10 +84,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--loss", default="infonce_loss", help="metric of metrics.jsonl to plot before/after")
     ap.add_argument("--plot", default=None, help="PNG path of the loss plot")
     ap.add_argument("--json", default=None, help="write the table as JSON here")
+    ap.add_argument("--reps", type=int, default=2000, help="bootstrap resamples of the CIs and P(> Prompt-DT)")
     args = ap.parse_args(argv)
 
-    before, poi_b = _cells(args.before, args.methods)
-    after, poi_a = _cells(args.after, args.methods)
+    before, poi_b = _cells(args.before, args.methods, args.reps)
+    after, poi_a = _cells(args.after, args.methods, args.reps)
     keys = sorted(set(after) | set(before), key=lambda k: (k[0], -k[1], args.methods.index(k[2])))
     print("| family | ratio | method | return before | return after | normalised before | normalised after "
           "| P(> Prompt-DT) before | after |")
