@@ -1,6 +1,6 @@
 """Before / after a change of method, on committed study results: two runs folders side by side.
 
-Fidelity round two (issue 23) re-ran the Cheetah study's Prompt-DT and LPDT cells on the reference path
+Fidelity round two re-ran the Cheetah study's Prompt-DT and LPDT cells on the reference path
 (``configs/sweeps/cheetah_cpu_r2.yaml``); the earlier cells stay committed. This prints, per family, data
 ratio and method, the return (mean ± std over training seeds, 95 % bootstrap CI), the normalised score
 (0 = random, 100 = the expert data *each run was trained on*: the two studies may use data collected

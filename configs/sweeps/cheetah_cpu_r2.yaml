@@ -1,4 +1,4 @@
-# Fidelity round two (issue 23), "after": the Cheetah study's Prompt-DT, LPDT-Classifier and LPDT-InfoNCE
+# Fidelity round two, "after": the Cheetah study's Prompt-DT, LPDT-Classifier and LPDT-InfoNCE
 # cells (both families, ratios 1.0 and 0.1, 3 training seeds) on the reference path, beside the committed
 # "before" cells of configs/sweeps/cheetah_cpu.yaml. Same data, budgets, seeds and evaluation as that
 # study (it extends it); what differs is only what round two changed, each the method's reference code's:

@@ -716,15 +716,6 @@ made before the option existed keep their names. An option whose default keeps t
 no entry (a missing key is its default)."""
 
 
-def _get(d: dict[str, Any], dotted: str) -> tuple[bool, Any]:
-    node: Any = d
-    for part in dotted.split("."):
-        if not isinstance(node, dict) or part not in node:
-            return False, None
-        node = node[part]
-    return True, node
-
-
 def saved_run_config(saved: dict[str, Any]) -> dict[str, Any]:
     """A run's saved ``config.yaml`` dict with every :data:`LEGACY_VALUES` key it lacks set to the value
     that run had (a copy; other missing keys are left to the defaults). Every reader of a run's config

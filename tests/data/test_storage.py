@@ -251,3 +251,21 @@ def test_metadata_without_data_file_is_a_clear_error(tmp_path):
     (dataset_path(tmp_path, "point_robot", 3, "expert") / "data" / DATA_FILE).unlink()
     with pytest.raises(DataError, match=r"main_data.hdf5 is missing\); delete the folder"):
         dataset_info(tmp_path, "point_robot", 3, "expert")
+
+
+def test_the_record_keeps_the_best_return_and_dataset_max_reads_it(tmp_path: Path, fam) -> None:
+    """``max_return`` (Meta-DT's evaluation target) is written with the dataset; ``eval.target=dataset_max``
+    takes it from the record, and from the episodes for a dataset written before the field existed."""
+    from lpdt.eval.evaluate import dataset_max_returns
+
+    for task, seed in ((3, 0), (4, 1)):
+        st.write_task_dataset(tmp_path, fam, task, "expert", make_episodes(task, 6, seed=seed))
+    best = {t: max(float(e.rewards.sum()) for e in st.load_episodes(tmp_path, FAM, "expert", [t])[t]) for t in (3, 4)}
+    assert st.dataset_info(tmp_path, FAM, 3, "expert")["max_return"] == pytest.approx(best[3])
+    assert dataset_max_returns(str(tmp_path), fam, "expert", [3, 4]) == pytest.approx(best)
+    meta = st.dataset_path(tmp_path, FAM, 4, "expert") / "data" / "metadata.json"  # an older record
+    data = json.loads(meta.read_text())
+    del data["lpdt"]["max_return"]
+    meta.write_text(json.dumps(data))
+    assert "max_return" not in st.dataset_info(tmp_path, FAM, 4, "expert")
+    assert dataset_max_returns(str(tmp_path), fam, "expert", [4]) == {4: pytest.approx(best[4])}
