@@ -59,7 +59,7 @@ def test_python_construction_is_checked_by_the_same_table():
 
 def test_one_table_covers_every_string_choice_and_number():
     """Every str field with a closed set of values is in _CHOICES; every int/float field is ranged or listed free."""
-    free = {"name", "data_dir", "runs_dir", "family", "family_tasks", "model.backbone.lm", "model.text_lm",
+    free = {"name", "method", "data_dir", "runs_dir", "family", "family_tasks", "model.backbone.lm", "model.text_lm",
             "eval.target", "model.backbone.position_embeddings", "train.wandb_project", "eval.label"}
     for key, default, _doc in describe_fields():
         if key in free or default in ("True", "False"):

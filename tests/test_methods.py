@@ -10,7 +10,7 @@ from lpdt.methods import METHODS, method_overrides
 @pytest.mark.parametrize("name", list(METHODS))
 def test_every_method_builds(name):
     cfg = make_config(overrides=method_overrides(name))
-    assert (cfg.model.backbone.kind == "scratch") == name.startswith(("prompt-", "meta-dt"))
+    assert (cfg.model.backbone.kind == "scratch") == name.startswith(("prompt-", "meta-dt", "corro", "csro"))
 
 
 def test_the_metadt_methods():
@@ -34,3 +34,11 @@ def test_the_pretraining_controls():
 def test_unknown_method():
     with pytest.raises(ConfigError, match="known methods"):
         method_overrides("lpdt-magic")
+
+
+def test_the_context_based_baselines():
+    for name in ("corro", "csro"):
+        m = make_config(overrides=method_overrides(name)).model
+        assert (m.variant, m.reg) == (name, "none")
+    with pytest.raises(ConfigError, match="model.reg=none"):
+        make_config(overrides=[*method_overrides("corro"), "model.reg=classifier"])

@@ -169,7 +169,8 @@ def test_cheetah_infonce_arm_equals_the_study_but_for_its_regulariser():
     for a, b in zip(arm, study, strict=True):
         assert a.run_dir.parent == b.run_dir.parent
         assert sw._differences(to_dict(a.config), to_dict(b.config)) == [
-            "model.reg: 'infonce' -> 'classifier'", f"name: {a.config.name!r} -> {b.config.name!r}"]
+            "method: 'lpdt-infonce' -> 'lpdt-classifier'", "model.reg: 'infonce' -> 'classifier'",
+            f"name: {a.config.name!r} -> {b.config.name!r}"]
 
 
 def test_committed_cheetah_study_counts_as_done(tmp_path, monkeypatch):

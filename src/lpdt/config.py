@@ -31,7 +31,8 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "collect.executor": ("process", "serial", "ray"),
     "collect.qualities": ("medium", "expert", "mixed", "replay"),
     "collect.matmul_precision": ("highest", "high", "medium"),
-    "model.variant": ("dt", "reinformer", "edt", "metadt"),
+    "model.variant": ("dt", "reinformer", "edt", "metadt", "corro", "csro"),
+    "model.corro.negatives": ("generative", "reward"),
     "model.metadt.prompt": ("complementary", "none"),
     "model.metadt.select": ("max", "proportional"),
     "model.prompt_embed": ("learned", "text"),
@@ -51,6 +52,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "eval.rein_inference": ("predicted", "target"),
     "eval.vector_env": ("sync", "async"),
     "eval.metadt_prompt_source": ("demos", "own"),
+    "eval.csro_context": ("demos", "own"),
     "device": ("auto", "cpu", "cuda"),
 }
 """String fields and their allowed values (a tuple field: every element)."""
@@ -72,11 +74,24 @@ _RANGES: dict[str, str] = {
                                             "wm_log_every")},
     "model.metadt.wm_lr": ">0", "model.metadt.wm_grad_clip": ">0", "model.metadt.state_weight": ">=0",
     "model.metadt.no_prompt_steps": ">=0",
+    **{f"model.corro.{k}": ">=1" for k in ("z_dim", "encoder_hidden", "cvae_hidden", "cvae_latent", "cvae_steps",
+                                           "cvae_batch_size", "encoder_steps", "encoder_batch_size", "negatives_n",
+                                           "hidden", "meta_batch", "batch_size", "stage_log_every")},
+    **{f"model.corro.{k}": ">0" for k in ("cvae_lr", "encoder_lr", "temperature", "lr")},
+    **{f"model.corro.{k}": ">=0" for k in ("cvae_beta", "reward_std", "alpha", "cql_weight")},
+    "model.corro.gamma": "[0,1]", "model.corro.tau": "(0,1]",
+    **{f"model.csro.{k}": ">=1" for k in ("z_dim", "encoder_hidden", "club_hidden", "hidden", "dual_steps",
+                                          "meta_batch", "batch_size", "context_batch")},
+    **{f"model.csro.{k}": ">0" for k in ("lr", "dual_lr", "penalty_max", "reward_scale")},
+    **{f"model.csro.{k}": ">=0" for k in ("club_weight", "club_fit_weight", "focal_weight", "penalty_init",
+                                          "penalty_target", "penalty_lr", "gp_weight")},
+    "model.csro.gamma": "[0,1]", "model.csro.tau": "(0,1]",
     **{f"train.{k}": ">=1" for k in ("steps", "batch_per_task", "log_every", "ckpt_every")},
     **{f"train.{k}": ">=0" for k in ("weight_decay", "warmup_steps", "seed", "eval_every")},
     "train.ratio": "(0,1]", "train.lr": ">0", "train.lm_lr": ">0", "train.grad_clip": ">0",
     **{f"eval.{k}": ">=1" for k in ("episodes", "curve_episodes", "select_candidates", "select_episodes", "edt_lengths",
-                                     "edt_length_step", "metadt_own_episodes")},
+                                     "edt_length_step", "metadt_own_episodes", "csro_own_steps",
+                                     "csro_explore_trajs")},
     "eval.seeds": ">=0",
 }
 """Numeric fields and their allowed range: ``>=1``, ``>0``, ``[0,1]``, ``(0,1]`` ... (a tuple
@@ -298,18 +313,137 @@ class MetaDTConfig(_Checked):
 
 
 @dataclass(frozen=True)
+class CORROConfig(_Checked):
+    """CORRO (Yuan & Lu, ICML 2022; ``model.variant=corro``): a contrastively pre-trained transition encoder,
+    an attention aggregator and SAC on ``cat(state, task vector)``; defaults are PKU-RL/CORRO's (docs/fidelity.md).
+    The offline-RL stage runs ``train.steps`` updates (the reference: 1000 iterations x 200 = 200k)."""
+
+    _SECTION = "model.corro."
+
+    z_dim: int = 5
+    """Size of a transition's code and of the task vector."""
+    encoder_hidden: tuple[int, ...] = (64, 64)
+    """Hidden widths of the transition encoder over (s, a, r, s')."""
+    negatives: str = "generative"
+    """How negatives are made: ``generative`` — (s', r) decoded by a conditional VAE at the query's (s, a) with
+    z ~ N(0, I) (the reference's default ``relabel_type``); ``reward`` — reward randomisation, r + N(0, reward_std²)."""
+    negatives_n: int = 16
+    """Negatives per query."""
+    reward_std: float = 0.5
+    """negatives=reward: std of the reward noise."""
+    temperature: float = 0.1
+    """τ of the contrastive loss (dot products of unit codes / τ)."""
+    cvae_hidden: int = 64
+    """Width of the CVAE's hidden layer (the reference: 64 on Cheetah and Point-robot, 128 on Ant)."""
+    cvae_latent: int = 5
+    """Latent size of the CVAE (the reference: 5 on Cheetah and Point-robot, 64 on Ant)."""
+    cvae_beta: float = 0.2
+    """β of the CVAE loss β·KL + MSE(s') + MSE(r)."""
+    cvae_steps: int = 2000
+    """Gradient steps of the CVAE stage (negatives=generative only), on the training tasks' transitions."""
+    cvae_batch_size: int = 128
+    """Transitions per CVAE batch."""
+    cvae_lr: float = 3e-4
+    """Adam learning rate of the CVAE."""
+    encoder_steps: int = 2000
+    """Gradient steps of the contrastive stage (the reference: 200k, its checkpoint at 180k is the one used)."""
+    encoder_batch_size: int = 64
+    """Queries per contrastive batch."""
+    encoder_lr: float = 3e-4
+    """Adam learning rate of the encoder."""
+    stage_log_every: int = 100
+    """Write the CVAE's and the encoder's losses to the run's metrics every this many of their steps."""
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden widths of the actor and of each Q network (the reference: 64, 64 on Point-robot)."""
+    lr: float = 3e-4
+    """Adam learning rate of the actor, the critics and the aggregator."""
+    gamma: float = 0.99
+    """Discount."""
+    tau: float = 0.005
+    """Polyak rate of the target critics."""
+    alpha: float = 0.2
+    """Fixed entropy coefficient of SAC."""
+    meta_batch: int = 16
+    """Training tasks per update (all of them when there are fewer)."""
+    batch_size: int = 256
+    """Transitions per task per update."""
+    cql_weight: float = 0.0
+    """Weight of a CQL(H) term on the critics; 0 (off) as in every reference config."""
+
+
+@dataclass(frozen=True)
+class CSROConfig(_Checked):
+    """CSRO (Gao et al., NeurIPS 2023; ``model.variant=csro``): a transition encoder trained by max-min mutual
+    information (a CLUB upper bound) plus FOCAL's distance-metric loss, and BRAC (SAC with a dual-KL behaviour
+    penalty) on ``cat(state, task vector)``; defaults are MoreanP/CSRO's Cheetah-vel config (docs/fidelity.md).
+    The offline-RL stage runs ``train.steps`` updates (the reference: 105 iterations x 1000 = 105k)."""
+
+    _SECTION = "model.csro."
+
+    z_dim: int = 20
+    """Size of the task vector (the reference's ``latent_size``)."""
+    encoder_hidden: tuple[int, ...] = (200, 200, 200)
+    """Hidden widths of the encoder over (s, a, r) (ReLU, tanh output)."""
+    club_hidden: tuple[int, ...] = (200, 200, 200)
+    """Hidden widths of the CLUB network q(z | s, a)."""
+    club_weight: float = 10.0
+    """Weight of the CLUB upper bound in the encoder's loss (the reference: 10 on Cheetah-vel, 25 on Point-robot,
+    50 on Ant-goal)."""
+    club_fit_weight: float = 10.0
+    """Weight of the CLUB network's own negative log-likelihood."""
+    focal_weight: float = 10.0
+    """Weight of FOCAL's distance-metric loss on the task vectors."""
+    brac: bool = True
+    """BRAC's dual-KL behaviour penalty in the actor's loss (the reference: on for MuJoCo, off — plain SAC —
+    on Point-robot)."""
+    penalty_init: float = 50.0
+    """Initial penalty weight α (the reference: 50 on Cheetah-vel, 500 by default)."""
+    penalty_max: float = 2000.0
+    """Cap of α."""
+    penalty_target: float = 0.05
+    """Target divergence of α's dual step α += penalty_lr · (divergence − target)."""
+    penalty_lr: float = 1.0
+    """Step size of α's dual update."""
+    dual_steps: int = 3
+    """Updates of the dual-KL critic per update step."""
+    dual_lr: float = 1e-4
+    """Adam learning rate of the dual-KL critic."""
+    gp_weight: float = 5.0
+    """Weight of the dual critic's (value) penalty (the reference's 5 · relu(|c| − 1)²)."""
+    hidden: tuple[int, ...] = (256, 256, 256)
+    """Hidden widths of the actor, each Q, V and the dual critic."""
+    lr: float = 3e-4
+    """Adam learning rate of the actor, Q, V, the encoder and the CLUB network."""
+    reward_scale: float = 5.0
+    """Reward scale of the Q target (the reference: 5 on MuJoCo, 100 on Point-robot)."""
+    gamma: float = 0.99
+    """Discount (the reference: 0.9 on Point-robot)."""
+    tau: float = 0.005
+    """Polyak rate of the target V."""
+    meta_batch: int = 16
+    """Training tasks per update, distinct (all of them when there are fewer)."""
+    batch_size: int = 256
+    """Transitions per task per update."""
+    context_batch: int = 100
+    """Context transitions per task per update, drawn uniformly from the task's data (Point-robot: 1024)."""
+
+
+@dataclass(frozen=True)
 class ModelConfig(_Checked):
     """Prompt decision transformer: tokens, embeddings, heads and prompt regulariser."""
 
     _SECTION = "model."
 
     variant: str = "dt"
-    """Sequence model: ``dt`` (tokens R, s, a; action read at the state token), ``reinformer``
+    """The method family (its learner, ``lpdt/learners/``). Sequence models: ``dt`` (tokens R, s, a; action
+    read at the state token), ``reinformer``
     (tokens s, R, a; return predicted at the state token with an expectile loss, action read at
     the return token) or ``edt`` (Elastic DT: Reinformer's tokens and heads, plus a search over
     history lengths at inference) or ``metadt`` (Meta-DT: tokens R, s, a with the state token fused
     with a world model's task representation z_t, and a complementary prompt; ``model.metadt.*``).
-    Any backbone: scratch = Prompt-Rein/-EDT/Meta-DT, pretrained = LPDT-Rein/-EDT/LPDT + Meta-DT's context."""
+    Any backbone: scratch = Prompt-Rein/-EDT/Meta-DT, pretrained = LPDT-Rein/-EDT/LPDT + Meta-DT's context.
+    Context-based offline RL (no sequence model; the backbone and prompt options do not apply): ``corro``
+    (``model.corro.*``) and ``csro`` (``model.csro.*``)."""
     context_len: int = 20
     """K: trajectory steps in the context window."""
     prompt_len: int = 5
@@ -374,12 +508,19 @@ class ModelConfig(_Checked):
     """prompt_embed=text: keep only the LM's first N layers (CPUs); None keeps all."""
     metadt: MetaDTConfig = field(default_factory=MetaDTConfig)
     """variant=metadt: Meta-DT's world model, representation and complementary prompt."""
+    corro: CORROConfig = field(default_factory=CORROConfig)
+    """variant=corro: CORRO's encoder, negatives and SAC."""
+    csro: CSROConfig = field(default_factory=CSROConfig)
+    """variant=csro: CSRO's encoder, CLUB and BRAC."""
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     """The transformer."""
 
     def __post_init__(self) -> None:
-        """Check fields against the tables, then Meta-DT's one cross-field rule."""
+        """Check fields against the tables, then the cross-field rules (no prompt regulariser without a prompt)."""
         super().__post_init__()
+        if self.variant in ("corro", "csro") and self.reg != "none":
+            raise ConfigError(f"model.reg={self.reg} regularises a decision transformer's prompt, but "
+                              f"model.variant={self.variant} has none; set model.reg=none")
         m = self.metadt
         if self.variant == "metadt" and self.reg != "none" and (m.prompt == "none" or m.no_prompt_steps > 0):
             raise ConfigError(
@@ -485,6 +626,18 @@ class EvalConfig(_Checked):
     Either way the world model picks the window."""
     metadt_own_episodes: int = 3
     """metadt_prompt_source=own: prompt-free episodes per test task (and eval seed) before the evaluation."""
+    csro_context: str = "demos"
+    """CSRO's test-time context: ``demos`` — one random episode of the test task's prompt set (the few-shot
+    protocol of every method); ``own`` — CSRO's code's protocol: exploration episodes in the test task (uniform
+    random actions for the first half of ``csro_own_steps`` steps, then the policy's stochastic actions), the
+    task vector recomputed from everything explored once ``csro_explore_trajs`` episodes are in, the last
+    evaluation episode's return reported (label ``<checkpoint>_own``; the online budget is in the eval file)."""
+    csro_own_steps: int = 600
+    """csro_context=own: the evaluation steps of the protocol (its ``num_steps_per_eval``: Point-robot 400,
+    Cheetah 600, Ant 800)."""
+    csro_explore_trajs: int = 2
+    """csro_context=own: exploration episodes before the task vector is first computed (its
+    ``num_exp_traj_eval``: Point-robot 1, MuJoCo 2)."""
 
     def __post_init__(self) -> None:
         """Check fields against the tables; ``checkpoint`` is ``last`` or a step number."""
@@ -525,6 +678,11 @@ class Config(_Checked):
     """Where training runs live (``runs/<name>/``)."""
     name: str = ""
     """Run name; empty derives one from family, model and seed."""
+    method: str = ""
+    """The named method this config was built as — a key of ``lpdt.methods.METHODS`` or a sweep file's own
+    ``methods`` entry — set by ``lpdt sweep`` and stored in the run, so the report names the run by it. A label
+    only (it applies no overrides) and not part of the run's config hash; empty: the report derives a label
+    from the config."""
     device: str = "auto"
     """``auto`` (CUDA when available), ``cpu`` or ``cuda``."""
     collect: CollectConfig = field(default_factory=CollectConfig)
@@ -711,7 +869,7 @@ LEGACY_VALUES: dict[str, Any] = {
 """Options added after runs were made, whose default is *not* what those runs did, with the value that
 reproduces them (fidelity round two: the regulariser's head, InfoNCE's pairs, the prompt's window and
 return-to-go). A saved run config that lacks such a key ran with this value: :func:`saved_run_config`
-fills it in, and :func:`lpdt.train.loop.config_hash` leaves a key at this value out of the hash, so runs
+fills it in, and :func:`lpdt.runs.config_hash` leaves a key at this value out of the hash, so runs
 made before the option existed keep their names. An option whose default keeps the old behaviour needs
 no entry (a missing key is its default)."""
 

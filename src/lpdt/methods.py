@@ -18,6 +18,10 @@ all) and ``lpdt-meta-dt`` (Meta-DT's world-model context on the pre-trained LM w
 world-model stage runs inside ``lpdt train`` (docs/fidelity.md, "Meta-DT"). The three are evaluated at
 each test task's highest offline return (``eval.target=dataset_max``), Meta-DT's target; a sweep's
 ``family_overrides`` target does not reach them, since a method's overrides come later.
+
+CORRO (Yuan & Lu, ICML 2022) and CSRO (Gao et al., NeurIPS 2023), the context-based baselines of the
+paper's Table 1: ``corro`` and ``csro`` (``model.variant=corro|csro``, options ``model.corro.*`` /
+``model.csro.*``, docs/fidelity.md). Their few-shot context at test time is the test task's prompt episode.
 """
 
 from __future__ import annotations
@@ -46,6 +50,10 @@ METHODS: dict[str, list[str]] = {
                           "model.metadt.prompt=none", "eval.target=dataset_max"],
     "lpdt-meta-dt": _LM + ["model.backbone.init=pretrained", "model.backbone.finetune=lora", "model.variant=metadt",
                            "model.reg=none", "model.metadt.prompt=complementary", "eval.target=dataset_max"],
+    # the context-based baselines of Table 1 (learners/corro.py, learners/csro.py): a task encoder over
+    # transitions and an offline actor-critic; no sequence model (the backbone options do not apply)
+    "corro": ["model.backbone.kind=scratch", "model.variant=corro", "model.reg=none"],
+    "csro": ["model.backbone.kind=scratch", "model.variant=csro", "model.reg=none"],
 }
 """Method name -> overrides."""
 

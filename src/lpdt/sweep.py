@@ -192,7 +192,7 @@ def _read_spec(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
 
 def load_sweep(path: str | Path, overrides: list[str] | None = None) -> Sweep:
     """Read a sweep file and build every cell's config (validated: a bad cell fails before any runs)."""
-    from lpdt.train.loop import config_hash
+    from lpdt.runs import config_hash
 
     path = Path(path)
     spec = _read_spec(path)
@@ -226,7 +226,8 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None) -> Sweep:
             raise ConfigError(f"sweep {path}, cell {method} {v}: {e}") from None
         t = cfg.train
         cell_name = (f"{method}_{_fmt(cfg.family)}_{t.quality}-r{t.ratio}_{config_hash(cfg)}_s{t.seed}")
-        cfg = config_from_dict({**to_dict(cfg), "name": cell_name, "runs_dir": str(Path(cfg.runs_dir) / name)})
+        cfg = config_from_dict({**to_dict(cfg), "name": cell_name, "method": method,
+                                "runs_dir": str(Path(cfg.runs_dir) / name)})
         cells.append(Cell(method, v, cfg))
     names = [c.config.name for c in cells]
     if len(set(names)) != len(names):
@@ -271,20 +272,25 @@ def cell_state(cell: Cell) -> str:
     A saved config that differs from the cell's is a ConfigError naming the differences; keys the
     saved config lacks (options newer than the run) count as their defaults (:func:`_with_defaults`).
     """
-    from lpdt.train.loop import resolve_seeds
+    from lpdt.learners import foreign_sections, get_learner
 
     run = cell.run_dir
     saved_path = run / "config.yaml"
     if not saved_path.is_file():
         return "new"
     saved = yaml.safe_load(saved_path.read_text()) or {}
-    want = to_dict(resolve_seeds(cell.config))
+    want = to_dict(get_learner(cell.config).resolve(cell.config))
     have = _with_defaults(saved_run_config(saved), to_dict(Config()))
+    for d in (want, have):  # other learners' option groups shape nothing this run does (nor its name)
+        for sec in foreign_sections(cell.config.model.variant):
+            d["model"].pop(sec, None)
     if "metadt" not in (saved.get("model") or {}) and cell.config.model.variant != "metadt":
-        for d in (want, have):  # written before Meta-DT's options existed; they do not apply
-            d["model"].pop("metadt", None)
+        for d in (want, have):  # written before Meta-DT's evaluation options existed; they do not apply
             for k in ("metadt_prompt_source", "metadt_own_episodes"):
                 d.get("eval", {}).pop(k, None)
+    if "method" not in saved:  # run before runs stored their method name: the label is not a difference
+        want.pop("method", None)
+        have.pop("method", None)
     diff = _differences(have, want)
     if diff:
         raise ConfigError(

@@ -4,9 +4,10 @@ Per seed and test task: one prompt — a random episode of the task's expert
 prompt set, a random K*-step window of it, with that episode's returns-to-go —
 then ``episodes`` episodes conditioned on the family's target return. A run's
 score for a seed is the mean return over test tasks; results are saved as
-``runs/<name>/eval/<label>.json``. The policy follows the run's ``model.variant``
-(``eval/policies.py``). With ``eval.prompt=select`` each task's prompt is instead the
-best of several candidates by online return (``eval/prompt_selection.py``); the label
+``runs/<name>/eval/<label>.json``. The run's learner (``model.variant``, ``lpdt/learners/``) chooses
+the prompts and makes the policy (``eval/policies.py`` for the sequence models). With
+``eval.prompt=select`` each task's prompt is instead the best of several candidates by online
+return (``eval/prompt_selection.py``); the label
 is then ``<checkpoint>_select`` and the result reports ``online_episodes_used``. Meta-DT runs
 (``model.variant=metadt``) take their prompt from ``eval/metadt.py`` (the world model's complementary
 window; ``eval.metadt_prompt_source=own``: from their own prompt-free rollouts, label ``<checkpoint>_own``).
@@ -29,19 +30,17 @@ from typing import Any
 import numpy as np
 import torch
 
-from lpdt.config import Config, EvalConfig, resolve_prompt_form
+from lpdt.config import Config, EvalConfig
 from lpdt.data.references import reference_returns
 from lpdt.data.sampler import StateNorm
 from lpdt.data.storage import check_task_params, load_episodes, load_prompts
 from lpdt.envs import family_from_config, get_family
 from lpdt.envs.base import TaskFamily
 from lpdt.envs.tasks_file import first_mismatch
-from lpdt.errors import DataError
-from lpdt.eval.fast import is_fast
-from lpdt.eval.policies import make_policy
-from lpdt.eval.prompt_selection import draw_candidates, select_prompts
-from lpdt.eval.rollout import Policy, RandomPolicy, prompt_window, run_batched
-from lpdt.train.loop import RunInfo, load_run
+from lpdt.errors import ConfigError, DataError
+from lpdt.eval.rollout import Policy, RandomPolicy, run_batched
+from lpdt.learners import get_learner
+from lpdt.runs import RunInfo, load_run
 from lpdt.utils import atomic_write_json, device_name, resolve_device
 
 
@@ -69,8 +68,9 @@ def result_label(ecfg: EvalConfig, result: dict[str, Any]) -> str:
     """The name (without ``.json``) of an evaluation's file under ``runs/<name>/eval/``:
     ``<checkpoint>[_select|_own][_<eval.label>]``."""
     label = f"{ecfg.checkpoint}_select" if ecfg.prompt == "select" else f"{ecfg.checkpoint}"
-    if result.get("metadt_prompt_source") == "own" and ecfg.prompt != "select":
-        label = f"{ecfg.checkpoint}_own"  # Meta-DT from its own rollouts: beside, not over, the demos result
+    own = result.get("metadt_prompt_source") == "own" or result.get("csro_context") == "own"
+    if own and ecfg.prompt != "select":
+        label = f"{ecfg.checkpoint}_own"  # from the method's own rollouts: beside, not over, the demos result
     return label + (f"_{ecfg.label}" if ecfg.label else "")
 
 
@@ -99,7 +99,10 @@ def evaluate_model(
     check_task_params(data_dir or cfg.data_dir, fam, tasks)
     prompts = load_prompts(data_dir or cfg.data_dir, fam, tasks)
     norm = StateNorm.from_dict(info.norm)
-    p_rtg, p_win = resolve_prompt_form(cfg.model)  # the run's prompt form, as its sampler drew it
+    learner = get_learner(cfg)
+    if ecfg.prompt == "select" and not learner.prompted:
+        raise ConfigError(f"eval.prompt=select chooses among K*-step prompts, but {cfg.model.variant} conditions on "
+                          "no prompt window; use eval.prompt=random")
     task_targets: dict[int, float] | None = None
     if ecfg.target == "dataset_max":  # Meta-DT's: each test task's best offline return
         task_targets = dataset_max_returns(data_dir or cfg.data_dir, fam, cfg.train.quality, tasks)
@@ -110,48 +113,26 @@ def evaluate_model(
     def policy(env_prompts: list[dict[str, np.ndarray]]) -> Policy:
         """The policy over ``env_prompts`` (tasks × episodes, in task order, or any multiple of the tasks)."""
         tgt = target if np.ndim(target) == 0 else np.repeat(target, len(env_prompts) // len(tasks))  # [n_envs]
-        return make_policy(model, cfg.model, ecfg, env_prompts, norm, info.rtg_scale, tgt,
-                           fam.max_episode_steps, fam.act_dim, dev)
+        return learner.make_policy(model, cfg.model, ecfg, env_prompts, norm, info.rtg_scale, tgt,
+                                   fam.max_episode_steps, fam.act_dim, dev)
 
     per_seed = []
     for seed in ecfg.seeds:
         rng = np.random.default_rng(seed)
-        sel = None
-        prompt_s = None
-        own = 0
-        if cfg.model.variant == "metadt" and ecfg.prompt != "select":  # Meta-DT's complementary prompt
-            from lpdt.eval.metadt import complementary_prompts, own_rollout_prompts
-
-            tic = time.perf_counter()
-            if ecfg.metadt_prompt_source == "own" and cfg.model.metadt.prompt != "none":
-                windows, own = own_rollout_prompts(model, cfg, ecfg, fam, norm, info.rtg_scale, target, tasks, rng,
-                                                   seed, dev)
-            else:
-                windows = complementary_prompts(model, cfg, norm, prompts, tasks, rng, dev)
-            prompt_s = time.perf_counter() - tic
-        elif ecfg.prompt == "select":  # best of several candidates by online return (paper Table 7)
-            cands = {t: draw_candidates(prompts[t], ecfg.select_candidates, cfg.model.prompt_len, rng, p_rtg, p_win)
-                     for t in tasks}
-            sel = select_prompts(fam, tasks, cands, policy, ecfg.select_episodes, seed)
-            windows = sel.chosen
-        else:  # one random prompt per test task and seed, shared by its episodes
-            windows = {t: prompt_window(prompts[t][int(rng.integers(len(prompts[t])))], cfg.model.prompt_len, rng,
-                                        p_rtg, p_win)
-                       for t in tasks}
-        env_prompts = [windows[t] for t in tasks for _ in range(ecfg.episodes)]
+        chosen = learner.test_prompts(model, cfg, ecfg, fam, prompts, tasks, rng, seed, norm, info, target, dev,
+                                      policy)
+        env_prompts = chosen.env_prompts or [chosen.windows[t] for t in tasks for _ in range(ecfg.episodes)]
         pol = policy(env_prompts)
-        fast = is_fast(pol)
+        fast = learner.supports_fast(pol)
         if wrap_policy is not None:
             pol = wrap_policy(pol)
         tic = time.perf_counter()
         res = run_batched(fam, tasks, ecfg.episodes, pol, seed, vector_env=ecfg.vector_env)
         entry = {"seed": seed, "score": res.score, "per_task": res.per_task(),
-                 "online_episodes_used": sel.online_episodes if sel else own,
-                 "rollout_s": time.perf_counter() - tic, "fast": fast}
-        if prompt_s is not None:
-            entry["prompt_s"] = prompt_s
-        if sel:
-            entry.update(selected=sel.index, candidate_scores=sel.scores)
+                 "online_episodes_used": chosen.online_episodes, "rollout_s": time.perf_counter() - tic, "fast": fast}
+        if chosen.prompt_s is not None:
+            entry["prompt_s"] = chosen.prompt_s
+        entry.update(chosen.extra)
         per_seed.append(entry)
     scores = [s["score"] for s in per_seed]
     result = {
@@ -160,7 +141,7 @@ def evaluate_model(
         "episodes": ecfg.episodes, "checkpoint": str(ecfg.checkpoint),
         "train_seed": cfg.train.seed, "quality": cfg.train.quality, "ratio": cfg.train.ratio,
         "variant": cfg.model.variant, "prompt": ecfg.prompt,
-        **({"rein_inference": ecfg.rein_inference} if cfg.model.variant != "dt" else {}),
+        **({"method": cfg.method} if cfg.method else {}),
         "seeds": per_seed, "mean": float(np.mean(scores)), "std": float(np.std(scores)),
         # selection budget: online episodes spent before the evaluation, over all seeds and per task and seed
         "online_episodes_used": int(sum(s["online_episodes_used"] for s in per_seed)),
@@ -168,13 +149,9 @@ def evaluate_model(
     }
     result["timing"] = {"rollout_s": [s["rollout_s"] for s in per_seed], "batch": len(tasks) * ecfg.episodes,
                         "device": device_name(dev), "fast": all([s.pop("fast") for s in per_seed])}
-    if cfg.model.variant == "metadt":  # the world model's prompt choice, once per seed before the rollout
-        result["timing"]["prompt_s"] = [s.get("prompt_s", 0.0) for s in per_seed]
-        result["metadt_prompt"] = cfg.model.metadt.prompt
-        if cfg.model.metadt.prompt != "none":
-            result["metadt_prompt_source"] = ecfg.metadt_prompt_source
-            if ecfg.metadt_prompt_source == "own":
-                result["online_episodes_per_task"] = ecfg.metadt_own_episodes
+    extras = learner.result_extras(cfg, ecfg, per_seed)
+    result["timing"].update(extras.pop("timing", {}))
+    result.update(extras)
     if ecfg.prompt == "select":
         result.update(select_candidates=ecfg.select_candidates, select_episodes=ecfg.select_episodes)
     return result

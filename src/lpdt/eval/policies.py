@@ -1,4 +1,4 @@
-"""Evaluation policies of the Reinformer and EDT variants, and the per-variant policy factory.
+"""Evaluation policies of the Reinformer and EDT variants, and the per-variant policy factory (via the learners).
 
 Both keep :class:`~lpdt.eval.rollout.DTPolicy`'s per-env history (normalised states,
 actions, returns) and prompt; they differ in what fills the return slot R_t and in
@@ -23,7 +23,7 @@ import torch
 from lpdt.config import EvalConfig, ModelConfig
 from lpdt.data.sampler import StateNorm
 from lpdt.eval.rollout import DTPolicy
-from lpdt.models.edt import best_length, expand_lengths, history_lengths, truncate_history
+from lpdt.models.edt import best_length, expand_lengths, truncate_history
 
 
 class ReinformerPolicy(DTPolicy):
@@ -86,23 +86,13 @@ def make_policy(
     norm: StateNorm, rtg_scale: float, target: float | np.ndarray, max_steps: int, act_dim: int,
     device: torch.device | str = "cpu",
 ) -> DTPolicy:
-    """The evaluation policy of ``mcfg.variant`` (inference options from ``ecfg``) for envs prompted by ``prompts``.
+    """The evaluation policy of ``mcfg.variant`` for envs prompted by ``prompts``: its learner's
+    (``lpdt/learners/``; an unknown variant is a ConfigError, never a silent fallback).
 
-    ``ecfg.fast`` (default) picks the KV-cached twin of each policy (``eval/fast.py``, same actions).
+    ``ecfg.fast`` (default) picks the KV-cached twin of each sequence model's policy (``eval/fast.py``, same
+    actions).
     """
-    from lpdt.eval import fast as fp  # fast.py subclasses this module's policies
+    from lpdt.learners import get_learner
 
-    args = (model, prompts, norm, rtg_scale, target, mcfg.context_len, max_steps, act_dim, device)
-    quick = ecfg.fast and fp.supports_fast(model)  # eval.fast: exact KV-cached shortcuts (stubs: plain)
-    if mcfg.variant == "reinformer":
-        cls = fp.FastReinformerPolicy if quick else ReinformerPolicy
-        return cls(*args, rein_inference=ecfg.rein_inference)
-    if mcfg.variant == "metadt":  # Meta-DT: eval/metadt.py
-        from lpdt.eval.metadt import MetaDTPolicy
-
-        return MetaDTPolicy(*args, horizon=mcfg.metadt.horizon, use_prompt=mcfg.metadt.prompt != "none")
-    if mcfg.variant == "edt":
-        lengths = history_lengths(mcfg.context_len, ecfg.edt_lengths, ecfg.edt_length_step)
-        cls = fp.FastEDTPolicy if quick else EDTPolicy
-        return cls(*args, lengths=lengths, rein_inference=ecfg.rein_inference)
-    return (fp.FastDTPolicy if quick else DTPolicy)(*args)
+    return get_learner(mcfg).make_policy(model, mcfg, ecfg, prompts, norm, rtg_scale, target, max_steps, act_dim,
+                                         device)

@@ -1,11 +1,11 @@
 """Cells (runs equal but for the training seed), their method labels and statistics.
 
-A cell's method label comes from its config: the most specific named method of
-:data:`lpdt.methods.METHODS` whose overrides it satisfies (``prompt-dt``, ``lpdt-classifier`` ...),
-else a label built from the backbone (``lpdt-<lm>-<finetune>-<reg>``, ``random-init-...``,
-``prompt-rein`` ...). Where two different cells of one setting (family, data quality, ratio) would
-share a label, each label gets the config keys that tell them apart, e.g.
-``prompt-dt (train.lr=0.001)``.
+A cell's method label is the ``method`` its runs store (the sweep's method name); for runs made before
+runs stored it, the most specific named method of :data:`lpdt.methods.METHODS` whose overrides the config
+satisfies (``prompt-dt``, ``lpdt-classifier`` ...), else the learner's label built from the backbone
+(``lpdt-<lm>-<finetune>-<reg>``, ``random-init-...``, ``prompt-rein`` ...). Where two different cells of
+one setting (family, data quality, ratio) would share a label, each label gets the config keys that tell
+them apart, e.g. ``prompt-dt (train.lr=0.001)``.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import numpy as np
 import yaml
 
 from lpdt.config import Config
+from lpdt.learners import get_learner
 from lpdt.methods import METHODS
 from lpdt.report.load import RunRecord, cell_config, flat_config
 from lpdt.report.stats import DEFAULT_REPS, DEFAULT_SEED, MIN_SEEDS, bootstrap_ci, mean_std, normalize_tasks
@@ -41,24 +42,16 @@ def _matches(flat: dict[str, Any], overrides: Sequence[str]) -> bool:
 
 
 def method_label(cfg: Config) -> str:
-    """A method name for a run config (see the module docstring)."""
+    """A method name for a run config: the ``method`` the run stores (``lpdt sweep`` writes it), else the
+    most specific named method whose overrides the config satisfies, else its learner's label (see the
+    module docstring)."""
+    if cfg.method:
+        return cfg.method
     flat = flat_config(cfg)
     named = [(len(ov), name) for name, ov in METHODS.items() if _matches(flat, ov)]
     if named:
         return max(named)[1]
-    m, bb = cfg.model, cfg.model.backbone
-    short = {"dt": "", "reinformer": "-rein", "edt": "-edt", "metadt": "-meta-dt"}[m.variant]
-    if m.variant == "metadt":
-        short += "-zero-shot" if m.metadt.prompt == "none" else ""
-    if bb.kind == "scratch" and m.variant == "metadt":
-        label = short.lstrip("-") + ("" if m.reg == "none" else f"-{m.reg}")
-    elif bb.kind == "scratch":
-        label = f"prompt{short or '-dt'}" + ("" if m.reg == "none" else f"-{m.reg}")
-    else:
-        lm = bb.lm.rstrip("/").split("/")[-1].removesuffix(".gguf")
-        head = "lpdt" if bb.init == "pretrained" else "random-init"
-        label = f"{head}-{lm}-{bb.finetune}-{m.reg}{short}"
-    return label + ("-textemb" if m.prompt_embed == "text" else "")
+    return get_learner(cfg).label(cfg)
 
 
 def is_baseline(cfg: Config) -> bool:
@@ -138,7 +131,8 @@ def build_cells(runs: Sequence[RunRecord], reps: int = DEFAULT_REPS, seed: int =
     for members in groups.values():
         members = sorted(members, key=lambda r: (r.train_seed, r.name))
         first = members[0]
-        cells.append(Cell(label=method_label(first.cfg), family=str(first.eval["family"]),
+        named = next((r.cfg for r in members if r.cfg.method), first.cfg)  # a seed run before runs stored it
+        cells.append(Cell(label=method_label(named), family=str(first.eval["family"]),
                           quality=first.cfg.train.quality, ratio=float(first.cfg.train.ratio), runs=members,
                           config=cell_config(first)))
     _disambiguate(cells)

@@ -21,10 +21,7 @@ import yaml
 from lpdt.config import Config, config_from_dict, saved_run_config, to_dict
 from lpdt.errors import DataError, LpdtError
 from lpdt.report.stats import task_means
-from lpdt.train.loop import read_metrics
-
-PARAMS_FILE = "params.json"
-"""Parameter counts of a run (:func:`lpdt.train.loop.write_params`)."""
+from lpdt.runs import PARAMS_FILE, read_metrics
 
 
 @dataclass
@@ -221,10 +218,11 @@ def flat_config(cfg: Config) -> dict[str, Any]:
     return out
 
 
-CELL_EXCLUDED = ("name", "runs_dir", "device", "train.seed", "train.log_every", "train.ckpt_every",
+CELL_EXCLUDED = ("name", "method", "runs_dir", "device", "train.seed", "train.log_every", "train.ckpt_every",
                  "train.tensorboard", "train.wandb", "train.wandb_project", "train.wandb_mode", "train.eval_every")
 """Config keys that do not make runs different experiments (the seed is what a cell varies over; the
-rest is where and how a run was logged). The ``collect.*`` section is left out too (the data a run
+rest is where and how a run was logged; ``method`` is the cell's label, not its experiment). The ``collect.*``
+section is left out too (the data a run
 used is named by ``data_dir``, ``family``, ``train.quality`` and ``train.ratio``), and ``eval.*`` is
 replaced by the protocol its eval file records."""
 

@@ -1,8 +1,8 @@
 """Meta-DT's first stage: pre-train the world model (context encoder + decoder), then freeze it.
 
 ``lpdt train`` with ``model.variant=metadt`` runs it inside the same run, before the policy
-(:func:`prepare_metadt`, called by :func:`lpdt.train.loop.fit`): one command, one run folder, one
-config, and a resume continues whichever stage was interrupted. The stage:
+(:func:`prepare_metadt`, the Meta-DT learner's ``prepare`` stage, run by :func:`lpdt.train.loop.fit`): one
+command, one run folder, one config, and a resume continues whichever stage was interrupted. The stage:
 
 - draws ``model.metadt.wm_batch_size`` transitions (s, a, r, s') uniformly over every training task's
   data, each with the h transitions before it; loss = reward MSE + ``state_weight`` · next-state MSE;
@@ -35,6 +35,7 @@ from lpdt.config import Config
 from lpdt.data.metadt_sampler import MetaDTSampler, to_torch
 from lpdt.errors import ConfigError
 from lpdt.models.metadt import MetaDT, world_model_loss
+from lpdt.runs import read_metrics
 from lpdt.train.checkpoint import find_checkpoint, load_model_state, load_training_state, save_checkpoint
 from lpdt.utils import atomic_write_json, atomic_write_text
 
@@ -42,8 +43,6 @@ STAGE = "worldmodel"
 
 
 def _read(path: Path) -> list[dict[str, Any]]:
-    from lpdt.train.loop import read_metrics
-
     return read_metrics(path)
 
 

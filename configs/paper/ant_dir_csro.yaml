@@ -1,0 +1,55 @@
+# CSRO (Gao et al., NeurIPS 2023), a context-based baseline of the paper's Table 1, on ant_dir at MoreanP/CSRO's
+# scale (no Ant-dir config upstream: its ant-goal.json values; 7db1efd). Needs a GPU or a long CPU run. Its data are the family's paper data (the same
+# collect settings as configs/paper/ant_dir.yaml):
+#   lpdt collect -c configs/paper/ant_dir_csro.yaml
+#   lpdt train   -c configs/paper/ant_dir_csro.yaml --eval
+# What differs from CSRO's code is in docs/fidelity.md ("CSRO").
+family: ant_dir
+collect:
+  backend: ensemble
+  sac_steps: null          # the family's paper setting (point_robot 2,000; MuJoCo 500k)
+  checkpoint_every: 10000  # 50 checkpoints of 500k steps, each scored to pick medium/expert
+  # Meta-DT's SAC settings (its configs/args_ant_dir.py; docs/fidelity.md lists what still differs)
+  learning_starts: 2000    # Meta-DT's start_steps: uniform random actions for the first steps
+  buffer_size: 10000       # Meta-DT's replay_size (capped at sac_steps)
+  hidden: 128
+  lr: 3.0e-4
+  batch_size: 256
+  gamma: 0.99
+  tau: 0.005
+  ent_coef: 0.2            # fixed α
+  checkpoint_eval_episodes: 5  # Meta-DT's num_eval_episodes (deterministic episodes per checkpoint)
+  episodes: 100
+  prompt_episodes: 5
+model:
+  variant: csro
+  reg: none
+  csro:
+    z_dim: 20
+    encoder_hidden: [200, 200, 200]
+    club_hidden: [200, 200, 200]
+    club_weight: 50
+    club_fit_weight: 10
+    focal_weight: 10
+    brac: true
+    penalty_init: 500
+    penalty_max: 2000
+    penalty_target: 0.05
+    dual_steps: 3
+    dual_lr: 1.0e-4
+    hidden: [256, 256, 256]
+    lr: 3.0e-4
+    reward_scale: 5
+    gamma: 0.99
+    tau: 0.005
+    meta_batch: 10
+    batch_size: 256
+    context_batch: 512
+train:
+  quality: expert
+  steps: 210000         # the reference's iterations x steps per iteration
+  log_every: 1000
+  ckpt_every: 10000
+eval:
+  episodes: 20
+  seeds: [0, 1, 2]

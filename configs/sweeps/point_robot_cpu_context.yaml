@@ -1,0 +1,20 @@
+# The context-based baselines of Table 1, CORRO and CSRO, on Point-robot at CPU scale, beside the committed
+# Prompt-DT, LPDT and Meta-DT cells of configs/sweeps/metadt_point_robot_cpu.yaml (results/metadt-point-robot-cpu/):
+# the same data (data/cpu), tasks, training seeds and evaluation (it extends that sweep; Meta-DT's options do
+# not reach these cells). Each method at its reference's Point-robot values (configs/cpu/point_robot_corro.yaml,
+# point_robot_csro.yaml): CORRO SAC 64 x 64; CSRO plain SAC (no BRAC penalty), reward scale 100, discount 0.9,
+# CLUB weight 25, context batch 1024.
+#   OMP_NUM_THREADS=1 lpdt sweep -c configs/sweeps/point_robot_cpu_context.yaml
+#   lpdt report --runs-dir results/metadt-point-robot-cpu results/point-robot-cpu-context --table all
+extends: metadt_point_robot_cpu.yaml
+name: point-robot-cpu-context
+methods:
+  corro: [model.backbone.kind=scratch, model.variant=corro, model.reg=none, train.steps=2000,
+          "model.corro.hidden=[64,64]", model.corro.cvae_steps=1000, model.corro.encoder_steps=1000]
+  csro: [model.backbone.kind=scratch, model.variant=csro, model.reg=none, train.steps=1000, model.csro.club_weight=25,
+         model.csro.brac=false, model.csro.reward_scale=100, model.csro.gamma=0.9, model.csro.context_batch=1024]
+grid:
+  family: [point_robot]
+  train.seed: [0, 1, 2]
+  method: [corro, csro]
+sweep: {executor: process, workers: 2}

@@ -1,0 +1,247 @@
+"""CORRO and CSRO as learners: stages, what each stage trains and freezes, save -> load, resume, evaluation.
+
+The math of their pieces is tested in tests/models/test_corro.py, test_csro.py; here: the wiring.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import lpdt.train.loop as loop
+from lpdt.config import make_config
+from lpdt.data.storage import Episode
+from lpdt.learners import get_learner
+from lpdt.learners.context_rl import ContextSampler, TransitionTable, context_of, episode_transitions
+
+TINY = {
+    "corro": ["model.corro.cvae_steps=4", "model.corro.encoder_steps=4", "model.corro.hidden=[16,16]",
+              "model.corro.encoder_hidden=[8]", "model.corro.batch_size=8", "model.corro.meta_batch=4",
+              "model.corro.encoder_batch_size=6", "model.corro.negatives_n=3", "model.corro.stage_log_every=2"],
+    "csro": ["model.csro.hidden=[16,16]", "model.csro.encoder_hidden=[8]", "model.csro.club_hidden=[8]",
+             "model.csro.batch_size=8", "model.csro.context_batch=6", "model.csro.meta_batch=4"],
+}
+
+
+def _episodes(tasks, n_eps=3, T=10, seed=0):
+    """Point-robot-shaped episodes at Point-robot's scale (positions ~1, actions in ±0.1, rewards ~-1)."""
+    rng = np.random.default_rng(seed)
+    out = {}
+    for t in tasks:
+        eps = []
+        for _ in range(n_eps):
+            obs = rng.normal(0, 0.5, (T, 2)).astype(np.float32)
+            eps.append(Episode(obs, rng.uniform(-0.1, 0.1, (T, 2)).astype(np.float32),
+                               -np.abs(rng.normal(1, 0.2, T)).astype(np.float32), int(t),
+                               last_observation=rng.normal(0, 0.5, 2).astype(np.float32)))
+        out[int(t)] = eps
+    return out
+
+
+@pytest.fixture
+def point_data(monkeypatch):
+    eps, prompts = _episodes(range(50)), _episodes(range(50), n_eps=2, seed=9)
+    monkeypatch.setattr(loop, "load_episodes", lambda d, f, q, ts, r=1.0: {int(t): eps[int(t)] for t in ts})
+    monkeypatch.setattr(loop, "load_prompts", lambda d, f, ts: {int(t): prompts[int(t)] for t in ts})
+    monkeypatch.setattr(loop, "check_task_params", lambda *a, **k: None)
+    import lpdt.eval.evaluate as ev
+
+    monkeypatch.setattr(ev, "load_prompts", lambda d, f, ts: {int(t): prompts[int(t)] for t in ts})
+    monkeypatch.setattr(ev, "check_task_params", lambda *a, **k: None)
+    return eps, prompts
+
+
+def _cfg(tmp_path, variant, *extra):
+    return make_config(overrides=[f"runs_dir={tmp_path}/runs", f"name={variant}", f"model.variant={variant}",
+                                  "train.steps=6", "train.log_every=2", "train.ckpt_every=3", *TINY[variant], *extra])
+
+
+def test_episode_transitions_take_the_next_state_and_the_final_observation():
+    ep = _episodes([0], n_eps=1, T=4)[0][0]
+    tr = episode_transitions(ep)
+    np.testing.assert_array_equal(tr["next_obs"][:-1], ep.observations[1:])
+    np.testing.assert_array_equal(tr["next_obs"][-1], ep.last_observation)
+    assert tr["rew"].shape == (4, 1) and tr["done"].sum() == 0
+    ep.terminated = True
+    assert episode_transitions(ep)["done"][-1, 0] == 1.0
+
+
+def test_context_sampler_draws_distinct_tasks_and_their_own_transitions():
+    eps = _episodes(range(6), n_eps=2, T=5)
+    for t, es in eps.items():  # mark each task's data by its id
+        for e in es:
+            e.rewards[:] = t
+    table = TransitionTable(eps, list(range(6)))
+    s = ContextSampler(table, meta_batch=4, batch_size=7, context="episode", seed=0)
+    b = s.sample()
+    assert len(set(b["task"].tolist())) == 4 and b["obs"].shape == (4, 7, 2) and b["ctx_obs"].shape == (4, 5, 2)
+    for row, i in enumerate(b["task"]):
+        assert (b["rew"][row] == i).all() and (b["ctx_rew"][row] == i).all()
+    # a whole episode is a contiguous span of one episode
+    ep_ctx = b["ctx_obs"][0]
+    assert any(np.array_equal(ep_ctx, e.observations) for e in eps[int(b["task"][0])])
+    u = ContextSampler(table, 10, 3, "uniform", context_batch=9, seed=0).sample()
+    assert u["obs"].shape[0] == 6 and u["ctx_obs"].shape == (6, 9, 2)  # meta_batch capped at the task count
+    state = s.rng_state()
+    again = s.sample()
+    s.set_rng_state(state)
+    np.testing.assert_array_equal(s.sample()["obs"], again["obs"])
+
+
+@pytest.mark.parametrize("variant", ["corro", "csro"])
+def test_train_then_load_gives_identical_actions_and_eval_runs(tmp_path, point_data, variant):
+    from lpdt.eval.evaluate import evaluate_model
+
+    cfg = _cfg(tmp_path, variant)
+    run, model = loop.fit(cfg, progress=False)
+    model.eval()
+    recs = loop.read_metrics(run / "metrics.jsonl")
+    main = [r for r in recs if r.get("step", 0) > 0 and "loss" in r]
+    assert [r["step"] for r in main] == [2, 4, 6] and all(np.isfinite(r["loss"]) for r in main)
+    params = json.loads((run / "params.json").read_text())
+    assert params["transformer_trainable"] == 0 and params["trainable"] > 0 and params["actor"] > 0
+    reloaded, saved_cfg, info = loop.load_run(run)
+    ctx = [context_of([point_data[1][t][0]]) for t in (45, 46)]
+    obs = np.random.default_rng(0).normal(0, 0.5, (2, 2)).astype(np.float32)
+    acts = []
+    for m in (model, reloaded):
+        pol = get_learner(saved_cfg).make_policy(m, saved_cfg.model, saved_cfg.eval, ctx, None, 1.0, 0.0, 20, 2, "cpu")
+        pol.reset(2)
+        acts.append(pol.act(obs, 0))
+    np.testing.assert_array_equal(acts[0], acts[1])
+    assert np.all(np.abs(acts[0]) <= 0.1 + 1e-6)
+    res = evaluate_model(reloaded, saved_cfg, info, loop.replace(saved_cfg.eval, episodes=1, seeds=(0,)))
+    assert res["variant"] == variant and np.isfinite(res["mean"])
+    with pytest.raises(Exception, match="select"):
+        evaluate_model(reloaded, saved_cfg, info, loop.replace(saved_cfg.eval, episodes=1, seeds=(0,), prompt="select"))
+
+
+def test_corro_stages_freeze_the_encoder_and_cvae_and_the_main_stage_trains_the_aggregator(tmp_path, point_data):
+    cfg = _cfg(tmp_path, "corro")
+    learner = get_learner(cfg)
+    sampler, info = loop.make_sampler(cfg)
+    model = learner.build_model(cfg, info)
+    init = {n: p.detach().clone() for n, p in model.named_parameters()}
+    run = tmp_path / "runs" / "corro"
+    run.mkdir(parents=True)
+    learner.prepare(cfg, model, sampler, run, torch.device("cpu"), progress=False)
+    after_stages = {n: p.detach().clone() for n, p in model.named_parameters()}
+    moved = {n.split(".")[0] for n in init if not torch.equal(init[n], after_stages[n])}
+    assert moved == {"encoder", "cvae"}  # the stages train those two and nothing else
+    assert not any(p.requires_grad for p in model.encoder.parameters())
+    assert not any(p.requires_grad for p in model.cvae.parameters())
+    opt = learner.make_optimizer(model, cfg)
+    update = learner.make_update(cfg, model, opt, torch.device("cpu"))
+    update(sampler.sample_torch())
+    moved = {n.split(".")[0] for n, p in model.named_parameters() if not torch.equal(after_stages[n], p)}
+    assert moved == {"aggregator", "actor", "critic", "target_critic"}  # the target by Polyak averaging
+    recs = loop.read_metrics(run / "metrics.jsonl")
+    assert {r["stage"] for r in recs if "stage_train_s" in r} == {"cvae", "encoder"}
+    assert any("contrastive_loss" in r for r in recs) and any("cvae_kl" in r for r in recs)
+    # a second prepare (a resume) reloads the finished stages instead of training them again
+    model2 = learner.build_model(cfg, info)
+    learner.prepare(cfg, model2, sampler, run, torch.device("cpu"), progress=False)
+    for n, p in model2.encoder.named_parameters():
+        assert torch.equal(p, after_stages[f"encoder.{n}"])
+
+
+def test_corro_reward_negatives_need_no_cvae(tmp_path, point_data):
+    cfg = _cfg(tmp_path, "corro", "model.corro.negatives=reward")
+    run, model = loop.fit(cfg, progress=False)
+    assert model.cvae is None and not (run / "cvae").exists() and (run / "encoder" / "checkpoints").is_dir()
+
+
+def test_csro_update_gives_each_part_only_its_own_loss(tmp_path, point_data):
+    """No gradient from Q into the encoder: with its weights 0 the encoder does not move, the rest does."""
+    cfg = _cfg(tmp_path, "csro", "model.csro.club_weight=0", "model.csro.focal_weight=0")
+    learner = get_learner(cfg)
+    sampler, info = loop.make_sampler(cfg)
+    model = learner.build_model(cfg, info)
+    opt = learner.make_optimizer(model, cfg)
+    before = {n: p.detach().clone() for n, p in model.named_parameters()}
+    alpha0 = float(model.penalty.value)
+    parts, gnorm = learner.make_update(cfg, model, opt, torch.device("cpu"))(sampler.sample_torch())
+    moved = {n.split(".")[0] for n, p in model.named_parameters() if not torch.equal(before[n], p)}
+    assert moved == {"club", "actor", "qf", "vf", "vf_target", "dual"} and gnorm is None
+    assert float(model.penalty.value) == pytest.approx(min(max(alpha0 + float(parts["divergence"]) - 0.05, 0), 2000),
+                                                       rel=1e-5)
+    cfg2 = _cfg(tmp_path, "csro")
+    model2 = learner.build_model(cfg2, info)
+    enc0 = {n: p.detach().clone() for n, p in model2.encoder.named_parameters()}
+    learner.make_update(cfg2, model2, learner.make_optimizer(model2, cfg2), torch.device("cpu"))(sampler.sample_torch())
+    assert any(not torch.equal(enc0[n], p) for n, p in model2.encoder.named_parameters())
+
+
+def test_csro_without_brac_is_plain_sac(tmp_path, point_data):
+    cfg = _cfg(tmp_path, "csro", "model.csro.brac=false")
+    learner = get_learner(cfg)
+    sampler, info = loop.make_sampler(cfg)
+    model = learner.build_model(cfg, info)
+    dual0 = {n: p.detach().clone() for n, p in model.dual.named_parameters()}
+    parts, _ = learner.make_update(cfg, model, learner.make_optimizer(model, cfg), torch.device("cpu"))(
+        sampler.sample_torch())
+    assert "divergence" not in parts and all(torch.equal(dual0[n], p) for n, p in model.dual.named_parameters())
+
+
+@pytest.mark.parametrize("variant", ["corro", "csro"])
+def test_resume_reproduces_the_uninterrupted_losses(tmp_path, point_data, variant):
+    full = loop.train(_cfg(tmp_path, variant, "name=full", "train.log_every=1"), progress=False)
+    part = loop.train(_cfg(tmp_path, variant, "name=part", "train.log_every=1", "train.steps=3"), progress=False)
+    loop.train(loop.resume_config(part, ["train.steps=6"]), resume=True, progress=False)
+
+    def losses(run):
+        return [r["loss"] for r in loop.read_metrics(run / "metrics.jsonl") if "loss" in r and r["step"] > 0]
+
+    assert len(losses(full)) == 6 and losses(full) == pytest.approx(losses(part), rel=1e-5)
+
+
+def test_run_names_and_hashes_ignore_other_learners_options(tmp_path):
+    from lpdt.runs import config_hash
+
+    base = ["model.variant=corro"]
+    a = make_config(overrides=base)
+    assert config_hash(a) == config_hash(make_config(overrides=[*base, "model.csro.z_dim=7", "model.metadt.horizon=9"]))
+    assert config_hash(a) != config_hash(make_config(overrides=[*base, "model.corro.z_dim=7"]))
+    dt = make_config()
+    assert config_hash(dt) == config_hash(make_config(overrides=["model.corro.z_dim=7", "model.csro.brac=false"]))
+    assert loop.run_name(a).startswith("point_robot_corro_expert-r1.0_")
+
+
+def test_csro_own_protocol_explores_then_reports_the_last_episode(tmp_path, point_data, monkeypatch):
+    """Point-robot (20-step episodes), 60 protocol steps, 1 exploration trajectory: 3 iterations, so 2
+    explorations run (40 transitions per env), random actions while eval steps + t < 30, budget 2*3-1 = 5."""
+    from lpdt.envs import get_family
+    from lpdt.eval.evaluate import evaluate_model, result_label
+    from lpdt.learners import csro as cs
+
+    cfg = _cfg(tmp_path, "csro")
+    sampler, info = loop.make_sampler(cfg)
+    model = get_learner(cfg).build_model(cfg, info).eval()
+    fam = get_family("point_robot")
+    seen = []
+    real = cs.ExplorePolicy
+
+    class Spy(real):
+        def __init__(self, *a, **k):
+            super().__init__(*a, **k)
+            seen.append(self)
+
+    monkeypatch.setattr(cs, "ExplorePolicy", Spy)
+    big = (lambda x: (torch.full((x.shape[0], 2), 50.0), torch.full((x.shape[0], 2), -20.0)))  # tanh(u) = 1
+    monkeypatch.setattr(model.actor, "params", big)
+    ecfg = loop.replace(cfg.eval, episodes=2, seeds=(0,), csro_context="own", csro_own_steps=60, csro_explore_trajs=1)
+    contexts, budget = cs.explore_contexts(model, fam, [45, 46], ecfg, 0, "cpu")
+    assert budget == 5 and len(contexts) == 4 and all(c["ctx_obs"].shape == (40, 2) for c in contexts)
+    assert [p.start for p in seen] == [0, 20]
+    first, second = (np.stack(p.actions, 1) for p in seen)  # [N, 20, act]
+    assert not np.allclose(first, 0.1)  # all 20 steps random (0 + t < 30)
+    assert not np.allclose(second[:, :10], 0.1) and np.allclose(second[:, 10:], 0.1, atol=1e-4)  # then the policy
+    np.testing.assert_allclose(contexts[0]["ctx_act"][20:], second[0])
+    res = evaluate_model(model, cfg, info, ecfg)
+    assert res["csro_context"] == "own" and res["online_episodes_used"] == 5 and res["online_episodes_per_task"] == 5
+    assert result_label(ecfg, res) == "last_own"
+    with pytest.raises(Exception, match="csro_own_steps"):
+        cs.explore_contexts(model, fam, [45], loop.replace(ecfg, csro_own_steps=20), 0, "cpu")
