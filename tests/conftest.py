@@ -103,3 +103,33 @@ def fake_data(monkeypatch):
     monkeypatch.setattr(loop, "load_episodes", store.load_episodes)
     monkeypatch.setattr(loop, "load_prompts", store.load_prompts)
     return store
+
+
+def point_episodes(tasks, n_eps=3, T=10, seed=0):
+    """Point-robot-shaped episodes at Point-robot's scale (positions ~1, actions in ±0.1, rewards ~-1)."""
+    rng = np.random.default_rng(seed)
+    out = {}
+    for t in tasks:
+        eps = []
+        for _ in range(n_eps):
+            obs = rng.normal(0, 0.5, (T, 2)).astype(np.float32)
+            eps.append(Episode(obs, rng.uniform(-0.1, 0.1, (T, 2)).astype(np.float32),
+                               -np.abs(rng.normal(1, 0.2, T)).astype(np.float32), int(t),
+                               last_observation=rng.normal(0, 0.5, 2).astype(np.float32)))
+        out[int(t)] = eps
+    return out
+
+
+@pytest.fixture
+def point_data(monkeypatch):
+    """Point-robot-shaped episodes at Point-robot's scale for every task, patched into training and evaluation."""
+    import lpdt.eval.evaluate as ev
+    import lpdt.train.loop as loop
+
+    eps, prompts = point_episodes(range(50)), point_episodes(range(50), n_eps=2, seed=9)
+    monkeypatch.setattr(loop, "load_episodes", lambda d, f, q, ts, r=1.0: {int(t): eps[int(t)] for t in ts})
+    monkeypatch.setattr(loop, "load_prompts", lambda d, f, ts: {int(t): prompts[int(t)] for t in ts})
+    monkeypatch.setattr(loop, "check_task_params", lambda *a, **k: None)
+    monkeypatch.setattr(ev, "load_prompts", lambda d, f, ts: {int(t): prompts[int(t)] for t in ts})
+    monkeypatch.setattr(ev, "check_task_params", lambda *a, **k: None)
+    return eps, prompts

@@ -12,8 +12,8 @@ import pytest
 import torch
 
 import lpdt.train.loop as loop
+from tests.conftest import point_episodes
 from lpdt.config import make_config
-from lpdt.data.storage import Episode
 from lpdt.learners import get_learner
 from lpdt.learners.context_rl import ContextSampler, TransitionTable, context_of, episode_transitions
 
@@ -26,41 +26,13 @@ TINY = {
 }
 
 
-def _episodes(tasks, n_eps=3, T=10, seed=0):
-    """Point-robot-shaped episodes at Point-robot's scale (positions ~1, actions in ±0.1, rewards ~-1)."""
-    rng = np.random.default_rng(seed)
-    out = {}
-    for t in tasks:
-        eps = []
-        for _ in range(n_eps):
-            obs = rng.normal(0, 0.5, (T, 2)).astype(np.float32)
-            eps.append(Episode(obs, rng.uniform(-0.1, 0.1, (T, 2)).astype(np.float32),
-                               -np.abs(rng.normal(1, 0.2, T)).astype(np.float32), int(t),
-                               last_observation=rng.normal(0, 0.5, 2).astype(np.float32)))
-        out[int(t)] = eps
-    return out
-
-
-@pytest.fixture
-def point_data(monkeypatch):
-    eps, prompts = _episodes(range(50)), _episodes(range(50), n_eps=2, seed=9)
-    monkeypatch.setattr(loop, "load_episodes", lambda d, f, q, ts, r=1.0: {int(t): eps[int(t)] for t in ts})
-    monkeypatch.setattr(loop, "load_prompts", lambda d, f, ts: {int(t): prompts[int(t)] for t in ts})
-    monkeypatch.setattr(loop, "check_task_params", lambda *a, **k: None)
-    import lpdt.eval.evaluate as ev
-
-    monkeypatch.setattr(ev, "load_prompts", lambda d, f, ts: {int(t): prompts[int(t)] for t in ts})
-    monkeypatch.setattr(ev, "check_task_params", lambda *a, **k: None)
-    return eps, prompts
-
-
 def _cfg(tmp_path, variant, *extra):
     return make_config(overrides=[f"runs_dir={tmp_path}/runs", f"name={variant}", f"model.variant={variant}",
                                   "train.steps=6", "train.log_every=2", "train.ckpt_every=3", *TINY[variant], *extra])
 
 
 def test_episode_transitions_take_the_next_state_and_the_final_observation():
-    ep = _episodes([0], n_eps=1, T=4)[0][0]
+    ep = point_episodes([0], n_eps=1, T=4)[0][0]
     tr = episode_transitions(ep)
     np.testing.assert_array_equal(tr["next_obs"][:-1], ep.observations[1:])
     np.testing.assert_array_equal(tr["next_obs"][-1], ep.last_observation)
@@ -70,7 +42,7 @@ def test_episode_transitions_take_the_next_state_and_the_final_observation():
 
 
 def test_context_sampler_draws_distinct_tasks_and_their_own_transitions():
-    eps = _episodes(range(6), n_eps=2, T=5)
+    eps = point_episodes(range(6), n_eps=2, T=5)
     for t, es in eps.items():  # mark each task's data by its id
         for e in es:
             e.rewards[:] = t

@@ -10,8 +10,8 @@ Per cell:
   ``--target FAMILY=SCORE`` or, by default, the final score of Prompt-DT in that family and setting
   (the paper's choice: a score every compared method reaches). Mean over the seeds that reached it,
   with how many did; ``n/a`` when none did or the runs have no such records. A run with a
-  pre-training stage before its policy (Meta-DT's world model) adds that stage's seconds
-  (the ``wm_train_s`` record of its metrics);
+  pre-training stage before its policy (Meta-DT's world model, CORRO's CVAE and encoder) adds that
+  stage's seconds (the ``wm_train_s`` / ``stage_train_s`` records of its metrics);
 - inference time: the wall time of one batched rollout (every test task × the eval episodes, one
   trajectory each, one model forward per step for all), mean over eval seeds and training seeds,
   from the eval file's ``timing``, plus the prompt choice before it where a method makes one at test
@@ -32,9 +32,14 @@ from lpdt.report.load import RunRecord
 
 
 def pretrain_seconds(run: RunRecord) -> float:
-    """Seconds of a stage trained before the policy (Meta-DT's world model: its ``wm_train_s`` record), else 0."""
+    """Seconds of the stages trained before the main one: Meta-DT's world model (its ``wm_train_s`` record) and
+    every learner stage's last ``stage_train_s`` record (CORRO's CVAE and encoder), else 0."""
     vals = [float(r["wm_train_s"]) for r in run.metrics if isinstance(r.get("wm_train_s"), (int, float))]
-    return vals[-1] if vals else 0.0
+    stages: dict[str, float] = {}
+    for r in run.metrics:
+        if isinstance(r.get("stage_train_s"), (int, float)):
+            stages[str(r.get("stage"))] = float(r["stage_train_s"])
+    return (vals[-1] if vals else 0.0) + sum(stages.values())
 
 
 def time_to_target(run: RunRecord, target: float) -> float | None:
@@ -86,13 +91,18 @@ class ComputeRow:
     inference_batch: str
     train_device: str
     eval_device: str
+    has_transformer: bool = True
+    """False for the context-based methods (CORRO, CSRO): the table shows all their trainable parameters."""
 
 
-def _params(cell: Cell) -> tuple[int | None, int | None]:
+def _params(cell: Cell) -> tuple[int | None, int | None, bool]:
+    """(trainable transformer parameters, all trainable parameters, whether the method has a transformer)."""
     ps = [r.params for r in cell.runs if r.params]
     if not ps:
-        return None, None
-    return int(ps[0]["transformer_trainable"]), (int(ps[0]["trainable"]) if "trainable" in ps[0] else None)
+        return None, None, True
+    p = ps[0]
+    has = int(p.get("transformer_total", 1)) > 0  # CORRO / CSRO: encoder + actor-critic, no transformer
+    return int(p["transformer_trainable"]), (int(p["trainable"]) if "trainable" in p else None), has
 
 
 def _devices(values: Sequence[str | None]) -> str:
@@ -134,7 +144,7 @@ def compute_rows(cells: Sequence[Cell], targets: Mapping[str, float] | None = No
         infer = [s for s in (rollout_seconds(r) for r in c.runs) if s is not None]
         ev = c.runs[0].eval
         batch = f"{len(ev.get('tasks') or c.runs[0].per_task)} tasks x {ev.get('episodes', '?')} episodes"
-        tt, tr = _params(c)
+        tt, tr, has_transformer = _params(c)
         rows.append(ComputeRow(
             method=c.label, family=c.family, setting=setting_name(c.quality, c.ratio), transformer_trainable=tt,
             trainable=tr, target=target, target_source=source, train_s=float(np.mean(times)) if times else None,
@@ -142,6 +152,7 @@ def compute_rows(cells: Sequence[Cell], targets: Mapping[str, float] | None = No
             inference_batch=batch if infer else "no timing in the eval files (re-evaluate)",
             train_device=_devices([(r.params or {}).get("device") for r in c.runs]),
             eval_device=_devices([(r.eval.get("timing") or {}).get("device") for r in c.runs]),
+            has_transformer=has_transformer,
         ))
     return rows
 

@@ -149,7 +149,12 @@ def compute_table(rows: Sequence[ComputeRow]) -> Table:
     """The paper's Table 7: trainable transformer parameters, training time to a target, inference time."""
     body, notes = [], []
     for r in rows:
-        params = "n/a" if r.transformer_trainable is None else f"{r.transformer_trainable / 1e6:.2f}M"
+        if r.transformer_trainable is None:
+            params = "n/a"
+        elif not r.has_transformer and r.trainable is not None:  # CORRO / CSRO: encoder + actor-critic
+            params = f"none ({r.trainable / 1e6:.2f}M encoder + actor-critic)"
+        else:
+            params = f"{r.transformer_trainable / 1e6:.2f}M"
         tgt = "" if r.target is None else f" (target {r.target:.2f}, {r.reached}/{r.n} seeds)"
         train = fmt_duration(r.train_s) + (tgt if r.train_s is not None else f": {r.train_note}")
         infer = "n/a" if r.inference_s is None else f"{r.inference_s:.2f}s ({r.inference_batch})"
@@ -160,7 +165,8 @@ def compute_table(rows: Sequence[ComputeRow]) -> Table:
                          "were recorded)")
     notes.insert(0, "training time: wall time of the training steps until the first eval-during-training return at "
                     "or above the target (default: Prompt-DT's final score there), mean over the seeds that reached "
-                    "it (Meta-DT: its world-model stage included); inference: one batched rollout of every test "
+                    "it (Meta-DT: its world-model stage included; CORRO: its CVAE and encoder stages); inference: "
+                    "one batched rollout of every test "
                     "task x eval episodes, mean over seeds (Meta-DT: its test-time prompt choice included).")
     return Table("Compute (paper Table 7)", ["method", "family, setting", "transformer trainable params",
                                              "training time to target", "inference time", "device (train / eval)"],
