@@ -12,10 +12,10 @@ import pytest
 import torch
 
 import lpdt.train.loop as loop
-from tests.conftest import point_episodes
 from lpdt.config import make_config
 from lpdt.learners import get_learner
 from lpdt.learners.context_rl import ContextSampler, TransitionTable, context_of, episode_transitions
+from tests.conftest import point_episodes
 
 TINY = {
     "corro": ["model.corro.cvae_steps=4", "model.corro.encoder_steps=4", "model.corro.hidden=[16,16]",
