@@ -26,7 +26,7 @@ model:
     batch_size: 256
 train:
   quality: expert
-  steps: 2000              # the reference: 200k
+  steps: 2000              # the reference: 200k; 11.9 updates/s on one loaded CPU thread (~3 min with the stages)
   log_every: 100
   ckpt_every: 500
 eval:

@@ -26,7 +26,7 @@ model:
     context_batch: 1024
 train:
   quality: expert
-  steps: 1000              # the reference: 65k
+  steps: 300               # the reference: 65k; 0.57 updates/s on one loaded CPU thread (~9 min)
   log_every: 100
   ckpt_every: 500
 eval:

@@ -3,7 +3,10 @@
 # the same data (data/cpu), tasks, training seeds and evaluation (it extends that sweep; Meta-DT's options do
 # not reach these cells). Each method at its reference's Point-robot values (configs/cpu/point_robot_corro.yaml,
 # point_robot_csro.yaml): CORRO SAC 64 x 64; CSRO plain SAC (no BRAC penalty), reward scale 100, discount 0.9,
-# CLUB weight 25, context batch 1024.
+# CLUB weight 25, context batch 1024. Steps by measurement (benchmarks/context_rl_speed.py, one torch thread on a
+# loaded 2-core VM): CORRO 11.9 updates/s -> 2000 updates + 1000 CVAE + 1000 encoder steps, ~190 s (1 % of the
+# reference's 200k); CSRO 0.57 updates/s at its reference batch (16 tasks x 1024 context transitions) -> 300
+# updates, ~9 min, 0.5 % of its 65k: a Prompt-DT cell here trains in ~2 min, an LPDT cell in ~9.
 #   OMP_NUM_THREADS=1 lpdt sweep -c configs/sweeps/point_robot_cpu_context.yaml
 #   lpdt report --runs-dir results/metadt-point-robot-cpu results/point-robot-cpu-context --table all
 extends: metadt_point_robot_cpu.yaml
@@ -11,7 +14,7 @@ name: point-robot-cpu-context
 methods:
   corro: [model.backbone.kind=scratch, model.variant=corro, model.reg=none, train.steps=2000,
           "model.corro.hidden=[64,64]", model.corro.cvae_steps=1000, model.corro.encoder_steps=1000]
-  csro: [model.backbone.kind=scratch, model.variant=csro, model.reg=none, train.steps=1000, model.csro.club_weight=25,
+  csro: [model.backbone.kind=scratch, model.variant=csro, model.reg=none, train.steps=300, model.csro.club_weight=25,
          model.csro.brac=false, model.csro.reward_scale=100, model.csro.gamma=0.9, model.csro.context_batch=1024]
 grid:
   family: [point_robot]
