@@ -63,3 +63,41 @@ def test_metadt_paper_presets_are_metadts_own_settings(family: str) -> None:
     assert m.metadt.wm_steps == epochs * -(-transitions // 128) and m.metadt.wm_batch_size == 128
     assert abs(t.batch_per_task * len(fam.train_tasks) - 128) < len(fam.train_tasks)  # meta_dt_batch_size 128
     assert cfg.eval.target == "dataset_max" and (m.context_len, m.prompt_len) == (20, 5)
+
+
+CORRO_PAPER = {  # PKU-RL/CORRO: SAC hidden, CVAE hidden / latent (offline_rl_config, relabel_model_config)
+    "point_robot": ((64, 64), 64, 5), "cheetah_vel": ((256, 256), 64, 5), "cheetah_dir": ((256, 256), 64, 5),
+    "ant_dir": ((256, 256), 128, 64),
+}
+CSRO_PAPER = {  # MoreanP/CSRO configs/*.json: CLUB weight, BRAC, alpha_0, reward scale, gamma, context, tasks, steps
+    "point_robot": (25, False, 500, 100, 0.9, 1024, 16, 65_000),
+    "cheetah_vel": (10, True, 50, 5, 0.99, 100, 16, 105_000),
+    "cheetah_dir": (10, True, 50, 5, 0.99, 100, 16, 105_000),  # no Cheetah-dir config: its Cheetah-vel values
+    "ant_dir": (50, True, 500, 5, 0.99, 512, 10, 210_000),  # no Ant-dir config: its Ant-goal values
+}
+
+
+@pytest.mark.parametrize("family", sorted(CORRO_PAPER))
+def test_corro_paper_presets_are_corros_own_settings(family: str) -> None:
+    cfg = make_config(CONFIGS / "paper" / f"{family}_corro.yaml")
+    c = cfg.model.corro
+    assert (cfg.family, cfg.model.variant, cfg.model.reg) == (family, "corro", "none")
+    assert (c.hidden, c.cvae_hidden, c.cvae_latent) == CORRO_PAPER[family]
+    assert (c.z_dim, c.encoder_hidden, c.negatives, c.negatives_n, c.temperature, c.cvae_beta) == (
+        5, (64, 64), "generative", 16, 0.1, 0.2)
+    assert (c.lr, c.gamma, c.tau, c.alpha, c.meta_batch, c.batch_size, c.encoder_batch_size) == (
+        3e-4, 0.99, 0.005, 0.2, 16, 256, 64)
+    assert (cfg.train.steps, c.encoder_steps, c.cql_weight) == (200_000, 180_000, 0.0)
+
+
+@pytest.mark.parametrize("family", sorted(CSRO_PAPER))
+def test_csro_paper_presets_are_csros_own_settings(family: str) -> None:
+    cfg = make_config(CONFIGS / "paper" / f"{family}_csro.yaml")
+    c = cfg.model.csro
+    assert (cfg.family, cfg.model.variant, cfg.model.reg) == (family, "csro", "none")
+    assert (c.club_weight, c.brac, c.penalty_init, c.reward_scale, c.gamma, c.context_batch, c.meta_batch,
+            cfg.train.steps) == CSRO_PAPER[family]
+    assert (c.z_dim, c.encoder_hidden, c.club_hidden, c.hidden, c.focal_weight, c.club_fit_weight) == (
+        20, (200, 200, 200), (200, 200, 200), (256, 256, 256), 10.0, 10.0)
+    assert (c.lr, c.dual_lr, c.dual_steps, c.penalty_max, c.penalty_target, c.tau, c.batch_size) == (
+        3e-4, 1e-4, 3, 2000.0, 0.05, 0.005, 256)
