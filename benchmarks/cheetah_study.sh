@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 10's Cheetah study, resumable piece by piece (every step skips what is already done):
+# The Cheetah study, resumable piece by piece (every step skips what is already done):
 #   0. cells already finished and committed under results/cheetah-cpu/ are restored into runs/ (done)
 #   1-2. the sweep configs/sweeps/cheetah_cpu.yaml (SWEEP=FILE for another sweep file of the study,
 #      e.g. its InfoNCE arm configs/sweeps/cheetah_cpu_infonce.yaml, or fidelity round two's

@@ -1,4 +1,4 @@
-"""Evaluation speed, side by side in one run (issue 12): batched-fast vs batched-plain vs one env at a time.
+"""Evaluation speed, side by side in one run: batched-fast vs batched-plain vs one env at a time.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/eval_speed.py [--families point_robot,cheetah_vel]
         [--episodes 20] [--repeats 3] [--device cpu] [--json out.json]

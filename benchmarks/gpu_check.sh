@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The GPU check of issue 12: one prepared script, at most ~8 minutes on one H100 (each part has
+# The GPU check: one prepared script, at most ~8 minutes on one H100 (each part has
 # its own time limit), writing $OUT/gpu_check.json (the summary) and $OUT/gpu_check.log (all output).
 #
 #   (1) pytest -m gpu — tests/gpu (bf16 autocast training on CUDA, fused AdamW, torch.compile, CUDA

@@ -1,4 +1,4 @@
-"""Training-step throughput against the bare backbone, side by side in one run (issue 12).
+"""Training-step throughput against the bare backbone, side by side in one run.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/train_speed.py [--models pdt,lpdt-gpt2]
         [--device cpu|cuda] [--steps 20] [--batch-per-task 8] [--lpdt-layers 12] [--amp auto]

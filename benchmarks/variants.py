@@ -1,4 +1,4 @@
-"""Issue-5 benchmark: a short CPU-scale run of every sequence-model variant on Point-robot.
+"""The variants benchmark: a short CPU-scale run of every sequence-model variant on Point-robot.
 
     .venv/bin/python benchmarks/variants.py --data demo_out/data --out variants_out [--steps 500]
 

@@ -1,4 +1,4 @@
-# CPU data preset for the Cheetah study (issue 10): Cheetah-dir medium + expert + prompt sets for both
+# CPU data preset for the Cheetah study: Cheetah-dir medium + expert + prompt sets for both
 # directions, sized to finish in well under 45 minutes on 2 cores (measured: docs/results.md).
 # SAC: the task-batched ensemble, one SAC per direction, 100k env steps each (paper: 500k);
 # checkpoints every 10k steps score the medium / expert picks.

@@ -1,4 +1,4 @@
-# CPU data preset for the Cheetah study (issue 10): Cheetah-vel medium + expert + prompt sets for all
+# CPU data preset for the Cheetah study: Cheetah-vel medium + expert + prompt sets for all
 # 50 velocities, sized for under 45 minutes on 2 cores (measured: docs/results.md).
 # SAC: one task-conditioned SAC over the 50 tasks (collect.backend=multitask; the target velocity is an
 # input of actor and critics, minibatches drawn across tasks), because 50 per-task SACs at a laptop's

@@ -1,4 +1,4 @@
-"""One configuration system for every command (DESIGN §7).
+"""One configuration system for every command (docs/design.md, §6).
 
 Configs are frozen dataclasses with a docstring under every field. A run's
 config is built from, in order: the defaults below, a YAML preset
@@ -144,7 +144,7 @@ class _Checked:
 
 @dataclass(frozen=True)
 class CollectConfig(_Checked):
-    """How the behaviour data is made: SAC per task, checkpoints, rollouts (DESIGN §3)."""
+    """How the behaviour data is made: SAC per task, checkpoints, rollouts (docs/design.md, §4)."""
 
     _SECTION = "collect."
 
@@ -215,7 +215,7 @@ class CollectConfig(_Checked):
 
 @dataclass(frozen=True)
 class BackboneConfig(_Checked):
-    """The sequence model under the embeddings: scratch GPT-2 or a pre-trained LM (DESIGN §4)."""
+    """The sequence model under the embeddings: scratch GPT-2 or a pre-trained LM (docs/design.md, §1)."""
 
     _SECTION = "model.backbone."
 
@@ -532,7 +532,7 @@ class ModelConfig(_Checked):
 
 @dataclass(frozen=True)
 class TrainConfig(_Checked):
-    """Offline training on the training tasks (DESIGN §5)."""
+    """Offline training on the training tasks (docs/design.md, §2, §3)."""
 
     _SECTION = "train."
 
@@ -582,7 +582,7 @@ class TrainConfig(_Checked):
 
 @dataclass(frozen=True)
 class EvalConfig(_Checked):
-    """Rollouts on the unseen test tasks (DESIGN §5)."""
+    """Rollouts on the unseen test tasks (docs/design.md, §5)."""
 
     _SECTION = "eval."
 
@@ -696,11 +696,6 @@ class Config(_Checked):
 
 
 # --------------------------------------------------------------------------- building
-
-def register_choices(key: str, values: tuple[str, ...]) -> None:
-    """Allow more values for a string field (used by variants that add options)."""
-    _CHOICES[key] = tuple(dict.fromkeys(_CHOICES.get(key, ()) + tuple(values)))
-
 
 def _coerce(value: Any, tp: Any, key: str) -> Any:
     """Check/convert one value against a field's type annotation."""

@@ -1,4 +1,4 @@
-"""Meta-World ML1 families: reach and ml1/<task> (DESIGN §2)."""
+"""Meta-World ML1 families: reach and ml1/<task> (docs/design.md, §5)."""
 
 from __future__ import annotations
 

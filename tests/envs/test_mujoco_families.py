@@ -1,4 +1,4 @@
-"""MuJoCo task families: cheetah_vel, cheetah_dir, ant_dir (DESIGN §2)."""
+"""MuJoCo task families: cheetah_vel, cheetah_dir, ant_dir (docs/design.md, §5)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Behaviour data collection (DESIGN §3): SAC per task, checkpoints, rollouts, per-task jobs.
+"""Behaviour data collection (docs/design.md, §4): SAC per task, checkpoints, rollouts, per-task jobs.
 
 >>> from lpdt.config import make_config
 >>> from lpdt.collect.pipeline import collect

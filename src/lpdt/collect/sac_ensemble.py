@@ -1,13 +1,13 @@
-"""Soft Actor-Critic for T tasks at once, as one batched network ensemble (DESIGN §6, fast path).
+"""Soft Actor-Critic for T tasks at once, as one batched network ensemble (the fast path; docs/design.md, §6).
 
 Why hand-written: Stable-Baselines3 trains one agent per process and has no multi-task
 batched SAC; running 50 small agents one by one spends nearly all its time in Python
 overhead and tiny matrix products. Here every layer is a *batched* linear layer with
 parameters ``[E, in, out]`` (``torch.baddbmm``), so one call computes all tasks' layers.
 
-It is the same algorithm as SB3's SAC with Meta-DT's settings (DESIGN §3), per task:
-tanh-squashed Gaussian actor (log-std clamped to [-20, 2], log-prob with the tanh
-correction), actions rescaled to the env's bounds, twin critics with Polyak-averaged
+It is the same algorithm as SB3's SAC with Meta-DT's settings (docs/design.md, §4; the values:
+docs/fidelity.md), per task: tanh-squashed Gaussian actor (log-std clamped to [-20, 2], log-prob
+with the tanh correction), actions rescaled to the env's bounds, twin critics with Polyak-averaged
 targets, a fixed entropy coefficient, uniform random actions for the first
 ``learning_starts`` steps, then one gradient step per environment step. Tasks never mix:
 each task has its own replay rows (one tensor ``[T, capacity, ...]``), its own minibatch,

@@ -1,4 +1,4 @@
-"""One Stable-Baselines3 SAC per task: the reference path (DESIGN §3).
+"""One Stable-Baselines3 SAC per task: the reference path (docs/design.md, §4).
 
 Meta-DT's settings: fixed entropy coefficient, two hidden layers of ``hidden`` units,
 Adam lr, batch size, γ, τ, ``learning_starts`` random steps, one gradient step per env

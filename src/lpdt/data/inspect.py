@@ -16,7 +16,7 @@ from lpdt.data.layout import DATA_FILE, MANIFEST_FILE, META_FILE, PROMPT, QUALIT
 from lpdt.errors import DataError
 
 RATIOS = (1.0, 0.5, 0.1, 0.05, 0.01)
-"""The paper's ratio subsets (DESIGN §3); ``data info`` shows their sizes."""
+"""The paper's ratio subsets (docs/design.md, §4); ``data info`` shows their sizes."""
 
 
 def find_families(data_dir: str | Path) -> list[str]:

@@ -1,4 +1,4 @@
-"""Import Meta-DT's pickled datasets into lpdt's Minari storage (DESIGN §3).
+"""Import Meta-DT's pickled datasets into lpdt's Minari storage (docs/design.md, §4).
 
 Meta-DT stores each (task, quality) as a pickle of either a list of trajectory dicts
 (``dataset_task_prompt{i}.pkl``: ``observations``, ``actions``, ``rewards`` and optionally

@@ -1,4 +1,4 @@
-"""Vectorised batch sampler for prompt decision transformers (DESIGN §4, §6).
+"""Vectorised batch sampler for prompt decision transformers (docs/design.md, §2, §6).
 
 All episodes of all training tasks are concatenated into flat arrays once
 (states, actions, rewards, precomputed returns-to-go, timesteps). A batch is

@@ -1,4 +1,4 @@
-"""The dataset contract: one Minari dataset per (family, task, quality), plus a manifest (DESIGN §3).
+"""The dataset contract: one Minari dataset per (family, task, quality), plus a manifest (docs/design.md, §4).
 
 On-disk layout under ``data_dir``::
 

@@ -1,4 +1,4 @@
-"""Task families and their registry (DESIGN §2).
+"""Task families and their registry (docs/design.md, §5).
 
 >>> from lpdt.envs import get_family, list_families
 >>> fam = get_family("point_robot")

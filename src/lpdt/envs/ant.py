@@ -1,4 +1,4 @@
-"""Ant direction family ``ant_dir`` (Meta-DT's protocol, DESIGN §2).
+"""Ant direction family ``ant_dir`` (Meta-DT's protocol; docs/design.md, §5).
 
 The simulator is Gymnasium's ``Ant-v5`` (MuJoCo) with the healthy check off
 (no early termination), no contact forces in the observation and contact cost

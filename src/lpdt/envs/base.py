@@ -1,4 +1,4 @@
-"""The task-family contract (DESIGN §2).
+"""The task-family contract (docs/design.md, §5).
 
 A :class:`TaskFamily` describes a distribution of tasks that share dynamics
 and spaces but differ in one parameter (a goal, a velocity, a direction ...).

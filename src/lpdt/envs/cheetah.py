@@ -1,4 +1,4 @@
-"""HalfCheetah task families: ``cheetah_vel`` and ``cheetah_dir`` (Meta-DT's protocol, DESIGN §2).
+"""HalfCheetah task families: ``cheetah_vel`` and ``cheetah_dir`` (Meta-DT's protocol; docs/design.md, §5).
 
 The simulator is Gymnasium's ``HalfCheetah-v5`` (MuJoCo); we replace its
 observation and reward.

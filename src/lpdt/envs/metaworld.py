@@ -1,4 +1,4 @@
-"""Meta-World ML1 task families: ``reach`` and ``ml1/<task>`` (DESIGN §2).
+"""Meta-World ML1 task families: ``reach`` and ``ml1/<task>`` (docs/design.md, §5).
 
 Tasks come from Meta-World 3.x's ML1 benchmark built with a fixed seed,
 ``metaworld.ML1(task_name, seed=ML1_SEED)``: task id ``i`` is

@@ -1,4 +1,4 @@
-"""Point-robot navigation (Meta-DT's protocol, DESIGN §2).
+"""Point-robot navigation (Meta-DT's protocol; docs/design.md, §5).
 
 A point starts at the origin of the plane and must reach a goal drawn from
 U([-1, 1]^2). Each step moves it by the action, clipped to ±0.1 per axis; the

@@ -1,4 +1,4 @@
-"""Evaluate a trained run on its family's unseen tasks, over several seeds (DESIGN §5).
+"""Evaluate a trained run on its family's unseen tasks, over several seeds (docs/design.md, §5).
 
 Per seed and test task: one prompt — a random episode of the task's expert
 prompt set, a random K*-step window of it, with that episode's returns-to-go —

@@ -1,4 +1,4 @@
-"""Exact shortcuts for batched evaluation (``eval.fast=true``, the default; issue 12).
+"""Exact shortcuts for batched evaluation (``eval.fast=true``, the default).
 
 All envs of a rollout step in lockstep, so three shortcuts give the same actions as the plain
 path (``eval.fast=false``: the whole prompt + left-padded K-step window recomputed for every env

@@ -1,4 +1,4 @@
-"""Batched evaluation on unseen tasks (DESIGN §5).
+"""Batched evaluation on unseen tasks (docs/design.md, §5).
 
 Every (test task, episode) pair gets its own env; all of them are stepped
 together and the policy makes **one** batched model forward per environment

@@ -1,6 +1,6 @@
 """Sequence backbones behind one interface: ``inputs_embeds [B, L, H]`` -> last hidden states.
 
-Two kinds (DESIGN.md §4, paper §3.1-3.2):
+Two kinds (docs/design.md, §1; paper §3.1-3.2):
 
 - ``scratch``: a GPT-2 architecture built from a config (Prompt-DT: 3 layers, 1 head, 128 wide),
   every parameter trains (``finetune`` is ignored for scratch);

@@ -28,9 +28,6 @@ from torch import nn
 from lpdt.config import MetaDTConfig, ModelConfig
 from lpdt.models.prompt_dt import PromptDT, StepEmbedding
 
-HIST_KEYS = ("hist_states", "hist_actions", "hist_rewards")
-"""Batch keys of the per-step transition histories the context encoder reads."""
-
 
 def history_offsets(horizon: int) -> np.ndarray:
     """Offsets ``[h]`` of the h steps before t: ``-h, ..., -1``."""

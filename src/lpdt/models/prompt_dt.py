@@ -1,4 +1,4 @@
-"""Prompt Decision Transformer / LPDT (paper §2.2, §3; DESIGN §4).
+"""Prompt Decision Transformer / LPDT (paper §2.2, §3; docs/design.md, §2).
 
 Input per sample: a prompt of K* steps of the same task, then the last K steps
 of the trajectory. Tokens are (R, s, a) per step; prompt and trajectory have

@@ -1,4 +1,4 @@
-"""Checkpoints: safetensors tensors + JSON metadata, written atomically (DESIGN §5).
+"""Checkpoints: safetensors tensors + JSON metadata, written atomically (docs/design.md, §3).
 
 A checkpoint holds what cannot be rebuilt from the config: every *trainable*
 parameter (LoRA adapters, new embeddings, heads, regulariser; the whole

@@ -1,4 +1,4 @@
-"""The training loop shared by every method (DESIGN §5).
+"""The training loop shared by every method (docs/design.md, §2).
 
 ``train(cfg)`` loads the training tasks' data and asks the run's learner (``model.variant`` ->
 :class:`~lpdt.learners.base.Learner`, ``lpdt/learners/``) for its sampler, model, optimiser, schedule,
