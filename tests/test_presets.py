@@ -101,3 +101,13 @@ def test_csro_paper_presets_are_csros_own_settings(family: str) -> None:
         20, (200, 200, 200), (200, 200, 200), (256, 256, 256), 10.0, 10.0)
     assert (c.lr, c.dual_lr, c.dual_steps, c.penalty_max, c.penalty_target, c.tau, c.batch_size) == (
         3e-4, 1e-4, 3, 2000.0, 0.05, 0.005, 256)
+
+
+@pytest.mark.parametrize("family", ["cheetah_dir", "cheetah_vel"])
+@pytest.mark.parametrize("method", ["corro", "csro"])
+def test_cheetah_cpu_presets_of_the_context_methods_read_the_studys_data(family: str, method: str) -> None:
+    """Their data are the Cheetah study's: the same data folder and collect settings as its data preset."""
+    cfg = make_config(CONFIGS / "cpu" / f"{family}_{method}.yaml")
+    data = make_config(CONFIGS / "cpu" / f"{family}_data.yaml")
+    assert (cfg.family, cfg.data_dir, cfg.collect) == (data.family, data.data_dir, data.collect)
+    assert (cfg.model.variant, cfg.model.reg, cfg.train.quality) == (method, "none", "expert")
