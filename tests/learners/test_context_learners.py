@@ -213,7 +213,9 @@ def test_csro_own_protocol_explores_then_reports_the_last_episode(tmp_path, poin
     assert not np.allclose(second[:, :10], 0.1) and np.allclose(second[:, 10:], 0.1, atol=1e-4)  # then the policy
     np.testing.assert_allclose(contexts[0]["ctx_act"][20:], second[0])
     res = evaluate_model(model, cfg, info, ecfg)
-    assert res["csro_context"] == "own" and res["online_episodes_used"] == 5 and res["online_episodes_per_task"] == 5
+    # 5 test tasks x 2 episodes; each env: 2 explorations + 2 evaluations + the last exploration before the reported one
+    assert res["csro_context"] == "own" and res["online_episodes_used"] == 5 * 2 * 5
+    assert res["online_episodes_per_task"] == 2 * 5 and res["timing"]["prompt_s"][0] > 0
     assert result_label(ecfg, res) == "last_own"
     with pytest.raises(Exception, match="csro_own_steps"):
         cs.explore_contexts(model, fam, [45], loop.replace(ecfg, csro_own_steps=20), 0, "cpu")

@@ -37,7 +37,14 @@ from tqdm.auto import tqdm
 from lpdt.data.storage import Episode
 from lpdt.errors import ConfigError
 from lpdt.runs import read_metrics
-from lpdt.train.checkpoint import find_checkpoint, load_model_state, load_training_state, save_checkpoint
+from lpdt.train.checkpoint import (
+    find_checkpoint,
+    load_model_state,
+    load_training_state,
+    restore_torch_rngs,
+    save_checkpoint,
+    torch_rng_states,
+)
 from lpdt.utils import atomic_write_text
 
 CONTEXT_KEYS = ("ctx_obs", "ctx_act", "ctx_rew", "ctx_next_obs", "ctx_mask")
@@ -197,9 +204,9 @@ def run_stage(name: str, run_dir: Path, module: nn.Module, optimizer: torch.opti
     if (sdir / "checkpoints" / "last.json").is_file():
         ckpt = find_checkpoint(sdir)
         load_model_state(module, ckpt)
-        cpu_rng = torch.get_rng_state()
+        rngs = torch_rng_states()
         meta = load_training_state(ckpt, optimizer, None, device)
-        torch.set_rng_state(cpu_rng)  # the main stage's torch RNG is its own (restored by its resume)
+        restore_torch_rngs(rngs)  # the main stage's torch RNGs are its own (restored by its resume)
         rng.bit_generator.state = meta["stage_rng"]
         start = int(meta["step"])
     metrics = Path(run_dir) / "metrics.jsonl"

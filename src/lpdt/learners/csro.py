@@ -34,6 +34,7 @@ default initialisation; the actor's log-std clamped to [-20, 0] as the reference
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -203,21 +204,28 @@ class CSROLearner(Learner):
         """``eval.csro_context=demos``: one random prompt episode of each test task, whole, as its context (the
         few-shot protocol); ``own``: CSRO's exploration protocol (:func:`explore_contexts`)."""
         if ecfg.csro_context == "own":
-            contexts, budget = explore_contexts(model, fam, tasks, ecfg, seed, device)
-            return TestPrompts({}, budget, env_prompts=contexts)
+            tic = time.perf_counter()
+            contexts, per_env = explore_contexts(model, fam, tasks, ecfg, seed, device)
+            return TestPrompts({}, per_env * len(contexts), prompt_s=time.perf_counter() - tic, env_prompts=contexts)
         return TestPrompts({t: context_of([prompts[t][int(rng.integers(len(prompts[t])))]]) for t in tasks})
 
     def result_extras(self, cfg: Config, ecfg: EvalConfig, per_seed: list[dict[str, Any]]) -> dict[str, Any]:
         out: dict[str, Any] = {"csro_context": ecfg.csro_context}
         if ecfg.csro_context == "own":
+            first = per_seed[0] if per_seed else {"online_episodes_used": 0, "per_task": {0: 0}}
             out.update(csro_own_steps=ecfg.csro_own_steps, csro_explore_trajs=ecfg.csro_explore_trajs,
-                       online_episodes_per_task=per_seed[0]["online_episodes_used"] if per_seed else 0)
+                       online_episodes_per_task=int(first["online_episodes_used"]) // len(first["per_task"]),
+                       timing={"prompt_s": [s.get("prompt_s", 0.0) for s in per_seed]})
         return out
 
     def make_policy(self, model: nn.Module, mcfg: ModelConfig, ecfg: EvalConfig,
                     env_prompts: list[dict[str, np.ndarray]], norm: StateNorm, rtg_scale: float,
                     target: float | np.ndarray, max_steps: int, act_dim: int, device: torch.device | str) -> Policy:
         return ContextPolicy(model.task_vector, model.actor, env_prompts, device)
+
+
+EXPLORE_SEED_OFFSET = 7_000_000
+"""Seeds of CSRO's exploration rollouts start here, so their env resets never repeat an evaluation seed's."""
 
 
 class ExplorePolicy:
@@ -274,7 +282,9 @@ def explore_contexts(model: CSRO, fam: TaskFamily, tasks: list[int], ecfg: EvalC
     current task vector (zeros, the prior, before the first recompute). Only the episodes the reported return
     depends on are run — explorations 1 .. ceil(S/L) − 1; the earlier evaluation episodes and the last
     exploration change nothing it depends on — and the budget returned counts every episode the protocol
-    spends before the reported one: 2 ceil(S/L) − 1 per env. Returns one context per env (tasks x episodes).
+    spends before the reported one: 2 ceil(S/L) − 1 per env. Returns one context per env (tasks x episodes) and
+    that per-env budget. Families whose episodes end early are not supported (none of lpdt's does): the
+    protocol counts full-length episodes.
     """
     from lpdt.eval.rollout import run_batched
 
@@ -288,8 +298,9 @@ def explore_contexts(model: CSRO, fam: TaskFamily, tasks: list[int], ecfg: EvalC
     z = torch.zeros(n, model.encoder.z_dim, device=device)
     parts: list[dict[str, np.ndarray]] = []
     for j in range(1, iters):
-        pol = ExplorePolicy(model.actor, z, (j - 1) * L, 0.5 * S, seed * 1000 + j, device)
-        run_batched(fam, tasks, ecfg.episodes, pol, seed * 1000 + j, vector_env=ecfg.vector_env)
+        explore_seed = EXPLORE_SEED_OFFSET + seed * 1000 + j  # env resets apart from every evaluation seed's
+        pol = ExplorePolicy(model.actor, z, (j - 1) * L, 0.5 * S, explore_seed, device)
+        run_batched(fam, tasks, ecfg.episodes, pol, explore_seed, vector_env=ecfg.vector_env)
         parts.append(pol.transitions())
         if j >= E:
             ctx = {k: np.concatenate([p[k] for p in parts], 1) for k in parts[0]}

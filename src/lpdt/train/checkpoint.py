@@ -178,3 +178,16 @@ def load_training_state(
     if scheduler is not None and "scheduler" in meta:
         scheduler.load_state_dict(meta["scheduler"])
     return meta
+
+
+def torch_rng_states() -> tuple[torch.Tensor, list[torch.Tensor] | None]:
+    """The CPU and (when present) CUDA RNG states: :func:`load_training_state` overwrites both, so a stage that
+    reloads its own checkpoint inside another stage's run saves them first and restores them after."""
+    return torch.get_rng_state(), (torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None)
+
+
+def restore_torch_rngs(states: tuple[torch.Tensor, list[torch.Tensor] | None]) -> None:
+    """Put back what :func:`torch_rng_states` returned."""
+    torch.set_rng_state(states[0])
+    if states[1] is not None:
+        torch.cuda.set_rng_state_all(states[1])

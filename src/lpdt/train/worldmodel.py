@@ -36,7 +36,14 @@ from lpdt.data.metadt_sampler import MetaDTSampler, to_torch
 from lpdt.errors import ConfigError
 from lpdt.models.metadt import MetaDT, world_model_loss
 from lpdt.runs import read_metrics
-from lpdt.train.checkpoint import find_checkpoint, load_model_state, load_training_state, save_checkpoint
+from lpdt.train.checkpoint import (
+    find_checkpoint,
+    load_model_state,
+    load_training_state,
+    restore_torch_rngs,
+    save_checkpoint,
+    torch_rng_states,
+)
 from lpdt.utils import atomic_write_json, atomic_write_text
 
 STAGE = "worldmodel"
@@ -78,9 +85,9 @@ def train_world_model(cfg: Config, model: MetaDT, sampler: MetaDTSampler, run_di
     if (wm_dir / "checkpoints" / "last.json").is_file():
         ckpt = find_checkpoint(wm_dir)
         load_model_state(world, ckpt)
-        cpu_rng = torch.get_rng_state()
+        rngs = torch_rng_states()
         meta = load_training_state(ckpt, opt, None, device)
-        torch.set_rng_state(cpu_rng)  # the policy stage's torch RNG is its own (restored by its resume)
+        restore_torch_rngs(rngs)  # the policy stage's torch RNGs (CPU and CUDA) are its own (restored by its resume)
         rng.bit_generator.state = meta["wm_rng"]
         start = int(meta["step"])
     metrics = Path(run_dir) / "metrics.jsonl"
