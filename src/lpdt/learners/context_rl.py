@@ -158,7 +158,7 @@ class ContextSampler:
         return out
 
     def sample_torch(self, device: torch.device | str = "cpu") -> dict[str, torch.Tensor]:
-        return {k: torch.from_numpy(np.ascontiguousarray(v)).to(device) for k, v in self.sample().items()}
+        return to_torch(self.sample(), device)
 
     def rng_state(self) -> dict:
         return self.rng.bit_generator.state
@@ -168,6 +168,7 @@ class ContextSampler:
 
 
 def to_torch(batch: Mapping[str, np.ndarray], device: torch.device | str) -> dict[str, torch.Tensor]:
+    """Arrays -> tensors on ``device`` (contiguous copies where needed)."""
     return {k: torch.from_numpy(np.ascontiguousarray(v)).to(device) for k, v in batch.items()}
 
 
