@@ -145,17 +145,19 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("report", help="tables, statistics and plots of every evaluated run",
                        description="Collect RUNS_DIR/*/eval/<checkpoint>.json. Runs equal but for the training "
                        "seed form one cell: mean ± std and a 95% bootstrap CI over training seeds. Tables: every "
-                       "cell, the paper's Table 1 (families x methods) and Table 3 (data ratios x methods), "
-                       "rliable aggregates of normalised scores (IQM, mean, probability of improvement over "
-                       "Prompt-DT) and the compute table (Table 7). Files that cannot be used are listed on "
-                       "stderr; the exit status is non-zero only when nothing is reportable.")
+                       "cell, the paper's Table 1 (families x methods, beside the paper's own numbers) and Table 3 "
+                       "(data ratios x methods), rliable-style aggregates of normalised scores (IQM, mean, "
+                       "probability of improvement over Prompt-DT) and the compute table (Table 7). Files that "
+                       "cannot be used are listed on stderr; the exit status is non-zero only when nothing is "
+                       "reportable.")
     p.add_argument("--runs-dir", nargs="+", default=["runs"], metavar="DIR",
                    help="folders of runs (or run folders) to report (default: runs)")
     p.add_argument("--checkpoint", default="last", help="which evaluation to report (default: last; e.g. last_select)")
     p.add_argument("--format", choices=("markdown", "latex"), default="markdown")
     p.add_argument("--table", choices=("1", "3", "7", "agg", "cells", "all"), default="all",
-                   help="1: families x methods; 3: data ratios x methods; 7: compute; agg: rliable aggregates; "
-                   "cells: every cell; all (default)")
+                   help="1: families x methods, the paper's numbers and the full-data aggregates; 3: data ratios x "
+                   "methods; 7: compute; agg: aggregates (IQM, mean, P(> Prompt-DT)); cells: every cell; "
+                   "all (default). Only what the tables show is computed (profiles: --plots, --json)")
     p.add_argument("--plots", metavar="DIR", help="also write PNG plots into DIR")
     p.add_argument("--json", action="store_true", help="print the whole report as JSON instead of tables")
     p.add_argument("--reps", type=int, default=2000, help="bootstrap resamples (default: 2000)")
@@ -380,11 +382,12 @@ def main(argv: list[str] | None = None) -> int:
 def _report(args: argparse.Namespace) -> None:
     import json
 
-    from lpdt.report.build import NothingToReport, build_report, parse_targets, render, to_json
+    from lpdt.report.build import NothingToReport, build_report, needs, parse_targets, render, to_json
 
     try:
         rep = build_report(args.runs_dir, args.checkpoint, reps=args.reps, seed=args.bootstrap_seed,
-                           targets=parse_targets(args.target), plots=args.plots)
+                           targets=parse_targets(args.target), plots=args.plots,
+                           **needs(args.table, json=args.json, plots=args.plots is not None))
     except NothingToReport as e:
         for line in e.skipped:
             print(f"skipped: {line}", file=sys.stderr)
@@ -395,18 +398,17 @@ def _report(args: argparse.Namespace) -> None:
 
 
 def _eval(run_dir: Path, overrides: list[str]) -> None:
-    import yaml
-
     from lpdt.config import make_config, saved_run_config
     from lpdt.errors import DataError
     from lpdt.eval.evaluate import evaluate_run
+    from lpdt.runs import read_saved_config
 
     if not (run_dir / "config.yaml").is_file():
         raise DataError(f"{str(run_dir)!r} is not a run folder (no config.yaml); `lpdt train` makes one")
     bad = [o for o in overrides if not o.startswith("eval.") and not o.startswith("device=")]
     if bad:
         raise LpdtError(f"`lpdt eval` takes only eval.* and device= overrides, got {', '.join(bad)}")
-    cfg = make_config(base=saved_run_config(yaml.safe_load((run_dir / "config.yaml").read_text()) or {}),
+    cfg = make_config(base=saved_run_config(read_saved_config(run_dir)),
                       overrides=overrides)
     res = evaluate_run(run_dir, cfg.eval, device=cfg.device)
     print(f"{res['run']}: return {res['mean']:.2f} ± {res['std']:.2f} over seeds {list(cfg.eval.seeds)} "

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import types
 import typing
 from dataclasses import dataclass, field
@@ -20,6 +21,14 @@ from typing import Any
 import yaml
 
 from lpdt.errors import ConfigError
+
+_YamlLoader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def parse_yaml(text: str) -> Any:
+    """``yaml.safe_load`` through libyaml's C parser when PyYAML has it (same result, ~10x faster: a report
+    reads one config.yaml per run); raises ``yaml.YAMLError`` as safe_load does."""
+    return yaml.load(text, Loader=_YamlLoader)  # noqa: S506 - a safe loader (CSafeLoader or SafeLoader)
 
 # --------------------------------------------------------------------------- allowed values
 # The one table of allowed values of every section (strings: choices; numbers: ranges). Each
@@ -744,12 +753,18 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
     raise ConfigError(f"{key}: unsupported type {tp}")  # pragma: no cover
 
 
+@functools.cache
+def _fields_of(cls: type) -> tuple[dict[str, Any], dict[str, dataclasses.Field]]:
+    """A config section's resolved type hints and fields (resolved once per class: a report builds one
+    config per run)."""
+    return typing.get_type_hints(cls), {f.name: f for f in dataclasses.fields(cls)}
+
+
 def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     if not isinstance(data, dict):
         where = prefix.rstrip(".") or "config"
         raise ConfigError(f"{where} is a section, not a value (got {data!r}); set its keys as {where}.key=value")
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
+    hints, fields = _fields_of(cls)
     kwargs: dict[str, Any] = {}
     for k, v in data.items():
         if k not in fields:
@@ -799,7 +814,7 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
             raise ConfigError(f"override {item!r} must look like section.key=value (e.g. train.steps=100)")
         key, raw = item.split("=", 1)
         try:
-            value = yaml.safe_load(raw) if raw != "" else ""
+            value = parse_yaml(raw) if raw != "" else ""
         except yaml.YAMLError:
             value = raw
         node = out
@@ -827,7 +842,7 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     if not p.is_file():
         raise ConfigError(f"config file {str(p)!r} not found (presets live in configs/cpu/ and configs/paper/)")
     try:
-        data = yaml.safe_load(p.read_text()) or {}
+        data = parse_yaml(p.read_text()) or {}
     except yaml.YAMLError as e:
         raise ConfigError(f"config file {str(p)!r} is not valid YAML: {e}") from None
     if not isinstance(data, dict):

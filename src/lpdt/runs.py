@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 import yaml
 
-from lpdt.config import LEGACY_VALUES, Config, config_from_dict, saved_run_config, to_dict
+from lpdt.config import LEGACY_VALUES, Config, config_from_dict, parse_yaml, saved_run_config, to_dict
 from lpdt.errors import DataError
 
 if TYPE_CHECKING:
@@ -128,9 +128,13 @@ def read_saved_config(run_dir: str | Path) -> dict[str, Any]:
     path = Path(run_dir) / "config.yaml"
     if not path.is_file():
         raise DataError(f"{str(run_dir)!r} is not an lpdt run folder (no config.yaml); train one with `lpdt train`")
-    data = yaml.safe_load(path.read_text()) or {}
+    try:
+        data = parse_yaml(path.read_text()) or {}
+    except (yaml.YAMLError, OSError, UnicodeDecodeError) as e:
+        raise DataError(f"{path}: not valid YAML ({str(e).splitlines()[0]}); the run's config is damaged: "
+                        "restore it (e.g. from results/ or git) or delete the run folder to train it again") from None
     if not isinstance(data, dict):
-        raise DataError(f"{path}: not a config mapping")
+        raise DataError(f"{path}: not a config mapping; restore it or delete the run folder to train it again")
     return data
 
 

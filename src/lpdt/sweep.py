@@ -36,12 +36,11 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from lpdt.config import Config, config_from_dict, load_yaml, make_config, saved_run_config, to_dict
+from lpdt.config import Config, config_from_dict, load_yaml, make_config, parse_yaml, saved_run_config, to_dict
 from lpdt.errors import ConfigError
 from lpdt.executors import EXECUTORS, run_jobs
 from lpdt.methods import METHODS
+from lpdt.runs import read_saved_config
 
 _SPEC_KEYS = ("name", "base", "extends", "overrides", "methods", "grid", "family_overrides", "collect", "sweep",
               "description")
@@ -106,7 +105,7 @@ def _split_overrides(overrides: list[str]) -> tuple[dict[str, Any], list[str]]:
             if k not in _SWEEP_KEYS:
                 valid = ", ".join("sweep." + s for s in _SWEEP_KEYS)
                 raise ConfigError(f"unknown sweep key 'sweep.{k}'; valid: {valid}")
-            sweep[k] = yaml.safe_load(raw) if raw else None
+            sweep[k] = parse_yaml(raw) if raw else None
         else:
             rest.append(o)
     return sweep, rest
@@ -278,7 +277,7 @@ def cell_state(cell: Cell) -> str:
     saved_path = run / "config.yaml"
     if not saved_path.is_file():
         return "new"
-    saved = yaml.safe_load(saved_path.read_text()) or {}
+    saved = read_saved_config(run)
     want = to_dict(get_learner(cell.config).resolve(cell.config))
     have = _with_defaults(saved_run_config(saved), to_dict(Config()))
     for d in (want, have):  # other learners' option groups shape nothing this run does (nor its name)

@@ -80,3 +80,41 @@ def test_report_says_why_a_cell_is_not_aggregated(tmp_path: Path) -> None:
     assert "| lpdt-classifier | expert data, ratio 1 | 2 / 2 | 17.50 [" in text
     assert "prompt-dt on point_robot (expert data, ratio 0.5) is not in the aggregates" in text
     assert pytest.approx(0.875) == next(r.poi for r in rep.agg.rows if r.method == "lpdt-classifier")
+
+
+def test_every_interval_is_rliables_on_the_same_stream(tmp_path: Path) -> None:
+    """Each row's IQM, mean and P(improvement) intervals and each profile band equal rliable's own
+    ``get_interval_estimates`` on the row's score matrix (global RNG seeded as rliable reads it)."""
+    import warnings
+
+    library = pytest.importorskip("rliable.library")
+    from rliable import metrics
+
+    _runs(tmp_path)
+    make_run(tmp_path, "pdt_pr2", {"45": 7.0}, seed=2, references=R)
+    make_run(tmp_path, "pdt_cv2", {"45": 8.0}, "family=cheetah_vel", seed=2, references=R)  # prompt-dt: 3 runs
+    cells = build_cells(load_runs([tmp_path]).runs, reps=50)
+    agg = aggregate(cells, reps=400, seed=3)
+    mats = {c.label: score_matrix([d for d in cells if d.label == c.label])[0] for c in cells}
+
+    def want(data, func):
+        np.random.seed(3)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            _, ci = library.get_interval_estimates({"k": data}, func, reps=400, random_state=np.random.RandomState(3))
+        return np.asarray(ci["k"])
+
+    for r in agg.rows:
+        ci = want(mats[r.method], lambda x: np.array([metrics.aggregate_iqm(x), metrics.aggregate_mean(x)]))
+        assert np.allclose(r.iqm_ci, ci[:, 0]) and np.allclose(r.mean_ci, ci[:, 1])
+    pdt = next(r for r in agg.rows if r.method == "prompt-dt")
+    assert pdt.iqm_ci != pdt.mean_ci  # 6 scores: the IQM trims, so its interval is its own
+    lpdt = next(r for r in agg.rows if r.method == "lpdt-classifier")
+    ci = want([mats["lpdt-classifier"], mats["prompt-dt"]],
+              lambda a, b: np.array([metrics.probability_of_improvement(a, b)]))
+    assert np.allclose(lpdt.poi_ci, ci.ravel())
+    prof = agg.profiles["expert data, ratio 1"]
+    tau = np.array(prof["tau"])
+    for m, p in prof["methods"].items():
+        ci = want(mats[m], lambda s: library.score_distributions(s, tau))
+        assert np.allclose(p["ci_low"], ci[0]) and np.allclose(p["ci_high"], ci[1])

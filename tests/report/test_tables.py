@@ -69,3 +69,44 @@ def test_cells_table_lists_every_cell_with_seeds_and_notes(tmp_path: Path) -> No
 
 def test_latex_escape() -> None:
     assert latex_escape("a_b & 5% #1 ±") == r"a\_b \& 5\% \#1 $\pm$"
+
+
+def test_paper_table1_sits_beside_ours_on_the_same_rows_and_columns(tmp_path: Path) -> None:
+    from lpdt.report.paper import PAPER_TABLE1
+    from lpdt.report.tables import paper_table1
+
+    cells = _grid(tmp_path)
+    t = paper_table1(cells)
+    assert t is not None and t.header == ["method", "cheetah_vel", "point_robot"]
+    assert [row[0].text for row in t.rows] == ["prompt-dt", "lpdt-classifier"]
+    (pdt_cv, pdt_pr), (lpdt_cv, lpdt_pr) = [row[1:] for row in t.rows]
+    assert (pdt_cv.mean, pdt_cv.std) == PAPER_TABLE1["prompt-dt"]["cheetah_vel"] == (-133.78, 18.24)
+    assert (lpdt_cv.mean, lpdt_cv.mark, pdt_cv.mark) == (-55.15, "best", "second")  # recomputed on these rows
+    assert (pdt_pr.mean, pdt_pr.mark, lpdt_pr.mean) == (-7.99, "best", -8.19)
+    assert pdt_cv.ci is None
+    assert any("paper rows not in our table: corro, csro" in n for n in t.notes)
+    assert "| lpdt-classifier | **-55.15 ± 15.82** | <u>-8.19 ± 0.46</u> |" in markdown([t])
+
+
+def test_report_table1_brings_the_paper_and_the_full_data_aggregates(tmp_path: Path) -> None:
+    from lpdt.report.build import build_report, needs, render
+    from tests.report.helpers import refs
+
+    r = refs({"45": -20.0}, {"45": 0.0})  # normalised scores, so that the aggregates have rows
+    for s in range(2):
+        make_run(tmp_path, f"pdt_{s}", {"45": -8.0 - s}, seed=s, references=r)
+        make_run(tmp_path, f"lpdt_{s}", {"45": -6.0 - s}, *LPDT_CLS, seed=s, references=r)
+        make_run(tmp_path, f"half_{s}", {"45": -9.0}, "train.ratio=0.5", seed=s, references=r)
+    assert needs("1") == {"aggregates": True, "profiles": False}
+    assert needs("3") == {"aggregates": False, "profiles": False}
+    assert needs("3", json=True) == {"aggregates": True, "profiles": True}
+    rep = build_report([tmp_path], reps=100, **needs("1"))
+    assert rep.agg is not None and rep.agg.profiles == {}  # the profiles are not computed for tables
+    text = render(rep, "markdown", "1")
+    titles = [ln for ln in text.splitlines() if ln.startswith("**")]
+    assert titles[:2] == ["**Table 1: return on the test tasks (expert data, ratio 1.0)**",
+                          "**Table 1 as published (the paper's numbers)**"]
+    assert "**Aggregates over families and seeds (rliable)**" in titles
+    agg_part = text.split("**Aggregates over families and seeds (rliable)**")[1]
+    assert "ratio 0.5" not in agg_part.split("\n\n- ")[0]  # Table 1's aggregates: the full data only
+    assert build_report([tmp_path], reps=100, **needs("3")).agg is None

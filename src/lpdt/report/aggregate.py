@@ -2,13 +2,15 @@
 
 Per data setting (quality, ratio) and method: a score matrix of normalised scores, one column per
 family (the run's mean normalised score over that family's test tasks) and one row per training
-seed. From it, with ``rliable``'s stratified bootstrap (runs resampled within each family, fixed RNG
-seed, ``reps`` resamples, percentile 95 % intervals):
+seed. From it, with rliable's stratified bootstrap (runs resampled within each family, fixed RNG
+seed, ``reps`` resamples, percentile 95 % intervals; computed vectorised by :mod:`lpdt.report.bootstrap`,
+equal to rliable's own estimates on the same random stream):
 
 - IQM (25 % trimmed mean over all runs × families) and mean;
 - probability of improvement of the method over Prompt-DT on the families both have
   (``P(X > Y)`` per family from the Mann-Whitney U statistic, averaged over families);
-- performance profiles: the share of runs × families whose score exceeds τ, on a grid of τ.
+- performance profiles: the share of runs × families whose score exceeds τ, on a grid of τ (only
+  when asked for: the plots and the JSON report show them, no table does).
 
 A family where a method has more training seeds than in another is cut to the smallest count, its
 lowest seeds kept (said in the notes): a stratified bootstrap needs one row count per method.
@@ -16,39 +18,19 @@ lowest seeds kept (said in the notes): a stratified bootstrap needs one row coun
 
 from __future__ import annotations
 
-import warnings
 from collections import defaultdict
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
-from lpdt.errors import MissingDependency
+from lpdt.report import bootstrap as B
 from lpdt.report.cells import Cell
 from lpdt.report.stats import DEFAULT_REPS, DEFAULT_SEED
 
 PROFILE_POINTS = 41
 """Thresholds τ of a performance profile."""
-
-
-def _rliable() -> tuple[Any, Any]:
-    try:
-        from rliable import library, metrics
-    except ImportError as e:
-        raise MissingDependency(f"aggregate scores need rliable ({e}): pip install 'lpdt[report]'") from None
-    return library, metrics
-
-
-def _estimate(data: np.ndarray | list[np.ndarray], func: Callable[..., np.ndarray], reps: int,
-              seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """rliable's point estimate and percentile CI ``[2, ...]`` of ``func`` (a fresh RNG per call)."""
-    library, _ = _rliable()
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="random_state is deprecated", category=FutureWarning)
-        point, ci = library.get_interval_estimates({"x": data}, func, reps=reps,
-                                                   random_state=np.random.RandomState(seed))
-    return np.asarray(point["x"]), np.asarray(ci["x"])
 
 
 @dataclass
@@ -103,9 +85,12 @@ def score_matrix(cells: Sequence[Cell], notes: list[str] | None = None) -> tuple
     return np.stack(cols, axis=1), [c.family for c in cells]  # [n_runs, n_families]
 
 
-def aggregate(cells: Sequence[Cell], reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED) -> Aggregates:
-    """rliable aggregates of every data setting (cells without normalised scores are left out, with a note)."""
-    _, metrics = _rliable()
+def aggregate(cells: Sequence[Cell], reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED,
+              profiles: bool = True) -> Aggregates:
+    """The aggregates of every data setting (cells without normalised scores are left out, with a note).
+
+    ``profiles=False`` skips the performance profiles (``Aggregates.profiles`` is then empty).
+    """
     notes: list[str] = []
     by: dict[str, dict[str, list[Cell]]] = defaultdict(lambda: defaultdict(list))
     for c in cells:
@@ -116,7 +101,7 @@ def aggregate(cells: Sequence[Cell], reps: int = DEFAULT_REPS, seed: int = DEFAU
         by[setting_name(c.quality, c.ratio)][c.label].append(c)
     rows: list[Aggregate] = []
     baselines: dict[str, str] = {}
-    profiles: dict[str, dict[str, Any]] = {}
+    profs: dict[str, dict[str, Any]] = {}
     for setting, methods in by.items():
         mats = {m: score_matrix(cs, notes) for m, cs in sorted(methods.items())}
         fams = {m: f for m, (_, f) in mats.items()}
@@ -128,16 +113,25 @@ def aggregate(cells: Sequence[Cell], reps: int = DEFAULT_REPS, seed: int = DEFAU
             baselines[setting] = base
         else:
             notes.append(f"{setting}: no Prompt-DT cells (scratch backbone, DT variant): no probability of improvement")
+        tau = _tau(mats) if profiles else None
+        if tau is not None:
+            profs[setting] = {"tau": tau.tolist(), "methods": {}}
         for m, (mat, fam) in mats.items():
-            pt, ci = _estimate(mat, lambda x: np.array([metrics.aggregate_iqm(x), metrics.aggregate_mean(x)]),
-                               reps, seed)
-            row = Aggregate(setting, m, fam, int(mat.shape[0]), float(pt[0]), (float(ci[0, 0]), float(ci[1, 0])),
-                            float(pt[1]), (float(ci[0, 1]), float(ci[1, 1])))
+            stats = {"iqm": B.iqm, "mean": B.mean}
+            if tau is not None:
+                stats["profile"] = lambda s, t=tau: B.profile(s, t)
+            est = B.estimate(mat, stats, reps, seed)  # one resample set for every statistic of this matrix
+            (iq, iq_ci), (mn, mn_ci) = est["iqm"], est["mean"]
+            row = Aggregate(setting, m, fam, int(mat.shape[0]), float(iq), (float(iq_ci[0]), float(iq_ci[1])),
+                            float(mn), (float(mn_ci[0]), float(mn_ci[1])))
             if base and m != base:
-                _poi(row, mat, fam, *mats[base], reps, seed, metrics)
+                _poi(row, mat, fam, *mats[base], reps, seed)
             rows.append(row)
-        profiles[setting] = _profiles({m: mat for m, (mat, _) in mats.items()}, reps, seed)
-    return Aggregates(rows, baselines, profiles, notes)
+            if tau is not None:
+                pt, ci = est["profile"]
+                profs[setting]["methods"][m] = {"profile": pt.tolist(), "ci_low": ci[0].tolist(),
+                                                "ci_high": ci[1].tolist()}
+    return Aggregates(rows, baselines, profs, notes)
 
 
 def _baseline(methods: dict[str, list[Cell]]) -> str | None:
@@ -148,24 +142,18 @@ def _baseline(methods: dict[str, list[Cell]]) -> str | None:
     return plain[0] if plain else cands[0]
 
 
-def _poi(row: Aggregate, x: np.ndarray, xf: list[str], y: np.ndarray, yf: list[str], reps: int, seed: int,
-         metrics: Any) -> None:
+def _poi(row: Aggregate, x: np.ndarray, xf: list[str], y: np.ndarray, yf: list[str], reps: int, seed: int) -> None:
     common = [f for f in xf if f in yf]
     if not common:
         return
     xs = x[:, [xf.index(f) for f in common]]  # [n_x, n_common]
     ys = y[:, [yf.index(f) for f in common]]  # [n_y, n_common]
-    pt, ci = _estimate([xs, ys], lambda a, b: np.array([metrics.probability_of_improvement(a, b)]), reps, seed)
-    row.poi, row.poi_ci, row.poi_families = float(pt[0]), (float(ci[0, 0]), float(ci[1, 0])), common
+    pt, ci = B.estimate_poi(xs, ys, reps, seed)
+    row.poi, row.poi_ci, row.poi_families = pt, (float(ci[0]), float(ci[1])), common
 
 
-def _profiles(mats: dict[str, np.ndarray], reps: int, seed: int) -> dict[str, Any]:
-    library, _ = _rliable()
-    allv = np.concatenate([m.ravel() for m in mats.values()])
+def _tau(mats: dict[str, tuple[np.ndarray, list[str]]]) -> np.ndarray:
+    """The profile thresholds of one setting: from min(0, lowest score) to max(100, highest)."""
+    allv = np.concatenate([m.ravel() for m, _ in mats.values()])
     lo, hi = min(0.0, float(allv.min())), max(100.0, float(allv.max()))
-    tau = np.linspace(lo, hi, PROFILE_POINTS)
-    out: dict[str, Any] = {"tau": tau.tolist(), "methods": {}}
-    for m, mat in mats.items():
-        pt, ci = _estimate(mat, lambda s: library.score_distributions(s, tau), reps, seed)
-        out["methods"][m] = {"profile": pt.tolist(), "ci_low": ci[0].tolist(), "ci_high": ci[1].tolist()}
-    return out
+    return np.linspace(lo, hi, PROFILE_POINTS)

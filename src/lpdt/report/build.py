@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from lpdt.errors import ConfigError, DataError, MissingDependency
+from lpdt.errors import ConfigError, DataError
 from lpdt.report import tables as T
 from lpdt.report.aggregate import Aggregates, aggregate
 from lpdt.report.cells import Cell, build_cells
@@ -62,8 +62,14 @@ def parse_targets(items: Sequence[str]) -> dict[str, float]:
 def build_report(
     runs_dirs: Sequence[str | Path], checkpoint: str = "last", reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED,
     targets: Mapping[str, float] | None = None, aggregates: bool = True, plots: str | Path | None = None,
+    profiles: bool = True,
 ) -> Report:
-    """Read every evaluated run under ``runs_dirs`` and compute the report; DataError when nothing is reportable."""
+    """Read every evaluated run under ``runs_dirs`` and compute the report; DataError when nothing is reportable.
+
+    ``aggregates=False`` skips the aggregates over families (no table but ``agg`` and ``1`` shows them),
+    ``profiles=False`` their performance profiles (only the plots and the JSON show them); the plots
+    need both. :func:`needs` says which a request needs.
+    """
     if reps < 1:
         raise ConfigError(f"--reps must be >= 1, got {reps}")
     loaded = load_runs(runs_dirs, checkpoint)
@@ -76,17 +82,20 @@ def build_report(
     cells = build_cells(loaded.runs, reps=reps, seed=seed)
     notes = list(loaded.notes)
     agg = None
-    if aggregates:
-        try:
-            agg = aggregate(cells, reps=reps, seed=seed)
-        except MissingDependency as e:
-            notes.append(f"no aggregates: {e}")
+    if aggregates or plots is not None:
+        agg = aggregate(cells, reps=reps, seed=seed, profiles=profiles or plots is not None)
     rep = Report(loaded, cells, agg, compute_rows(cells, targets), reps, seed, notes)
     if plots is not None:
         from lpdt.report.plots import write_plots
 
         rep.plots = write_plots(plots, cells, agg, rep.notes, reps, seed)
     return rep
+
+
+def needs(which: str, json: bool = False, plots: bool = False) -> dict[str, bool]:
+    """What ``build_report`` must compute for ``--table which`` (``--json``: everything; plots: all)."""
+    full = json or plots
+    return {"aggregates": full or which in ("1", "agg", "all"), "profiles": full}
 
 
 def tables_of(rep: Report, which: str = "all") -> list[T.Table]:
@@ -103,12 +112,17 @@ def tables_of(rep: Report, which: str = "all") -> list[T.Table]:
         if not t1:
             rep.notes.append("Table 1: no cell on the full data (train.ratio=1.0)")
         out += t1
+        paper = T.paper_table1(rep.cells)
+        if paper is not None:
+            out.append(paper)
+        if which == "1" and rep.agg is not None and any(r.setting.endswith("ratio 1") for r in rep.agg.rows):
+            out.append(T.aggregates_table(rep.agg, ratio=1.0))
     if which in ("3", "all"):
         out += T.table3(rep.cells)
     if which in ("agg", "all"):
         if rep.agg is None:
             if which == "agg":
-                raise MissingDependency("aggregate scores need rliable: pip install 'lpdt[report]'")
+                raise ConfigError("the aggregates were not computed (build_report(aggregates=False))")
         elif rep.agg.rows:
             out.append(T.aggregates_table(rep.agg))
         else:

@@ -18,7 +18,7 @@ from typing import Any
 
 import yaml
 
-from lpdt.config import Config, config_from_dict, saved_run_config, to_dict
+from lpdt.config import Config, config_from_dict, parse_yaml, saved_run_config, to_dict
 from lpdt.errors import DataError, LpdtError
 from lpdt.report.stats import task_means
 from lpdt.runs import PARAMS_FILE, read_metrics
@@ -106,7 +106,7 @@ def read_config(path: Path) -> Config:
     if not path.is_file():
         raise DataError(f"{path}: missing (every run folder has its config.yaml; was the run moved?)")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = parse_yaml(path.read_text())
     except (yaml.YAMLError, OSError, UnicodeDecodeError) as e:
         raise DataError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
     if not isinstance(data, dict):

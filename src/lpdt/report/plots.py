@@ -155,5 +155,5 @@ def write_plots(out: str | Path, cells: Sequence[Cell], agg: Aggregates | None, 
     if agg is not None and agg.rows:
         paths += aggregate_plots(agg, out) + profile_plots(agg, out)
     else:
-        notes.append("aggregate plots: no aggregates (no run has normalised scores, or rliable is missing)")
+        notes.append("aggregate plots: no aggregates (no run has normalised scores)")
     return paths

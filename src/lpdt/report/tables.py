@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from lpdt.report.aggregate import Aggregates, setting_name
 from lpdt.report.cells import Cell
 from lpdt.report.compute import ComputeRow, fmt_duration
+from lpdt.report.paper import PAPER_TABLE1, PAPER_TABLE1_SOURCE
 from lpdt.report.stats import MIN_SEEDS
 
 FAMILY_ORDER = ("cheetah_dir", "cheetah_vel", "ant_dir", "point_robot", "reach")
@@ -95,6 +96,29 @@ def table1(cells: Sequence[Cell]) -> list[Table]:
     return out
 
 
+def paper_table1(cells: Sequence[Cell]) -> Table | None:
+    """The paper's own Table 1 on the rows and columns of ours (same order), for reading side by side.
+
+    Rows: the methods of our Table 1 the paper reports; columns: our Table 1's families. Marks (best,
+    second best) are recomputed over the rows shown. None when no method of ours is in the paper.
+    """
+    cs = [c for c in cells if c.ratio == 1.0]
+    fams = sorted({c.family for c in cs}, key=family_key)
+    labels = [m for m in sorted({c.label for c in cs}, key=lambda m: method_key(cs, m)) if m in PAPER_TABLE1]
+    if not labels or not fams:
+        return None
+    body = [[Entry(text=m)] + [Entry(mean=PAPER_TABLE1[m][f][0], std=PAPER_TABLE1[m][f][1])
+                               if f in PAPER_TABLE1[m] else Entry(text="–") for f in fams] for m in labels]
+    for j in range(1, len(fams) + 1):
+        mark_best([row[j] for row in body])
+    left = sorted(set(PAPER_TABLE1) - set(labels))
+    notes = [f"from {PAPER_TABLE1_SOURCE}; mean ± std, no CI. Their data (SAC replay buffers, the paper's budgets) "
+             "are not ours: compare rankings, not values."]
+    if left:
+        notes.append(f"paper rows not in our table: {', '.join(left)}")
+    return Table("Table 1 as published (the paper's numbers)", ["method"] + fams, body, notes)
+
+
 def table3(cells: Sequence[Cell]) -> list[Table]:
     """Paper Table 3: methods × data ratios, one table per family and quality (families with one ratio too)."""
     out = []
@@ -128,10 +152,14 @@ def cells_table(cells: Sequence[Cell]) -> Table:
     return t
 
 
-def aggregates_table(agg: Aggregates) -> Table:
-    """IQM and mean normalised score with 95 % stratified bootstrap CIs; P(improvement over Prompt-DT)."""
+def aggregates_table(agg: Aggregates, ratio: float | None = None) -> Table:
+    """IQM and mean normalised score with 95 % stratified bootstrap CIs; P(improvement over Prompt-DT).
+
+    ``ratio``: only the settings of that data ratio (Table 1's aggregates: 1.0).
+    """
     rows = []
-    for r in sorted(agg.rows, key=lambda r: (r.setting, r.method != agg.baseline.get(r.setting), r.method)):
+    keep = [r for r in agg.rows if ratio is None or r.setting.endswith(f"ratio {ratio:g}")]
+    for r in sorted(keep, key=lambda r: (r.setting, r.method != agg.baseline.get(r.setting), r.method)):
         poi = Entry(text="(baseline)" if r.method == agg.baseline.get(r.setting) else "n/a") if r.poi is None \
             else Entry(mean=r.poi, ci=r.poi_ci)
         rows.append([Entry(text=r.method), Entry(text=r.setting), Entry(text=f"{len(r.families)} / {r.n_runs}"),
@@ -247,5 +275,5 @@ def latex(tables: Sequence[Table]) -> str:
     return "\n\n".join(parts) + "\n"
 
 
-__all__ = ["Entry", "Table", "table1", "table3", "cells_table", "aggregates_table", "compute_table",
+__all__ = ["Entry", "Table", "table1", "paper_table1", "table3", "cells_table", "aggregates_table", "compute_table",
            "methods_table", "markdown", "latex", "mark_best", "setting_name"]

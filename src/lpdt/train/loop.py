@@ -128,10 +128,9 @@ def resume_config(run_dir: str | Path, overrides: list[str] | None = None) -> Co
     """The saved config of a run, with command-line overrides (e.g. a longer ``train.steps``)."""
     from lpdt.config import make_config
 
-    path = Path(run_dir) / "config.yaml"
-    if not path.is_file():
+    if not (Path(run_dir) / "config.yaml").is_file():
         raise DataError(f"cannot resume {str(run_dir)!r}: it has no config.yaml (was it ever started?)")
-    saved = saved_run_config(yaml.safe_load(path.read_text()) or {})
+    saved = saved_run_config(runs.read_saved_config(run_dir))
     cfg = make_config(base=saved, overrides=overrides)
     return config_from_dict({**to_dict(cfg), "name": Path(run_dir).name, "runs_dir": str(Path(run_dir).parent)})
 
