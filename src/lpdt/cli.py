@@ -127,6 +127,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "results go to RUN/eval/<checkpoint>.json.", epilog=keys_help("eval"),
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run", help="run folder (runs/<name>)")
+    p.add_argument("--video", metavar="DIR", help="also write one GIF per test task of an evaluation episode "
+                   "into DIR (MuJoCo off-screen: MUJOCO_GL=egl, set when unset; Point-robot: its 2-D path)")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="eval.* overrides, e.g. eval.episodes=5")
 
     p = sub.add_parser("sweep", help="run a grid of train + eval cells from a sweep file (resumable)",
@@ -349,7 +351,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.eval:
                 _eval(run_dir, [])
         elif args.command == "eval":
-            _eval(Path(args.run), args.overrides)
+            _eval(Path(args.run), args.overrides, video=args.video)
         elif args.command == "sweep":
             from lpdt.sweep import cell_state, load_sweep, run_sweep, select_cells
 
@@ -397,7 +399,10 @@ def _report(args: argparse.Namespace) -> None:
     print(json.dumps(to_json(rep), indent=1) if args.json else render(rep, args.format, args.table), end="")
 
 
-def _eval(run_dir: Path, overrides: list[str]) -> None:
+def _eval(run_dir: Path, overrides: list[str], video: str | None = None) -> None:
+    if video is not None:  # headless MuJoCo rendering; chosen before anything imports mujoco
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
     from lpdt.config import make_config, saved_run_config
     from lpdt.errors import DataError
     from lpdt.eval.evaluate import evaluate_run
@@ -410,9 +415,13 @@ def _eval(run_dir: Path, overrides: list[str]) -> None:
         raise LpdtError(f"`lpdt eval` takes only eval.* and device= overrides, got {', '.join(bad)}")
     cfg = make_config(base=saved_run_config(read_saved_config(run_dir)),
                       overrides=overrides)
-    res = evaluate_run(run_dir, cfg.eval, device=cfg.device)
+    res = evaluate_run(run_dir, cfg.eval, device=cfg.device, video=video)
     print(f"{res['run']}: return {res['mean']:.2f} ± {res['std']:.2f} over seeds {list(cfg.eval.seeds)} "
           f"on tasks {res['tasks']} ({res['episodes']} episodes each)")
+    for path in res.get("video", []):
+        print(f"video: {path}")
+    if res.get("video_note"):
+        print(res["video_note"], file=sys.stderr)
     if res["prompt"] == "select":
         print(f"prompt selection used {res['online_episodes_used']} online episodes")
 

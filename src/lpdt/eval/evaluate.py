@@ -25,7 +25,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -43,17 +43,34 @@ from lpdt.learners import get_learner
 from lpdt.runs import RunInfo, load_run
 from lpdt.utils import atomic_write_json, device_name, resolve_device
 
+if TYPE_CHECKING:
+    from lpdt.eval.video import EpisodeRecorder
+
 
 def evaluate_run(
     run_dir: str | Path, ecfg: EvalConfig | None = None, data_dir: str | None = None,
-    device: str = "auto", tasks: list[int] | None = None, save: bool = True,
+    device: str = "auto", tasks: list[int] | None = None, save: bool = True, video: str | Path | None = None,
 ) -> dict[str, Any]:
-    """Evaluate checkpoint ``ecfg.checkpoint`` of a run; returns (and saves) the results."""
+    """Evaluate checkpoint ``ecfg.checkpoint`` of a run; returns (and saves) the results.
+
+    ``video``: a folder for one GIF per test task of the first seed's first episode
+    (:mod:`lpdt.eval.video`); the result's ``video`` lists the files, or ``video_note`` says why none.
+    """
     run_dir = Path(run_dir)
     dev = resolve_device(device)
     model, cfg, info = load_run(run_dir, ecfg.checkpoint if ecfg else "last", device=str(dev))
     ecfg = ecfg or cfg.eval
-    result = evaluate_model(model, cfg, info, ecfg, data_dir, dev, tasks, run_label=str(run_dir))
+    recorder = None
+    if video is not None:
+        from lpdt.eval.video import EpisodeRecorder
+
+        recorder = EpisodeRecorder(family_from_config(cfg), video)
+    result = evaluate_model(model, cfg, info, ecfg, data_dir, dev, tasks, run_label=str(run_dir), recorder=recorder)
+    if recorder is not None:
+        written = recorder.finish()
+        result["video"] = [str(p) for p in written]
+        if recorder.error:
+            result["video_note"] = recorder.error
     result = {"run": run_dir.name, **result}
     try:  # the test tasks' reference returns, so the report normalises from the eval file alone
         result["references"] = reference_returns(data_dir or cfg.data_dir, family_from_config(cfg), result["tasks"])
@@ -77,14 +94,15 @@ def result_label(ecfg: EvalConfig, result: dict[str, Any]) -> str:
 def evaluate_model(
     model: torch.nn.Module, cfg: Config, info: RunInfo, ecfg: EvalConfig, data_dir: str | None = None,
     device: torch.device | str = "cpu", tasks: list[int] | None = None, run_label: str = "this run",
-    wrap_policy: Callable[[Policy], Policy] | None = None,
+    wrap_policy: Callable[[Policy], Policy] | None = None, recorder: EpisodeRecorder | None = None,
 ) -> dict[str, Any]:
     """Evaluate a model in memory (eval mode is the caller's business) under ``ecfg``; nothing is saved.
 
     Used by :func:`evaluate_run` and by the training loop's ``train.eval_every`` curves.
     ``wrap_policy``, if given, wraps each seed's evaluated policy (not the prompt-selection
     candidates) before its rollout, e.g. to record what it sees (``benchmarks/dt_tracking.py``); a
-    wrapper that passes ``act``/``observe`` through leaves every return unchanged.
+    wrapper that passes ``act``/``observe`` through leaves every return unchanged. ``recorder``
+    (:mod:`lpdt.eval.video`) records episode 0 of every task on the first seed.
     """
     dev = torch.device(device)
     fam = family_from_config(cfg)
@@ -127,7 +145,8 @@ def evaluate_model(
         if wrap_policy is not None:
             pol = wrap_policy(pol)
         tic = time.perf_counter()
-        res = run_batched(fam, tasks, ecfg.episodes, pol, seed, vector_env=ecfg.vector_env)
+        res = run_batched(fam, tasks, ecfg.episodes, pol, seed, vector_env=ecfg.vector_env,
+                          recorder=recorder if seed == ecfg.seeds[0] else None)
         entry = {"seed": seed, "score": res.score, "per_task": res.per_task(),
                  "online_episodes_used": chosen.online_episodes, "rollout_s": time.perf_counter() - tic, "fast": fast}
         if chosen.prompt_s is not None:

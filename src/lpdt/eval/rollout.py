@@ -13,7 +13,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -22,6 +22,9 @@ import torch
 from lpdt.data.sampler import StateNorm, model_inputs, prompt_start, window_at
 from lpdt.data.storage import Episode
 from lpdt.envs.base import TaskFamily
+
+if TYPE_CHECKING:
+    from lpdt.eval.video import EpisodeRecorder
 
 
 class Policy(Protocol):
@@ -58,23 +61,30 @@ def _async_envs(family: TaskFamily, tasks: list[int], episodes: int) -> gym.vect
 
 def run_batched(
     family: TaskFamily, tasks: Sequence[int], episodes: int, policy: Policy, seed: int,
-    vector_env: str = "sync",
+    vector_env: str = "sync", recorder: EpisodeRecorder | None = None,
 ) -> RolloutResult:
     """Roll ``policy`` out on ``episodes`` episodes of every task, all envs stepped together.
 
     ``vector_env="async"`` steps the envs in parallel subprocesses instead of one after another
     (same seeds, same returns). Once an env terminates or truncates, its later rewards are masked
     out (the async envs keep being stepped until all have ended) and its observation is frozen.
+    ``recorder`` (:class:`lpdt.eval.video.EpisodeRecorder`) records episode 0 of every task: those
+    envs are made for rendering and reported after each step (the envs are then stepped in-process;
+    rendering changes no return).
     """
     if vector_env not in VECTOR_ENVS:
         raise ValueError(f"vector_env must be one of {', '.join(VECTOR_ENVS)}, got {vector_env!r}")
     tasks = [int(t) for t in tasks]
     n = len(tasks) * episodes  # env i: task i // episodes
     seeds = [seed * 100_003 + i for i in range(n)]
-    venv = _async_envs(family, tasks, episodes) if vector_env == "async" else None
-    envs = [family.make_env(t) for t in tasks for _ in range(episodes)] if venv is None else []
+    recorded = recorder.select(tasks, episodes) if recorder is not None else []
+    venv = _async_envs(family, tasks, episodes) if vector_env == "async" and not recorded else None
+    envs = [family.make_env(t, **(recorder.env_kwargs() if i in recorded else {}))  # type: ignore[union-attr]
+            for i, t in enumerate(t for t in tasks for _ in range(episodes))] if venv is None else []
     if venv is None:
         obs = np.stack([env.reset(seed=s)[0] for s, env in zip(seeds, envs, strict=True)]).astype(np.float32)
+        for i in recorded:
+            recorder.capture(i, envs[i], -1, obs[i], 0.0)  # type: ignore[union-attr]
     else:
         obs = np.asarray(venv.reset(seed=seeds)[0], dtype=np.float32)  # [N, obs]
     policy.reset(n)
@@ -89,6 +99,8 @@ def run_batched(
                     o, r, term, trunc, _ = envs[i].step(actions[i])
                     obs[i] = o
                     rewards[i] = r
+                    if i in recorded:
+                        recorder.capture(i, envs[i], t, obs[i], float(r))  # type: ignore[union-attr]
                     if term or trunc:
                         active[i] = False
             else:
