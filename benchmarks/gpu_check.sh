@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The GPU check: one prepared script, at most ~8 minutes on one H100 (each part has
+# The GPU check: one prepared script, at most ~6 minutes on one H100 (each part has
 # its own time limit), writing $OUT/gpu_check.json (the summary) and $OUT/gpu_check.log (all output).
 #
 #   (1) pytest -m gpu — tests/gpu (bf16 autocast training on CUDA, fused AdamW, torch.compile, CUDA
@@ -16,7 +16,9 @@
 # farama-notifications, mujoco and its glfw / PyOpenGL) in .whl/ — made here once with
 # `bash benchmarks/gpu_wheels.sh` — and run from the repository root:
 #
-#   run(command="bash benchmarks/gpu_check.sh", carry=[".whl"], timeout_s=560)
+#   run(command="bash benchmarks/gpu_check.sh", carry=[".whl", ".gpu/lm0"], timeout_s=420)
+#
+# (.gpu/lm0 is part 0 of SmolLM2 for benchmarks/gpu_study.sh, which runs right after; see its header.)
 #
 # CPU smoke test of every part (seconds to minutes, no GPU): GPU_CHECK_DEVICE=cpu bash benchmarks/gpu_check.sh
 set -uo pipefail
@@ -36,6 +38,8 @@ if ! "$PY" -c "import gymnasium, mujoco" 2>/dev/null && ls .whl/*.whl >/dev/null
 fi
 export PYTHONPATH="$PWD/src:$PWD${PYTHONPATH:+:$PYTHONPATH}"
 export PYTHONUNBUFFERED=1 HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1 MUJOCO_GL=egl
+# benchmarks/gpu_study.sh runs next on this machine: leave it SmolLM2's part 0 (carried here as .gpu/lm0)
+if [ -d .gpu/lm0 ]; then mkdir -p /tmp/lpdt-stage && cp .gpu/lm0/* /tmp/lpdt-stage/; fi
 
 declare -A RC SECS
 part() {  # part NAME LIMIT_S CMD...: run with a time limit, log everything, record rc and seconds
@@ -55,7 +59,8 @@ if [ "$DEV" = cuda ]; then
   PYTEST_K=()
   TRAIN=(--device cuda --steps 20 --repeats 2 --batch-per-task 8 --lpdt-layers 12)
   EVAL=(--device cuda --episodes 20 --repeats 2)
-  LIM_ENV=30 LIM_TEST=200 LIM_TRAIN=60 LIM_COMPILE=130 LIM_EVAL=30 LIM_EVAL_CH=45  # 495 s at most
+  # 360 s at most: with gpu_study.sh's 420 s and one machine start, inside a session's 15 device minutes
+  LIM_ENV=30 LIM_TEST=150 LIM_TRAIN=45 LIM_COMPILE=75 LIM_EVAL=25 LIM_EVAL_CH=35
 else  # smoke: the same commands, tiny, on the CPU (torch.compile and the 1,200-step SAC left out)
   PYTEST_ENV=(env LPDT_GPU_TEST_DEVICE=cpu)
   PYTEST_K=(-k "not compiled and not sac_ensemble")
@@ -73,7 +78,7 @@ part pytest "$LIM_TEST" "${PYTEST_ENV[@]}" "$PY" -m pytest -q -m gpu -p no:cache
 part train_eager "$LIM_TRAIN" "$PY" benchmarks/train_speed.py --models pdt,lpdt-gpt2 "${TRAIN[@]}" \
   --json "$OUT/train_eager.json"
 if [ "$LIM_COMPILE" -gt 0 ]; then
-  part train_compile "$LIM_COMPILE" "$PY" benchmarks/train_speed.py --models pdt,lpdt-gpt2 "${TRAIN[@]}" \
+  part train_compile "$LIM_COMPILE" "$PY" benchmarks/train_speed.py --models lpdt-gpt2 "${TRAIN[@]}" \
     --steps 10 --repeats 1 --compile --json "$OUT/train_compile.json"
 fi
 part eval_point_robot "$LIM_EVAL" "$PY" benchmarks/eval_speed.py --families point_robot "${EVAL[@]}" \

@@ -29,3 +29,34 @@ def test_export_copies_the_small_files_of_evaluated_runs_only(tmp_path: Path) ->
     bad = subprocess.run(["bash", str(ROOT / "scripts" / "export_results.sh"), str(tmp_path / "nope"), "x"],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "no runs folder" in bad.stderr
+
+
+def test_gpu_scripts_parse_and_the_gpu_study_runs_the_cpu_studys_cells(tmp_path: Path) -> None:
+    """gpu_check.sh / gpu_study.sh are valid bash; gpu_study.py's two cells are the CPU study's (r2, Cheetah-dir,
+    ratio 1.0, seed 0) but for what a GPU changes: device, bf16, all 30 SmolLM2 layers, the step budget."""
+    import importlib.util
+    import subprocess
+
+    from lpdt.sweep import load_sweep, select_cells
+
+    root = Path(__file__).resolve().parents[1]
+    for script in ("gpu_check.sh", "gpu_study.sh"):
+        assert subprocess.run(["bash", "-n", str(root / "benchmarks" / script)]).returncode == 0
+    spec = importlib.util.spec_from_file_location("gpu_study", root / "benchmarks" / "gpu_study.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    cfgs = mod.cell_configs(str(tmp_path / "data"), tmp_path / "runs", "/x/body.gguf", "cuda", smoke=False)
+    assert set(cfgs) == {"prompt-dt", "lpdt-classifier"}
+    study = {c.config.method: c.config for c in select_cells(load_sweep(
+        root / "configs" / "sweeps" / "cheetah_cpu_r2.yaml",
+        ["sweep.only=family=cheetah_dir,train.ratio=1.0,train.seed=0,method=prompt-dt|lpdt-classifier"]))}
+    for name, cfg in cfgs.items():
+        ref = study[name]
+        assert (cfg.device, cfg.train.amp, cfg.train.steps) == ("cuda", "bf16", mod.PROBE_STEPS)
+        keys = ("lr", "batch_per_task", "warmup_steps", "ratio", "quality", "seed")
+        assert [getattr(cfg.train, k) for k in keys] == [getattr(ref.train, k) for k in keys]
+        assert cfg.family == ref.family == "cheetah_dir"
+        assert cfg.model.reg == ref.model.reg and cfg.model.prompt_rtg == ref.model.prompt_rtg
+    lpdt = cfgs["lpdt-classifier"].model.backbone
+    assert lpdt.n_layers_keep is None and lpdt.lm == "/x/body.gguf" and lpdt.finetune == "lora"
+    assert study["lpdt-classifier"].model.backbone.n_layers_keep == 2  # what the CPU study keeps

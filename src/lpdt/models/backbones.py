@@ -330,8 +330,11 @@ def _load_pretrained(cfg: BackboneConfig, src: LMSource, config: Any) -> nn.Modu
             )
     except (OSError, ValueError) as exc:
         raise _lm_error(src, exc) from exc
-    # unexpected keys (dropped layers, LM head) are fine; a missing or reshaped kept weight is not
-    bad = sorted(info["missing_keys"]) + [str(k) for k in info["mismatched_keys"]]
+    # unexpected keys (dropped layers, LM head) are fine; a missing or reshaped kept weight is not. The
+    # word-token embedding is the exception: it is dropped below, so a file without it (benchmarks/gpu_pack.py
+    # writes one, to fit a GPU machine's transfer limit) loads every weight this backbone uses
+    missing = [k for k in info["missing_keys"] if k.rsplit(".", 2)[-2:] != ["embed_tokens", "weight"]]
+    bad = sorted(missing) + [str(k) for k in info["mismatched_keys"]]
     if bad:
         raise DataError(f"LM {cfg.lm!r}: weights missing or mismatched in the checkpoint: {bad[:8]}")
     return model
