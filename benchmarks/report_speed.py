@@ -74,16 +74,21 @@ def rliable_aggregates(cells, reps: int, seed: int) -> dict:
         if c.norm_scores is not None:
             by.setdefault(setting_name(c.quality, c.ratio), {}).setdefault(c.label, []).append(c)
     for setting, methods in by.items():
-        mats = {m: score_matrix(cs)[0] for m, cs in sorted(methods.items())}
+        both = {m: score_matrix(cs) for m, cs in sorted(methods.items())}
+        mats = {m: mat for m, (mat, _) in both.items()}
         allv = np.concatenate([m.ravel() for m in mats.values()])
         tau = np.linspace(min(0.0, allv.min()), max(100.0, allv.max()), PROFILE_POINTS)
-        base = mats.get("prompt-dt")
+        base = both.get("prompt-dt")
         for m, mat in mats.items():
             pt, ci = est(mat, lambda x: np.array([metrics.aggregate_iqm(x), metrics.aggregate_mean(x)]))
             row = {"iqm": pt[0], "iqm_ci": ci[:, 0], "mean": pt[1], "mean_ci": ci[:, 1]}
             if base is not None and m != "prompt-dt":
-                row["poi"], row["poi_ci"] = est([mat, base],
-                                                lambda a, b: np.array([metrics.probability_of_improvement(a, b)]))
+                fams, (bmat, bfams) = both[m][1], base
+                common = [f for f in fams if f in bfams]  # the families both have, as lpdt's aggregate takes them
+                if common:
+                    x, y = mat[:, [fams.index(f) for f in common]], bmat[:, [bfams.index(f) for f in common]]
+                    row["poi"], row["poi_ci"] = est(
+                        [x, y], lambda a, b: np.array([metrics.probability_of_improvement(a, b)]))
             row["profile"], row["profile_ci"] = est(mat, lambda s, t=tau: library.score_distributions(s, t))
             out[(setting, m)] = row
     return out
@@ -131,13 +136,15 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--runs-dir", nargs="*", type=Path, default=None)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--workloads", default="synthetic,committed", help="which of the two to time")
     args = ap.parse_args()
     results = []
-    with tempfile.TemporaryDirectory() as tmp:
-        results.append(workload("synthetic Table 1 (5 families x 9 methods x 3 seeds x 2 ratios)",
-                                [synthetic_table1(Path(tmp))], args.reps, args.seed))
+    if "synthetic" in args.workloads:
+        with tempfile.TemporaryDirectory() as tmp:
+            results.append(workload("synthetic Table 1 (5 families x 9 methods x 3 seeds x 2 ratios)",
+                                    [synthetic_table1(Path(tmp))], args.reps, args.seed))
     dirs = args.runs_dir if args.runs_dir is not None else sorted((ROOT / "results").glob("cheetah-cpu*"))
-    if dirs:
+    if dirs and "committed" in args.workloads:
         results.append(workload(f"committed runs ({', '.join(d.name for d in dirs)})", dirs, args.reps, args.seed))
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -12,7 +12,7 @@ import pytest
 
 from lpdt.config import CollectConfig, to_dict
 from lpdt.data import storage as st
-from lpdt.data.metadt import import_metadt_pickle
+from lpdt.data.metadt_import import import_metadt_pickle
 from lpdt.envs import get_family
 from lpdt.envs.point_robot import point_robot_goals
 from lpdt.errors import ConfigError, DataError

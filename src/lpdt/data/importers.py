@@ -13,7 +13,7 @@ Layouts matched:
   ``DIR/<quality>/dataset_task_{i}.pkl`` (data), ``DIR/<quality>/dataset_task_prompt{i}.pkl``
   (prompt trajectories), optionally ``DIR/<quality>/task_info.json``; ``DIR`` may also be the
   quality folder itself. Each task's goal in the task file must equal the family's (config
-  ``family_tasks=<that file>`` makes the family use Meta-DT's tasks). See :mod:`lpdt.data.metadt`.
+  ``family_tasks=<that file>`` makes the family use Meta-DT's tasks). See :mod:`lpdt.data.metadt_import`.
 * **Prompt-DT** (mxu34/prompt-dt, ``data/<env>/``, read by its ``load_data_prompt``):
   ``DIR/<env>-<task>-<quality>.pkl`` (a pickled list of trajectory dicts with ``observations``,
   ``actions``, ``rewards``, ``next_observations``, ``terminals`` or ``dones``) and the prompt
@@ -136,7 +136,7 @@ def _prepare(data_dir: str | Path, fam: TaskFamily) -> None:
 def import_metadt_dir(src: str | Path, data_dir: str | Path, fam: TaskFamily, quality: str = "expert",
                       goals_file: str | Path | None = None) -> dict[str, Any]:
     """Import Meta-DT's datasets of one quality (and their prompt files) from ``src`` (see module docstring)."""
-    from lpdt.data.metadt import check_goals, find_goals_file, read_metadt_pickle, source_record
+    from lpdt.data.metadt_import import check_goals, find_goals_file, read_metadt_pickle, source_record
 
     _check_quality(quality)
     src = Path(src)
@@ -191,7 +191,7 @@ def _check_promptdt_tasks(tasks_dir: Path, env: str, fam: TaskFamily, tasks: lis
 def import_promptdt_dir(src: str | Path, data_dir: str | Path, fam: TaskFamily, quality: str = "expert",
                         env: str | None = None, tasks_dir: str | Path | None = None) -> dict[str, Any]:
     """Import Prompt-DT's per-task trajectory-list pickles of one quality from ``src`` (see module docstring)."""
-    from lpdt.data.metadt import read_metadt_pickle
+    from lpdt.data.metadt_import import read_metadt_pickle
 
     _check_quality(quality)
     src = Path(src)

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from lpdt.config import Config
-from lpdt.data.sampler import EpisodeTable, PromptBatchSampler, StateNorm
+from lpdt.data.sampler import EpisodeTable, PromptBatchSampler, StateNorm, to_torch
 from lpdt.data.storage import Episode
 from lpdt.errors import DataError
 from lpdt.models.metadt import history_offsets, segment_scores
@@ -72,8 +72,6 @@ def episode_transitions(ep: Episode, norm: StateNorm, horizon: int) -> dict[str,
     return transition_batch(table, next_states_flat({0: [ep]}, [0]), np.arange(len(ep)), norm, horizon)
 
 
-def to_torch(batch: Mapping[str, np.ndarray], device: torch.device | str) -> dict[str, torch.Tensor]:
-    return {k: torch.from_numpy(np.ascontiguousarray(v)).to(device) for k, v in batch.items()}
 
 
 def episode_errors(world: torch.nn.Module, ep: Episode, norm: StateNorm, horizon: int, state_weight: float,

@@ -111,6 +111,12 @@ def model_inputs(
     }
 
 
+def to_torch(batch: Mapping[str, np.ndarray], device: torch.device | str) -> dict[str, torch.Tensor]:
+    """A batch of arrays as tensors on ``device`` (contiguous copies where needed); every sampler's and
+    policy's numpy -> torch step."""
+    return {k: torch.from_numpy(np.ascontiguousarray(v)).to(device) for k, v in batch.items()}
+
+
 class EpisodeTable:
     """Flat arrays over every episode of a set of tasks, with per-episode offsets."""
 
@@ -249,7 +255,7 @@ class PromptBatchSampler:
 
     def sample_torch(self, device: torch.device | str = "cpu") -> dict[str, torch.Tensor]:
         """One batch as tensors on ``device``."""
-        return {k: torch.from_numpy(np.ascontiguousarray(v)).to(device) for k, v in self.sample().items()}
+        return to_torch(self.sample(), device)
 
     def rng_state(self) -> dict:
         return self.rng.bit_generator.state

@@ -38,6 +38,7 @@ import torch
 
 from lpdt.eval.policies import EDTPolicy, ReinformerPolicy
 from lpdt.eval.rollout import DTPolicy
+from lpdt.models.edt import best_length
 
 
 def supports_fast(model: torch.nn.Module) -> bool:
@@ -229,7 +230,7 @@ class FastEDTPolicy(_FastMixin, EDTPolicy):
         slot = s_slot if self.mode == "predicted" else max(s_slot, r_slot)
         out = _read(self.model, self._window(t, keep_all, self.kv_all, slot))
         ret = out["return"].float().reshape(n, H)  # [N, H] max return per length at s_t
-        j = torch.argmax(ret, dim=1)  # [N]: best_length, first on ties
+        j = best_length(ret)  # [N]: first on ties
         rows = torch.arange(n, device=j.device)
         keep = torch.as_tensor(self.lengths, device=j.device)[j]  # [N]
         self.chosen = keep.cpu().numpy()

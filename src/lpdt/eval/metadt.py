@@ -30,7 +30,7 @@ import torch
 
 from lpdt.config import Config, EvalConfig, resolve_prompt_form
 from lpdt.data.metadt_sampler import episode_errors
-from lpdt.data.sampler import StateNorm, window_at
+from lpdt.data.sampler import StateNorm, to_torch, window_at
 from lpdt.data.storage import Episode
 from lpdt.envs.base import TaskFamily
 from lpdt.eval.rollout import DTPolicy, run_batched
@@ -78,7 +78,7 @@ class MetaDTPolicy(DTPolicy):
             "hist_actions": self.actions[:, ci] * m,  # [N, K, h, act]
             "hist_rewards": self.rewards[:, ci][..., None] * m,  # [N, K, h, 1]
         }
-        return {k: torch.from_numpy(np.ascontiguousarray(v)).to(self.device) for k, v in out.items()}
+        return to_torch(out, self.device)
 
     def context(self, t: int) -> dict[str, torch.Tensor]:
         batch = super().context(t)

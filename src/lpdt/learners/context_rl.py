@@ -34,6 +34,7 @@ import torch
 from torch import nn
 from tqdm.auto import tqdm
 
+from lpdt.data.sampler import to_torch
 from lpdt.data.storage import Episode
 from lpdt.errors import ConfigError
 from lpdt.runs import read_metrics
@@ -167,9 +168,6 @@ class ContextSampler:
         self.rng.bit_generator.state = state
 
 
-def to_torch(batch: Mapping[str, np.ndarray], device: torch.device | str) -> dict[str, torch.Tensor]:
-    """Arrays -> tensors on ``device`` (contiguous copies where needed)."""
-    return {k: torch.from_numpy(np.ascontiguousarray(v)).to(device) for k, v in batch.items()}
 
 
 def expand_task(z: torch.Tensor, n: int) -> torch.Tensor:

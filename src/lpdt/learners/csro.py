@@ -44,6 +44,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from lpdt.config import Config, EvalConfig, ModelConfig
+from lpdt.data.sampler import to_torch
 from lpdt.errors import ConfigError
 from lpdt.learners import register
 from lpdt.learners.base import Learner, TestPrompts, TrainingData, Update
@@ -306,7 +307,7 @@ def explore_contexts(model: CSRO, fam: TaskFamily, tasks: list[int], ecfg: EvalC
             ctx = {k: np.concatenate([p[k] for p in parts], 1) for k in parts[0]}
             ctx["ctx_mask"] = np.ones(ctx["ctx_rew"].shape[:2], bool)
             with torch.inference_mode():
-                z = model.task_vector({k: torch.from_numpy(v).to(device) for k, v in ctx.items()})
+                z = model.task_vector(to_torch(ctx, device))
     # CSRO codes (s, a, r) only: its contexts carry no s' (the key is filled with s for the stacking)
     contexts = [{**{k: ctx[k][i] for k in ("ctx_obs", "ctx_act", "ctx_rew")},
                  "ctx_next_obs": ctx["ctx_obs"][i], "ctx_mask": ctx["ctx_mask"][i]} for i in range(n)]

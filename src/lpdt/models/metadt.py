@@ -167,21 +167,12 @@ class MetaDT(PromptDT):
         with torch.no_grad():  # the world model is frozen while the policy trains
             return self.world.encode(batch)
 
-    def forward(self, batch: dict[str, torch.Tensor], with_reg: bool = True) -> dict[str, torch.Tensor]:
-        """Predictions per trajectory step (``action [B, K, act]``); prompt tokens only when the batch has them."""
+    def trajectory_tokens(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """The state token carries z_t: ``[state_proj(s_t), z_t]`` -> ``[B, 3K, E]`` (the rest is PromptDT.forward)."""
         z = self.contexts(batch).to(batch["states"].dtype)  # [B, K, c]
         s = torch.cat([self.state_proj(batch["states"]), z], dim=-1)  # [B, K, 2c]
-        t_tok, t_mask = self.traj_embed(s, batch["actions"], batch["rtg"], batch["timesteps"], batch["mask"])
-        has_prompt = "prompt_states" in batch
-        if has_prompt:
-            p_tok, p_mask = self.embed_prompt(batch)  # [B, 3K*, E], [B, 3K*]
-            x, attn = torch.cat([p_tok, t_tok], dim=1), torch.cat([p_mask, t_mask], dim=1)  # [B, 3(K*+K), E]
-        else:
-            x, attn = t_tok, t_mask  # [B, 3K, E]
-        h = self.backbone(self.embed_drop(x), attn)
-        B, K = batch["states"].shape[:2]
-        h = h[:, h.shape[1] - 3 * K:].reshape(B, K, 3, self.embed_dim)  # [B, K, 3, E]
-        out = self.heads(h)
-        if with_reg and has_prompt:
-            out.update(self.reg_outputs(batch, p_tok, p_mask))
-        return out
+        return self.traj_embed(s, batch["actions"], batch["rtg"], batch["timesteps"], batch["mask"])
+
+    def has_prompt(self, batch: dict[str, torch.Tensor]) -> bool:
+        """Meta-DT trains its first steps prompt-free: prompt tokens only when the batch has them."""
+        return "prompt_states" in batch

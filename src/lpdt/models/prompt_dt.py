@@ -31,8 +31,10 @@ The whole method, in reading order:
   backbones in ``models/backbones.py`` (LoRA in ``models/lora.py``), regulariser g in
   ``models/regularizers.py``;
 - loss: ``train/losses.py`` — ``total_loss`` = masked action MSE + λ·(classifier | InfoNCE);
-- acting: ``eval/rollout.py`` — ``DTPolicy.act`` (one batched forward per env step) and
-  ``DTPolicy.observe`` (the return-to-go update R_{t+1} = R_t − r_t / scale).
+- acting: ``eval/fast.py`` — ``FastDTPolicy.act``, the default (``eval.fast=true``): the prompt's
+  keys/values cached once per episode, then incremental decoding, exactly the plain path's actions);
+  the plain path it is tested against is ``eval/rollout.py``'s ``DTPolicy.act`` (one full batched
+  forward per env step); both update the return-to-go in ``DTPolicy.observe`` (R_{t+1} = R_t − r_t / scale).
 """
 
 from __future__ import annotations
@@ -180,20 +182,34 @@ class PromptDT(nn.Module):
         return {"action": self.squash(self.action_head(h[:, :, 1]))}  # [B, K, act] at the state token
 
     def forward(self, batch: dict[str, torch.Tensor], with_reg: bool = True) -> dict[str, torch.Tensor]:
-        """Predictions per trajectory step (``action [B, K, act]``, ...) and the regulariser's outputs."""
-        p_tok, p_mask = self.embed_prompt(batch)  # [B, 3K*, E], [B, 3K*]
-        t_tok, t_mask = self.traj_embed(
-            batch["states"], batch["actions"], batch["rtg"], batch["timesteps"], batch["mask"]
-        )  # [B, 3K, E], [B, 3K]
-        x = torch.cat([p_tok, t_tok], dim=1)  # [B, 3(K*+K), E]
-        attn = torch.cat([p_mask, t_mask], dim=1)  # [B, 3(K*+K)]
+        """Predictions per trajectory step (``action [B, K, act]``, ...) and the regulariser's outputs.
+
+        Variants change the trajectory's tokens (:meth:`trajectory_tokens`) and whether a batch carries
+        a prompt (:meth:`has_prompt`), not this sequence: [prompt tokens,] trajectory tokens -> backbone
+        -> read-out at the trajectory's tokens -> :meth:`heads` (+ :meth:`reg_outputs` on the prompt).
+        """
+        t_tok, t_mask = self.trajectory_tokens(batch)  # [B, 3K, E], [B, 3K]
+        prompt = self.has_prompt(batch)
+        if prompt:
+            p_tok, p_mask = self.embed_prompt(batch)  # [B, 3K*, E], [B, 3K*]
+            x, attn = torch.cat([p_tok, t_tok], dim=1), torch.cat([p_mask, t_mask], dim=1)  # [B, 3(K*+K), E]
+        else:
+            x, attn = t_tok, t_mask  # [B, 3K, E]
         h = self.backbone(self.embed_drop(x), attn)  # [B, 3(K*+K), E]
         B, K = batch["states"].shape[:2]
-        h = h[:, p_tok.shape[1]:].reshape(B, K, 3, self.embed_dim)  # [B, K, 3, E] in TOKEN_ORDER
+        h = h[:, h.shape[1] - 3 * K:].reshape(B, K, 3, self.embed_dim)  # [B, K, 3, E] in TOKEN_ORDER
         out = self.heads(h)
-        if with_reg:
+        if with_reg and prompt:
             out.update(self.reg_outputs(batch, p_tok, p_mask))
         return out
+
+    def trajectory_tokens(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """The trajectory's tokens ``[B, 3K, E]`` and mask ``[B, 3K]`` (Meta-DT adds z_t to the state)."""
+        return self.traj_embed(batch["states"], batch["actions"], batch["rtg"], batch["timesteps"], batch["mask"])
+
+    def has_prompt(self, batch: dict[str, torch.Tensor]) -> bool:
+        """Whether the batch's sequences start with a prompt: always for Prompt-DT (a missing one is an error)."""
+        return True
 
     def reg_outputs(
         self, batch: dict[str, torch.Tensor], p_tok: torch.Tensor, p_mask: torch.Tensor
