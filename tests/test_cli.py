@@ -166,3 +166,70 @@ def test_data_import_metadt_through_the_cli(tmp_path, capsys):
     assert "warning: importing pickles from" in cap.err and "unpickling can execute arbitrary code" in cap.err
     assert "imported 4 datasets (10 episodes) of 2 tasks" in cap.out and "references of 2 tasks" in cap.out
     assert main(["data", "verify", d]) == 0
+
+
+def _one_error(capsys) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: "), err
+    return err[0]
+
+
+def test_overrides_anywhere_on_the_line(tmp_path, capsys):
+    """KEY=VALUE after a flag (``lpdt train -c PRESET --eval eval.episodes=2``), split around flags, for every
+    command; they keep their order; anything else is still refused."""
+    from lpdt.cli import _parse, build_parser
+
+    p = build_parser()
+    args = _parse(p, ["train", "train.steps=3", "--eval", "-c", "P", "eval.episodes=2", "train.steps=4"])
+    assert args.eval and args.config == "P" and args.overrides == ["train.steps=3", "eval.episodes=2", "train.steps=4"]
+    args = _parse(p, ["sweep", "a.b=1", "-c", "S", "--list", "sweep.workers=2"])
+    assert args.list and args.overrides == ["a.b=1", "sweep.workers=2"]
+    args = _parse(p, ["data", "info", "point_robot", "--json", "cheetah_vel", "data_dir=d"])
+    assert args.json and args.items == ["point_robot", "cheetah_vel", "data_dir=d"]
+    preset = "configs/cpu/point_robot.yaml"
+    assert main(["config", "train.steps=3", "-c", preset, "train.lr=0.5", "--fields"]) == 0
+    assert main(["config", "train.steps=3", "-c", preset, "train.lr=0.5"]) == 0
+    out = capsys.readouterr().out
+    assert "steps: 3" in out and "lr: 0.5" in out
+    for argv, stray in ((["train", "a.b=1", "-c", preset, "--nope", "c.d=2"], "--nope"), (["families", "x=1"], "x=1")):
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        assert e.value.code == 2 and f"unrecognized arguments: {stray}" in capsys.readouterr().err
+
+
+def test_new_user_mistakes_get_one_line_with_the_fix(tmp_path, capsys):
+    assert main(["eval"]) == 2
+    assert "needs the run folder to evaluate: lpdt eval runs/<name>" in _one_error(capsys)
+    assert main(["config", "family=point_robto"]) == 2
+    assert "did you mean point_robot?" in _one_error(capsys)
+    assert main(["report", "--target", "pointrobot=-10", "--runs-dir", str(tmp_path)]) == 2
+    assert "unknown --target family 'pointrobot'; did you mean point_robot?" in _one_error(capsys)
+    assert main(["report", f"runs_dir={tmp_path / 'moved'}"]) == 2  # taken like --runs-dir
+    assert f"skipped: {tmp_path / 'moved'}: no such folder of runs" in capsys.readouterr().err
+    assert main(["report", "train.steps=3"]) == 2
+    assert "takes only runs_dir=DIR" in _one_error(capsys)
+    assert main(["sweep", "-c", str(tmp_path / "nope.yaml")]) == 2
+    assert "sweep files live in configs/sweeps/" in _one_error(capsys)
+
+
+def test_resume_with_a_preset_is_refused(tmp_path, capsys):
+    assert main(["train", "--resume", str(tmp_path / "r"), "-c", "configs/cpu/point_robot.yaml"]) == 2
+    assert "-c configs/cpu/point_robot.yaml would be ignored: drop -c" in _one_error(capsys)
+
+
+def test_eval_takes_data_dir_and_names_it_when_the_data_moved(tmp_path, capsys, point_data, monkeypatch):
+    import lpdt.eval.evaluate as ev
+    import lpdt.train.loop as loop
+    from lpdt.config import make_config
+
+    run = loop.train(make_config(overrides=[f"runs_dir={tmp_path}/runs", f"data_dir={tmp_path}/gone", "name=r",
+                                            *TINY_TRAIN]), progress=False)
+    assert main(["eval", str(run), "eval.episodes=1", "eval.seeds=[0]"]) == 2
+    err = _one_error(capsys)
+    assert f"no point_robot data under '{tmp_path}/gone'" in err and f"lpdt eval {run} data_dir=NEW" in err
+    seen = []
+    prompts = ev.load_prompts
+    monkeypatch.setattr(ev, "load_prompts", lambda d, f, ts: seen.append(d) or prompts(d, f, ts))
+    (tmp_path / "moved" / "point_robot").mkdir(parents=True)
+    assert main(["eval", "eval.episodes=1", str(run), f"data_dir={tmp_path}/moved", "eval.seeds=[0]"]) == 0
+    assert seen == [f"{tmp_path}/moved"] and (run / "eval" / "last.json").is_file()

@@ -45,6 +45,37 @@ def test_a_failing_job_raises(executor):
         run_jobs(square, [(2,), (-1,)], executor, workers=2)
 
 
+def pid_after_rendezvous(folder: str, n: int, progress=None) -> int:
+    """A job: marks itself started in ``folder``, waits (up to 30 s) until ``n`` jobs have, returns its pid.
+
+    Jobs run one after another in a single process would each wait out the 30 s alone and
+    return the same pid; ``n`` concurrent workers each return their own.
+    """
+    import pathlib
+
+    mine = pathlib.Path(folder) / f"{os.getpid()}-{time.monotonic_ns()}"
+    mine.touch()
+    deadline = time.time() + 30
+    while len(list(pathlib.Path(folder).iterdir())) < n and time.time() < deadline:
+        time.sleep(0.05)
+    return os.getpid()
+
+
+@pytest.mark.parametrize("executor", ["process", "ray"])
+def test_jobs_run_in_that_many_worker_processes(executor, tmp_path):
+    """process / ray: the jobs run outside this process, two at once on two workers (two distinct pids)."""
+    if executor == "ray":
+        pytest.importorskip("ray")
+    pids = run_jobs(pid_after_rendezvous, [(str(tmp_path), 2)] * 2, executor, workers=2)
+    assert os.getpid() not in pids, f"{executor}: a job ran in the parent process {os.getpid()}"
+    assert len(set(pids)) == 2, f"{executor}: two jobs on two workers ran in one process: pids {pids}"
+
+
+def test_serial_runs_in_this_process(tmp_path):
+    """serial: the jobs run here, one after another (the counterpart of the pool's check above)."""
+    assert run_jobs(pid_after_rendezvous, [(str(tmp_path), 1)] * 2, "serial") == [os.getpid()] * 2
+
+
 def test_unknown_executor():
     with pytest.raises(ConfigError, match="not one of"):
         run_jobs(square, [(1,)], "threads")
@@ -100,7 +131,12 @@ def _start_parent(tmp_path):
         assert parent.poll() is None, "the parent exited before its worker started"
         assert time.time() < deadline, "the pool worker did not start within 120 s"
         time.sleep(0.1)
-    return parent, int(pidfile.read_text())
+    worker = int(pidfile.read_text())
+    if worker == parent.pid:  # run in the parent itself, killing the parent would end the job trivially
+        parent.kill()
+        parent.wait()
+        pytest.fail("the job ran in the parent process, not in a pool worker")
+    return parent, worker
 
 
 def _wait_gone(pid: int, seconds: float) -> bool:
@@ -144,3 +180,43 @@ def test_ctrl_c_stops_the_running_job_at_once(tmp_path):
         parent.kill()
         if _alive(worker):
             os.kill(worker, signal.SIGKILL)
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every live process below ``pid`` (its pool workers, a manager process, the resource tracker ...)."""
+    children: dict[int, list[int]] = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    ppid = int(f.read().rsplit(") ", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(d))
+    out, todo = set(), [pid]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            if c not in out:
+                out.add(c)
+                todo.append(c)
+    return out
+
+
+@LINUX_ONLY
+@pytest.mark.parametrize("signal_name", ["SIGKILL", "SIGTERM"])
+def test_nothing_of_a_killed_parent_outlives_it(tmp_path, signal_name):
+    """Not the pool worker, nor any helper process of the pool (a multiprocessing Manager's server lived on for
+    ever after a kill, and with it the resource tracker)."""
+    parent, worker = _start_parent(tmp_path)
+    procs = _descendants(parent.pid)
+    try:
+        assert worker in procs
+        os.kill(parent.pid, getattr(signal, signal_name))
+        parent.wait(timeout=30)
+        left = [p for p in procs if not _wait_gone(p, 15)]
+        assert not left, f"{left} of {sorted(procs)} still run after their parent got {signal_name}"
+    finally:
+        parent.kill()
+        for p in procs:
+            if _alive(p):
+                os.kill(p, signal.SIGKILL)

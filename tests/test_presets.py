@@ -24,10 +24,69 @@ def test_there_are_presets() -> None:
     assert len(PRESETS) >= 19 and {p.parent.name for p in PRESETS} == {"cpu", "paper"}
 
 
+#: what each preset trains: variant, regulariser, backbone (``scratch`` or lm/init/finetune; ``+text``:
+#: prompt_embed=text), K, K*, lr, steps, LoRA r. A preset added, removed or changed must change this table.
+PRESET_MODELS = {
+    "cpu/ant_dir.yaml": ("dt", "none", "scratch", 20, 5, 0.001, 50, 16),
+    "cpu/cheetah_dir.yaml": ("dt", "none", "scratch", 20, 5, 0.001, 50, 16),
+    "cpu/cheetah_dir_corro.yaml": ("corro", "none", "scratch", 20, 5, 0.0001, 3_000, 16),
+    "cpu/cheetah_dir_csro.yaml": ("csro", "none", "scratch", 20, 5, 0.0001, 1_000, 16),
+    "cpu/cheetah_dir_data.yaml": ("dt", "none", "scratch", 20, 5, 0.0001, 50_000, 16),
+    "cpu/cheetah_vel.yaml": ("dt", "none", "scratch", 20, 5, 0.001, 50, 16),
+    "cpu/cheetah_vel_corro.yaml": ("corro", "none", "scratch", 20, 5, 0.0001, 1_000, 16),
+    "cpu/cheetah_vel_csro.yaml": ("csro", "none", "scratch", 20, 5, 0.0001, 300, 16),
+    "cpu/cheetah_vel_data.yaml": ("dt", "none", "scratch", 20, 5, 0.0001, 50_000, 16),
+    "cpu/point_robot.yaml": ("dt", "none", "scratch", 20, 5, 0.001, 1_000, 16),
+    "cpu/point_robot_corro.yaml": ("corro", "none", "scratch", 20, 5, 0.0001, 2_000, 16),
+    "cpu/point_robot_csro.yaml": ("csro", "none", "scratch", 20, 5, 0.0001, 300, 16),
+    "cpu/point_robot_edt.yaml": ("edt", "none", "scratch", 20, 5, 0.001, 1_000, 16),
+    "cpu/point_robot_lpdt.yaml": ("dt", "classifier", "smollm2-135m/pretrained/lora", 20, 5, 0.001, 400, 16),
+    "cpu/point_robot_metadt.yaml": ("metadt", "none", "scratch", 20, 5, 0.001, 1_000, 16),
+    "cpu/point_robot_prompt_select.yaml": ("dt", "none", "scratch", 20, 5, 0.001, 1_000, 16),
+    "cpu/point_robot_random_init.yaml": ("dt", "classifier", "smollm2-135m/random/full", 20, 5, 0.001, 400, 16),
+    "cpu/point_robot_rein.yaml": ("reinformer", "none", "scratch", 20, 5, 0.001, 1_000, 16),
+    "cpu/point_robot_text_embed.yaml": ("dt", "none", "scratch+text", 20, 5, 0.001, 1_000, 16),
+    "cpu/reach.yaml": ("dt", "none", "scratch", 20, 5, 0.001, 50, 16),
+    "paper/ant_dir.yaml": ("dt", "classifier", "gpt2/pretrained/lora", 20, 5, 0.0001, 50_000, 16),
+    "paper/ant_dir_corro.yaml": ("corro", "none", "scratch", 20, 5, 0.0001, 200_000, 16),
+    "paper/ant_dir_csro.yaml": ("csro", "none", "scratch", 20, 5, 0.0001, 210_000, 16),
+    "paper/ant_dir_edt.yaml": ("edt", "classifier", "gpt2/pretrained/lora", 20, 5, 0.0001, 50_000, 16),
+    "paper/ant_dir_metadt.yaml": ("metadt", "none", "scratch", 20, 5, 5e-05, 500_000, 16),
+    "paper/ant_dir_prompt_select.yaml": ("dt", "classifier", "gpt2/pretrained/lora", 20, 5, 0.0001, 50_000, 16),
+    "paper/ant_dir_rein.yaml": ("reinformer", "classifier", "gpt2/pretrained/lora", 20, 5, 0.0001, 50_000, 16),
+    "paper/ant_dir_text_embed.yaml": ("dt", "none", "scratch+text", 20, 5, 0.0001, 50_000, 16),
+    "paper/cheetah_dir.yaml": ("dt", "classifier", "gpt2/pretrained/lora", 20, 5, 0.0001, 50_000, 16),
+    "paper/cheetah_dir_corro.yaml": ("corro", "none", "scratch", 20, 5, 0.0001, 200_000, 16),
+    "paper/cheetah_dir_csro.yaml": ("csro", "none", "scratch", 20, 5, 0.0001, 105_000, 16),
+    "paper/cheetah_dir_metadt.yaml": ("metadt", "none", "scratch", 20, 5, 6e-06, 100_000, 16),
+    "paper/cheetah_vel.yaml": ("dt", "classifier", "gpt2/pretrained/lora", 20, 5, 0.0001, 50_000, 16),
+    "paper/cheetah_vel_corro.yaml": ("corro", "none", "scratch", 20, 5, 0.0001, 200_000, 16),
+    "paper/cheetah_vel_csro.yaml": ("csro", "none", "scratch", 20, 5, 0.0001, 105_000, 16),
+    "paper/cheetah_vel_metadt.yaml": ("metadt", "none", "scratch", 20, 5, 5e-05, 200_000, 16),
+    "paper/point_robot.yaml": ("dt", "classifier", "gpt2/pretrained/lora", 20, 5, 0.0001, 50_000, 16),
+    "paper/point_robot_corro.yaml": ("corro", "none", "scratch", 20, 5, 0.0001, 200_000, 16),
+    "paper/point_robot_csro.yaml": ("csro", "none", "scratch", 20, 5, 0.0001, 65_000, 16),
+    "paper/point_robot_metadt.yaml": ("metadt", "none", "scratch", 20, 5, 0.0001, 100_000, 16),
+    "paper/reach.yaml": ("dt", "classifier", "gpt2/pretrained/lora", 20, 5, 0.0001, 50_000, 16),
+    "paper/reach_metadt.yaml": ("metadt", "none", "scratch", 20, 5, 1e-07, 300_000, 16),
+}
+
+
+def test_every_preset_is_in_the_table() -> None:
+    assert sorted(PRESET_MODELS) == [str(p.relative_to(CONFIGS)) for p in PRESETS]
+
+
 @pytest.mark.parametrize("preset", PRESETS, ids=[str(p.relative_to(CONFIGS)) for p in PRESETS])
 def test_preset_builds(preset: Path) -> None:
+    """Each preset builds, for the family its file is named after, with the model and schedule of the table."""
     cfg = make_config(preset)
     assert cfg.family and cfg.family_tasks == ""
+    assert preset.stem == cfg.family or preset.stem.startswith(cfg.family + "_")
+    m, b = cfg.model, cfg.model.backbone
+    backbone = ("scratch" if b.kind == "scratch" else f"{b.lm}/{b.init}/{b.finetune}") + (
+        "+text" if m.prompt_embed == "text" else "")
+    got = (m.variant, m.reg, backbone, m.context_len, m.prompt_len, cfg.train.lr, cfg.train.steps, b.lora_r)
+    assert got == PRESET_MODELS[str(preset.relative_to(CONFIGS))]
 
 
 @pytest.mark.parametrize("preset", sorted((CONFIGS / "paper").glob("*.yaml")), ids=lambda p: p.name)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import math
+from functools import partial
 from pathlib import Path
 
 import pytest
@@ -40,6 +42,28 @@ def test_grid_names_and_precedence(tmp_path):
     # seeds of one method share the config hash; methods do not
     stems = {n.rsplit("_s", 1)[0] for n in names}
     assert len(stems) == 2
+
+
+def test_precedence_when_the_layers_set_the_same_key(tmp_path):
+    """overrides < family_overrides < the method's overrides < the grid < the command line, key by key."""
+    spec = write_sweep(
+        tmp_path,
+        overrides=[f"runs_dir={tmp_path}/runs", *TINY, "train.lr=0.001", "train.warmup_steps=1",
+                   "model.reg_weight=0.3"],
+        family_overrides={"point_robot": ["train.lr=0.002", "train.warmup_steps=2"]},
+        methods={"wide": ["model.backbone.kind=scratch", "model.backbone.hidden=36", "model.reg=classifier",
+                          "train.warmup_steps=3"]},
+        grid={"method": ["prompt-dt", "wide"], "model.backbone.hidden": [48], "train.batch_per_task": [2]},
+    )
+    s = sw.load_sweep(spec, ["train.batch_per_task=3"])
+    by = {c.method: c.config for c in s.cells}
+    assert set(by) == {"prompt-dt", "wide"}
+    assert {c.train.lr for c in by.values()} == {0.002}  # the family's override beats the common one
+    assert by["prompt-dt"].train.warmup_steps == 2  # ... and stands where the method says nothing
+    assert by["wide"].train.warmup_steps == 3  # the method beats the family
+    assert by["wide"].model.backbone.hidden == 48 == by["prompt-dt"].model.backbone.hidden  # the grid beats the method
+    assert {c.train.batch_per_task for c in by.values()} == {3}  # the command line beats the grid
+    assert by["wide"].model.reg_weight == 0.3 and by["wide"].model.reg == "classifier"  # unset above: kept
 
 
 @pytest.mark.parametrize(("over", "needle"), [
@@ -218,6 +242,132 @@ def _restore_committed(cells) -> int:
     return n
 
 
+#: a collection of every point_robot task in seconds: one SAC checkpoint per task, expert data only
+TINY_COLLECT = ["collect.executor=serial", "collect.sac_steps=20", "collect.checkpoint_every=20",
+                "collect.learning_starts=10", "collect.batch_size=16", "collect.hidden=16", "collect.episodes=2",
+                "collect.prompt_episodes=2", "collect.checkpoint_eval_episodes=1", "collect.qualities=[expert]",
+                "collect.references=false"]
+
+
+@pytest.mark.slow
+def test_sweep_with_collect_true_collects_the_data_its_cells_train_on(tmp_path):
+    """collect: true: before the cells, the family's datasets are written with the cells' collect settings;
+    the cells then train and evaluate on them (no stubs)."""
+    from lpdt.data import storage as st
+
+    data = tmp_path / "data"
+    path = write_sweep(tmp_path, overrides=[*corro_cells(tmp_path), f"data_dir={data}", *TINY_COLLECT],
+                       grid={"method": ["corro"], "train.seed": [0]}, collect=True)
+    assert not data.exists()
+    out = sw.run_sweep(sw.load_sweep(path), progress=False)
+    manifest = st.read_manifest(data, "point_robot")
+    assert len(manifest["datasets"]) == 50 * 2 and manifest["sac_steps"] == 20  # expert + prompt of every task
+    assert manifest["collect"]["episodes"] == 2 and manifest["collect"]["qualities"] == ["expert"]
+    assert [o["state"] for o in out] == ["ran"]
+    (cell,) = sw.load_sweep(path).cells
+    assert sw.cell_state(cell) == "done"
+    assert json.loads((cell.run_dir / "eval" / "last.json").read_text())["tasks"] == [45, 46, 47, 48, 49]
+
+
+_INITIALIZED: list[bool] = []
+"""In a worker: set when the executor ran the sweep's initializer there (:func:`initializer_marking`)."""
+
+
+def initializer_marking(inner):
+    """The sweep's worker initializer ``inner``, then a mark that it ran in this process."""
+    inner()
+    _INITIALIZED.append(True)
+
+
+def run_cell_on_fake_data(config, progress=None):
+    """:func:`lpdt.sweep.run_cell` in the worker it runs in, on tests/conftest.py's Point-robot-shaped episodes
+    (so pool and Ray workers need no collection). Its summary gains the worker's process id and whether the
+    sweep's initializer ran in that worker. Module level: the workers import it."""
+    import os
+
+    import lpdt.eval.evaluate as ev
+    import lpdt.train.loop as loop
+    from tests.conftest import point_episodes
+
+    eps, prompts = point_episodes(range(50)), point_episodes(range(50), n_eps=2, seed=9)
+    fake = {"load_episodes": lambda d, f, q, ts, r=1.0: {int(t): eps[int(t)] for t in ts},
+            "load_prompts": lambda d, f, ts: {int(t): prompts[int(t)] for t in ts},
+            "check_task_params": lambda *a, **k: None}
+    targets = [(loop, "load_episodes"), (loop, "load_prompts"), (loop, "check_task_params"), (ev, "load_prompts"),
+               (ev, "check_task_params")]
+    saved = [getattr(m, k) for m, k in targets]
+    for m, k in targets:
+        setattr(m, k, fake[k])
+    try:
+        return {**sw.run_cell(config, progress), "pid": os.getpid(), "initialized": bool(_INITIALIZED)}
+    finally:  # Ray reuses its workers: leave them as they were
+        for (m, k), f in zip(targets, saved, strict=True):
+            setattr(m, k, f)
+        _INITIALIZED.clear()
+
+
+def corro_cells(tmp_path):
+    """Tiny CORRO cells: a worker trains one without importing transformers (seconds, not tens of seconds)."""
+    from tests.learners.test_context_learners import TINY as CONTEXT_TINY
+
+    return [f"runs_dir={tmp_path}/runs", "train.steps=4", "train.log_every=2", "train.ckpt_every=2", "eval.episodes=1",
+            "eval.seeds=[0]", *CONTEXT_TINY["corro"]]
+
+
+def _cells_on_fake_data(monkeypatch):
+    """run_sweep's cells run as :func:`run_cell_on_fake_data`, its initializer as :func:`initializer_marking`
+    (only the job and the initializer are wrapped; the executor is the real one)."""
+    real = sw.run_jobs
+
+    def spy(fn, jobs, *a, initializer=None, **k):
+        assert fn is sw.run_cell and initializer is not None
+        return real(run_cell_on_fake_data, jobs, *a, initializer=partial(initializer_marking, initializer), **k)
+
+    monkeypatch.setattr(sw, "run_jobs", spy)
+
+
+@pytest.mark.slow
+def test_sweep_runs_its_cells_in_a_process_pool_with_a_share_of_the_cores_each(tmp_path, monkeypatch):
+    """sweep.executor=process: two cells in two pool workers (not this process), each with its share of the
+    cores as torch threads (6 cores / 2 workers = 3)."""
+    import os
+
+    _cells_on_fake_data(monkeypatch)
+    monkeypatch.setattr(os, "cpu_count", lambda: 6)
+    path = write_sweep(tmp_path, overrides=corro_cells(tmp_path),
+                       grid={"method": ["corro"], "train.seed": [0, 1]},
+                       sweep={"executor": "process", "workers": 2})
+    out = sw.run_sweep(sw.load_sweep(path), progress=False)
+    assert [o["state"] for o in out] == ["ran", "ran"]
+    assert [o["threads"] for o in out] == [3, 3], "the pool workers did not get their share of the cores"
+    assert all(o["initialized"] and math.isfinite(o["mean"]) for o in out)
+    pids = [o["pid"] for o in out]
+    assert os.getpid() not in pids and len(set(pids)) == 2, f"cells ran in {pids}, this process is {os.getpid()}"
+    for c in sw.load_sweep(path).cells:
+        assert sw.cell_state(c) == "done"
+        assert json.loads((c.run_dir / "eval" / "last.json").read_text())["train_seed"] == c.config.train.seed
+
+
+@pytest.mark.slow
+def test_ray_spreads_a_sweeps_cells_over_its_workers(tmp_path, monkeypatch):
+    """sweep.executor=ray: each cell is one Ray task of one CPU (ray_num_cpus), so the two cells run in two
+    workers, neither of them this process, each set up by the initializer with one torch thread."""
+    pytest.importorskip("ray")
+    import os
+
+    _cells_on_fake_data(monkeypatch)
+    monkeypatch.setattr(os, "cpu_count", lambda: 6)  # a pool's share would be 3 threads: a Ray cell takes 1
+    path = write_sweep(tmp_path, overrides=corro_cells(tmp_path),
+                       grid={"method": ["corro"], "train.seed": [0, 1]},
+                       sweep={"executor": "ray", "workers": 2})
+    out = sw.run_sweep(sw.load_sweep(path), progress=False)
+    assert [o["state"] for o in out] == ["ran", "ran"] and [o["threads"] for o in out] == [1, 1]
+    assert all(o["initialized"] and math.isfinite(o["mean"]) for o in out)
+    pids = [o["pid"] for o in out]
+    assert os.getpid() not in pids and len(set(pids)) == 2, f"cells ran in {pids}, this process is {os.getpid()}"
+    assert all(sw.cell_state(c) == "done" for c in sw.load_sweep(path).cells)
+
+
 @pytest.mark.slow
 def test_collect_and_sweep_on_a_real_local_ray_cluster(tmp_path):
     """No stubs: collection (collect.executor=ray) writes real datasets, a Ray sweep trains and evaluates on them."""
@@ -257,3 +407,58 @@ def test_round_two_cells_differ_from_the_committed_study_only_where_round_two_ch
         assert keys <= allowed, (a.run_dir.name, keys - allowed)
         assert {"model.reg_arch", "model.prompt_rtg"} <= keys
         assert a.run_dir.parent.name == "cheetah-cpu-r2" and b.run_dir.parent.name == "cheetah-cpu"
+
+
+def _fake_done(cell) -> None:
+    """A cell's run folder as a finished run leaves it: its config and an eval file."""
+    from lpdt.config import to_dict
+    from lpdt.learners import get_learner
+
+    (cell.run_dir / "eval").mkdir(parents=True)
+    (cell.run_dir / "config.yaml").write_text(yaml.safe_dump(to_dict(get_learner(cell.config).resolve(cell.config))))
+    (cell.run_dir / "eval" / "last.json").write_text(json.dumps({"run": cell.config.name}))
+
+
+def test_moved_runs_and_data_folders_keep_the_cells(tmp_path, capsys):
+    """Where data and runs live is not what a cell is: data_dir=/runs_dir= on the command line rename no cell,
+    and a finished cell stays done after its folder moved."""
+    import shutil
+
+    path = write_sweep(tmp_path)
+    cells = sw.load_sweep(path).cells
+    for c in cells:
+        _fake_done(c)
+    shutil.move(tmp_path / "runs", tmp_path / "moved")
+    moved = sw.load_sweep(path, [f"runs_dir={tmp_path}/moved", f"data_dir={tmp_path}/data2"]).cells
+    assert [c.config.name for c in moved] == [c.config.name for c in cells]
+    assert all(c.run_dir == tmp_path / "moved" / "t" / c.config.name for c in moved)
+    assert [sw.cell_state(c) for c in moved] == ["done"] * 4
+    # a cell of another config is marked by --list (which lists the others), not an abort
+    cfg = yaml.safe_load((moved[0].run_dir / "config.yaml").read_text())
+    cfg["train"]["lr"] = 0.5
+    (moved[0].run_dir / "config.yaml").write_text(yaml.safe_dump(cfg))
+    (moved[1].run_dir / "eval" / "last.json").write_text('{"run": "x", "me')  # torn
+    assert main(["sweep", "-c", str(path), "--list", f"runs_dir={tmp_path}/moved"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith(f"mismatch {moved[0].run_dir}") and "train.lr: 0.5 -> 0.0001" in out[1]
+    assert out[2].startswith(f"damaged  {moved[1].run_dir}") and "last.json is damaged" in out[3]
+    assert [ln.split()[0] for ln in out[4:]] == ["done", "done"]
+    # running it refuses with one line naming the file and the fix
+    assert main(["sweep", "-c", str(path), f"runs_dir={tmp_path}/moved", "sweep.only=train.seed=1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "last.json is damaged" in err[0] and "delete it and re-run the sweep" in err[0]
+    # a stopped cell whose checkpoint pointer is torn is marked before anything runs
+    (moved[2].run_dir / "eval" / "last.json").unlink()
+    (moved[2].run_dir / "checkpoints").mkdir()
+    (moved[2].run_dir / "checkpoints" / "last.json").write_text('{"step": 4, "pa')
+    state, why = sw.cell_status(moved[2])
+    assert state == "damaged" and "checkpoints/last.json is damaged" in why
+
+
+def test_only_matching_no_cell_says_so(tmp_path):
+    path = write_sweep(tmp_path)
+    with pytest.raises(ConfigError, match=r"method=nope matches no cell; the grid's values of method: prompt-dt\|wide"):
+        sw.select_cells(sw.load_sweep(path, ["sweep.only=method=nope"]))
+    with pytest.raises(ConfigError, match=r"train.seed=2 matches no cell; .*train.seed: 0\|1"):
+        sw.select_cells(sw.load_sweep(path, ["sweep.only=method=wide,train.seed=1|2"]))
+    assert len(sw.select_cells(sw.load_sweep(path, ["sweep.only=method=wide,train.seed=1"]))) == 1

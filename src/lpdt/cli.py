@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -89,6 +90,33 @@ def _hint_dashed_keys(argv: list[str], flags: set[str] = frozenset()) -> str | N
     return None
 
 
+_KEY_VALUE = re.compile(r"^[A-Za-z_][A-Za-z0-9_.]*=")
+"""A ``section.key=value`` override (a path such as ``runs/a=b`` is not one)."""
+
+
+def _parse(parser: argparse.ArgumentParser, argv: list[str] | None) -> argparse.Namespace:
+    """``parser.parse_args``, but KEY=VALUE overrides (and ``lpdt data``'s family names) may stand anywhere on
+    the line, after a flag too: ``lpdt train -c PRESET --eval eval.episodes=2``. They keep their order."""
+    args, extras = parser.parse_known_args(argv)
+    rest = []
+    for tok in extras:
+        if hasattr(args, "items") and not tok.startswith("-"):
+            args.items = [*(args.items or []), tok]
+        elif hasattr(args, "overrides") and _KEY_VALUE.match(tok):
+            args.overrides = [*(args.overrides or []), tok]
+        else:
+            rest.append(tok)
+    if rest:
+        sub = parser
+        for dest in ("command", "data_command"):
+            action = next((a for a in sub._actions if isinstance(a, argparse._SubParsersAction)), None)
+            if action is None or getattr(args, dest, None) not in action.choices:
+                break
+            sub = action.choices[getattr(args, dest)]
+        sub.error(f"unrecognized arguments: {' '.join(rest)}")
+    return args
+
+
 def _add_config_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", "-c", metavar="PRESET", help="YAML preset (e.g. configs/cpu/point_robot.yaml)")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
@@ -118,24 +146,28 @@ def build_parser() -> argparse.ArgumentParser:
                        "runs/<name>/ holds the resolved config, metrics.jsonl and checkpoints.",
                        epilog=keys_help("train"), formatter_class=argparse.RawDescriptionHelpFormatter)
     _add_config_args(p)
-    p.add_argument("--resume", metavar="RUN", help="continue the run folder RUN from its last checkpoint "
-                   "(overrides may extend train.steps)")
+    p.add_argument("--resume", metavar="RUN", help="continue the run folder RUN from its last checkpoint under "
+                   "its own config (overrides may extend train.steps or change logging, eval.*, device, data_dir; "
+                   "one that changes the run, or -c, is refused)")
     p.add_argument("--eval", action="store_true", help="evaluate on the test tasks when training ends")
 
     p = sub.add_parser("eval", help="evaluate a trained run on the unseen test tasks",
                        description="Batched rollouts of all test tasks x episodes, for each seed in eval.seeds; "
                        "results go to RUN/eval/<checkpoint>.json.", epilog=keys_help("eval"),
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("run", help="run folder (runs/<name>)")
+    p.add_argument("run", nargs="?", help="run folder (runs/<name>)")
     p.add_argument("--video", metavar="DIR", help="also write one GIF per test task of an evaluation episode "
                    "into DIR (MuJoCo off-screen: MUJOCO_GL=egl, set when unset; Point-robot: its 2-D path)")
-    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="eval.* overrides, e.g. eval.episodes=5")
+    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
+                   help="eval.* overrides, e.g. eval.episodes=5; device=...; data_dir=... where the run's data moved")
 
     p = sub.add_parser("sweep", help="run a grid of train + eval cells from a sweep file (resumable)",
                        description="Every combination of the sweep file's grid (methods × families × ratios × "
                        "qualities × seeds) is one run: train, then evaluate, under RUNS_DIR/<sweep name>/. "
                        "Re-running skips finished cells and resumes stopped ones; a cell whose saved config "
-                       "differs is refused (an option newer than the run counts as its default). "
+                       "differs is refused (an option newer than the run counts as its default; --list marks it "
+                       "mismatch). data_dir= and runs_dir= move where cells read data and write runs, without "
+                       "renaming a cell. "
                        "sweep.executor=process|serial|ray, sweep.workers=N, "
                        "sweep.ray_address=ADDR set how cells run; other KEY=VALUE apply to every cell. "
                        "Sweep files: configs/sweeps/.", epilog=keys_help("sweep"),
@@ -152,8 +184,10 @@ def build_parser() -> argparse.ArgumentParser:
                        "probability of improvement over Prompt-DT) and the compute table (Table 7). Files that "
                        "cannot be used are listed on stderr; the exit status is non-zero only when nothing is "
                        "reportable.")
-    p.add_argument("--runs-dir", nargs="+", default=["runs"], metavar="DIR",
+    p.add_argument("--runs-dir", nargs="+", metavar="DIR",
                    help="folders of runs (or run folders) to report (default: runs)")
+    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
+                   help="runs_dir=DIR: the same as --runs-dir DIR (the only config key a report reads)")
     p.add_argument("--checkpoint", default="last", help="which evaluation to report (default: last; e.g. last_select)")
     p.add_argument("--format", choices=("markdown", "latex"), default="markdown")
     p.add_argument("--table", choices=("1", "3", "7", "agg", "cells", "all"), default="all",
@@ -294,7 +328,11 @@ def _cmd_config(args: argparse.Namespace) -> None:
         for key, default, doc in describe_fields():
             print(f"{key} = {default}\n    {doc}")
         return
-    print(yaml.safe_dump(to_dict(make_config(args.config, args.overrides)), sort_keys=False), end="")
+    from lpdt.envs import check_family_name
+
+    cfg = make_config(args.config, args.overrides)
+    check_family_name(cfg.family)
+    print(yaml.safe_dump(to_dict(cfg), sort_keys=False), end="")
 
 
 def _cmd_families() -> None:
@@ -318,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
     if hint:
         print(f"error: {hint}", file=sys.stderr)
         return 2
-    args = parser.parse_args(argv)
+    args = _parse(parser, argv)
     if args.version:
         import lpdt
 
@@ -342,6 +380,10 @@ def main(argv: list[str] | None = None) -> int:
             from lpdt.config import make_config
             from lpdt.train.loop import resume_config, train
 
+            if args.resume and args.config:
+                raise LpdtError(f"`lpdt train --resume {args.resume}` continues the run under the config it was "
+                                f"trained with, so -c {args.config} would be ignored: drop -c (overrides such as "
+                                "train.steps=N still apply), or drop --resume to train a new run from the preset")
             if args.resume:
                 cfg = resume_config(args.resume, args.overrides)
             else:
@@ -351,14 +393,16 @@ def main(argv: list[str] | None = None) -> int:
             if args.eval:
                 _eval(run_dir, [])
         elif args.command == "eval":
-            _eval(Path(args.run), args.overrides, video=args.video)
+            run, overrides = _eval_target(args)
+            _eval(run, overrides, video=args.video)
         elif args.command == "sweep":
-            from lpdt.sweep import cell_state, load_sweep, run_sweep, select_cells
+            from lpdt.sweep import cell_status, load_sweep, run_sweep, select_cells
 
             sweep = load_sweep(args.config, args.overrides)
             if args.list:
                 for c in select_cells(sweep):
-                    print(f"{cell_state(c):8s} {c.run_dir}")
+                    state, why = cell_status(c)
+                    print(f"{state:8s} {c.run_dir}" + (f"\n         {why}" if why else ""))
             else:
                 run_sweep(sweep)
         elif args.command == "report":
@@ -384,11 +428,24 @@ def main(argv: list[str] | None = None) -> int:
 def _report(args: argparse.Namespace) -> None:
     import json
 
+    from lpdt.errors import ConfigError
     from lpdt.report.build import NothingToReport, build_report, needs, parse_targets, render, to_json
 
+    runs_dirs = list(args.runs_dir or [])
+    for o in args.overrides:
+        key, eq, value = o.partition("=")
+        if key.strip() != "runs_dir" or not eq:
+            raise ConfigError(f"`lpdt report` takes only runs_dir=DIR (or --runs-dir DIR), got {o!r}; its other "
+                              "options are flags (lpdt report -h)")
+        runs_dirs.append(value)
+    targets = parse_targets(args.target)
+    from lpdt.envs import check_family_name
+
+    for fam in targets:
+        check_family_name(fam, what="--target family")
     try:
-        rep = build_report(args.runs_dir, args.checkpoint, reps=args.reps, seed=args.bootstrap_seed,
-                           targets=parse_targets(args.target), plots=args.plots,
+        rep = build_report(runs_dirs or ["runs"], args.checkpoint, reps=args.reps, seed=args.bootstrap_seed,
+                           targets=targets, plots=args.plots,
                            **needs(args.table, json=args.json, plots=args.plots is not None))
     except NothingToReport as e:
         for line in e.skipped:
@@ -397,6 +454,21 @@ def _report(args: argparse.Namespace) -> None:
     for line in rep.skipped:
         print(f"skipped: {line}", file=sys.stderr)
     print(json.dumps(to_json(rep), indent=1) if args.json else render(rep, args.format, args.table), end="")
+
+
+def _eval_target(args: argparse.Namespace) -> tuple[Path, list[str]]:
+    """``lpdt eval``'s run folder and overrides, in any order on the line; no run folder: what to type."""
+    items = [t for t in (args.run, *args.overrides) if t is not None]
+    overrides = [t for t in items if _KEY_VALUE.match(t)]
+    runs = [t for t in items if not _KEY_VALUE.match(t)]
+    if len(runs) == 1:
+        return Path(runs[0]), overrides
+    if runs:
+        raise LpdtError(f"`lpdt eval` evaluates one run folder at a time, got {', '.join(runs)}")
+    found = sorted(str(p.parent) for pat in ("*/config.yaml", "*/*/config.yaml") for p in Path("runs").glob(pat))
+    raise LpdtError("`lpdt eval` needs the run folder to evaluate: lpdt eval runs/<name> [eval.episodes=5 ...]"
+                    + (f", e.g. lpdt eval {found[0]} ({len(found)} run folder(s) under runs/)" if found
+                       else " (`lpdt train` makes one)"))
 
 
 def _eval(run_dir: Path, overrides: list[str], video: str | None = None) -> None:
@@ -410,12 +482,20 @@ def _eval(run_dir: Path, overrides: list[str], video: str | None = None) -> None
 
     if not (run_dir / "config.yaml").is_file():
         raise DataError(f"{str(run_dir)!r} is not a run folder (no config.yaml); `lpdt train` makes one")
-    bad = [o for o in overrides if not o.startswith("eval.") and not o.startswith("device=")]
+    bad = [o for o in overrides if not o.startswith(("eval.", "device=", "data_dir="))]
     if bad:
-        raise LpdtError(f"`lpdt eval` takes only eval.* and device= overrides, got {', '.join(bad)}")
+        raise LpdtError(f"`lpdt eval` takes only eval.*, device= and data_dir= overrides, got {', '.join(bad)}")
     cfg = make_config(base=saved_run_config(read_saved_config(run_dir)),
                       overrides=overrides)
-    res = evaluate_run(run_dir, cfg.eval, device=cfg.device, video=video)
+    from lpdt.data.layout import family_dir
+
+    if not family_dir(cfg.data_dir, cfg.family).is_dir():
+        moved = any(o.startswith("data_dir=") for o in overrides)
+        raise DataError(f"no {cfg.family} data under {cfg.data_dir!r} (the prompts of the test tasks come from it): "
+                        + ("check data_dir=..." if moved else f"if the run's data moved, point at it with "
+                           f"`lpdt eval {run_dir} data_dir=NEW`; else collect it with `lpdt collect -c "
+                           f"{run_dir / 'config.yaml'}`"))
+    res = evaluate_run(run_dir, cfg.eval, data_dir=cfg.data_dir, device=cfg.device, video=video)
     print(f"{res['run']}: return {res['mean']:.2f} ± {res['std']:.2f} over seeds {list(cfg.eval.seeds)} "
           f"on tasks {res['tasks']} ({res['episodes']} episodes each)")
     for path in res.get("video", []):

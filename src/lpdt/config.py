@@ -895,10 +895,13 @@ def saved_run_config(saved: dict[str, Any]) -> dict[str, Any]:
         parts = key.split(".")
         node = out
         for p in parts[:-1]:
-            if not isinstance(node.get(p), dict):
+            if node.get(p) is None:
                 node[p] = {}
+            if not isinstance(node[p], dict):  # a damaged config (``model: 3``): left for the reader to refuse
+                break
             node = node[p]
-        node.setdefault(parts[-1], value)
+        else:
+            node.setdefault(parts[-1], value)
     return out
 
 

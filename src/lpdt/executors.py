@@ -5,7 +5,8 @@ plain function of picklable arguments, called as ``fn(*args, progress=callback)`
 
 - ``serial``: one after another in this process; ``callback`` is the caller's ``on_progress``;
 - ``process``: a spawned :class:`~concurrent.futures.ProcessPoolExecutor` of ``workers``
-  processes (each runs ``initializer`` first); progress travels back through a manager queue;
+  processes (each runs ``initializer`` first); progress travels back through a queue each worker gets as
+  it starts (no manager process);
 - ``ray``: one ``ray.remote`` task per job (``num_cpus`` each) on the cluster at ``ray_address``
   (``None`` starts or joins a local one, as ``ray.init()`` does); ``initializer`` runs inside
   each task, progress is reported per finished job only (``callback`` is None).
@@ -36,14 +37,19 @@ EXECUTORS = ("serial", "process", "ray")
 Progress = Callable[[str, int], None]
 
 
-class QueueProgress:
-    """Picklable progress callback for pool workers: puts ``(kind, n)`` on a manager queue."""
+_WORKER_QUEUE: Any = None
+"""In a pool worker: the progress queue its parent handed it at start (:func:`_pool_worker_init`)."""
 
-    def __init__(self, q: Any) -> None:
+
+class QueueProgress:
+    """Picklable progress callback for pool workers: puts ``(kind, n)`` on a queue (``q``, or the worker's own
+    :data:`_WORKER_QUEUE`, which travels to the worker when it starts and so needs no manager process)."""
+
+    def __init__(self, q: Any = None) -> None:
         self.q = q
 
     def __call__(self, kind: str, n: int) -> None:
-        self.q.put((kind, int(n)))
+        (self.q if self.q is not None else _WORKER_QUEUE).put((kind, int(n)))
 
 
 def _drain(q: Any, on_progress: Progress | None) -> None:
@@ -63,8 +69,12 @@ def _exit_with_parent(parent_pid: int, interval: float) -> None:
     os._exit(1)  # the parent died: nobody wants this job's result; no cleanup that could block
 
 
-def _pool_worker_init(parent_pid: int, initializer: Callable[[], None] | None, interval: float = 1.0) -> None:
-    """First thing in every pool worker: the parent watchdog (a daemon thread), then ``initializer``."""
+def _pool_worker_init(parent_pid: int, initializer: Callable[[], None] | None, interval: float = 1.0,
+                      progress_queue: Any = None) -> None:
+    """First thing in every pool worker: the parent watchdog (a daemon thread), the progress queue, then
+    ``initializer``."""
+    global _WORKER_QUEUE
+    _WORKER_QUEUE = progress_queue
     threading.Thread(target=_exit_with_parent, args=(parent_pid, interval), daemon=True,
                      name="lpdt-parent-watchdog").start()
     if initializer is not None:
@@ -143,12 +153,14 @@ def _run_pool(fn: Callable[..., Any], jobs: Sequence[tuple], workers: int, on_pr
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")
-    with ctx.Manager() as manager:
-        q = manager.Queue()
+    # a plain queue handed to each worker as it starts, not a Manager's: a manager is a server process of its
+    # own, which nothing ends when this process is killed (it and its resource tracker outlived every kill)
+    q = ctx.Queue()
+    try:
         pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx,
-                                   initializer=_pool_worker_init, initargs=(os.getpid(), initializer))
+                                   initializer=_pool_worker_init, initargs=(os.getpid(), initializer, 1.0, q))
         try:
-            futures: dict[Future, int] = {pool.submit(fn, *args, progress=QueueProgress(q)): i
+            futures: dict[Future, int] = {pool.submit(fn, *args, progress=QueueProgress()): i
                                           for i, args in enumerate(jobs)}
             pending = set(futures)
             while pending:
@@ -168,3 +180,6 @@ def _run_pool(fn: Callable[..., Any], jobs: Sequence[tuple], workers: int, on_pr
             raise
         pool.shutdown(wait=True)
         _drain(q, on_progress)
+    finally:
+        q.close()
+        q.cancel_join_thread()  # nothing of ours is left to put on it; never block the exit on it

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 import yaml
 
 from lpdt.config import LEGACY_VALUES, Config, config_from_dict, parse_yaml, saved_run_config, to_dict
-from lpdt.errors import DataError
+from lpdt.errors import DataError, LpdtError
 
 if TYPE_CHECKING:
     from torch import nn
@@ -135,6 +135,11 @@ def read_saved_config(run_dir: str | Path) -> dict[str, Any]:
                         "restore it (e.g. from results/ or git) or delete the run folder to train it again") from None
     if not isinstance(data, dict):
         raise DataError(f"{path}: not a config mapping; restore it or delete the run folder to train it again")
+    try:  # valid YAML, but not a config (a section overwritten by a value, a garbled key ...)
+        config_from_dict(saved_run_config(data))
+    except LpdtError as e:
+        raise DataError(f"{path}: not a valid run config ({e}); restore it (e.g. from results/ or git) or delete "
+                        "the run folder to train it again") from None
     return data
 
 
@@ -148,7 +153,16 @@ def read_run_info(run_dir: str | Path) -> RunInfo:
     path = Path(run_dir) / "run.json"
     if not path.is_file():
         raise DataError(f"{str(run_dir)!r} is not an lpdt run folder (no run.json); train one with `lpdt train`")
-    return RunInfo(**json.loads(path.read_text()))
+    fix = ("restore it (e.g. from results/ or git), or rewrite it from the run's data with "
+           f"`lpdt train --resume {run_dir}`")
+    try:
+        data = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError, OSError) as e:
+        raise DataError(f"{path} is damaged (not valid JSON: {e}); {fix}") from None
+    try:
+        return RunInfo(**data)
+    except TypeError as e:  # not an object, or keys missing / unknown
+        raise DataError(f"{path} is damaged (not a run description: {e}); {fix}") from None
 
 
 def load_run(

@@ -23,12 +23,15 @@ overrides ← the grid values ← the command line's ``KEY=VALUE`` (``sweep.*`` 
 itself). Each cell trains and then evaluates (``eval.*``). Re-running a sweep skips finished cells
 (their eval file exists), resumes stopped ones from their last checkpoint, and refuses a cell whose
 saved config differs from the one the sweep now asks for (naming the keys), since mixing them
-would report one config's results under another's name.
+would report one config's results under another's name. Where data and runs live (:data:`PATH_KEYS`) is
+not part of that comparison, and a command line's ``data_dir=``/``runs_dir=`` renames no cell (a cell's
+name hashes the sweep file's own settings, so moving a data or runs folder keeps every finished cell).
 """
 
 from __future__ import annotations
 
 import itertools
+import json
 import os
 import time
 from dataclasses import dataclass, field
@@ -37,7 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from lpdt.config import Config, config_from_dict, load_yaml, make_config, parse_yaml, saved_run_config, to_dict
-from lpdt.errors import ConfigError
+from lpdt.errors import ConfigError, DataError
 from lpdt.executors import EXECUTORS, run_jobs
 from lpdt.methods import METHODS
 from lpdt.runs import read_saved_config
@@ -45,6 +48,8 @@ from lpdt.runs import read_saved_config
 _SPEC_KEYS = ("name", "base", "extends", "overrides", "methods", "grid", "family_overrides", "collect", "sweep",
               "description")
 _SWEEP_KEYS = ("executor", "workers", "ray_address", "only")
+PATH_KEYS = ("data_dir", "runs_dir")
+"""Where a cell's data and run live: not part of what the cell is (its saved config may differ in them)."""
 
 
 @dataclass(frozen=True)
@@ -146,8 +151,18 @@ def select_cells(sweep: Sweep) -> list[Cell]:
     bad = sorted(set(want) - keys)
     if bad:
         raise ConfigError(f"sweep.only: {bad} not among the grid keys {sorted(keys)}")
-    return [c for c in sweep.cells
-            if all(str({"method": c.method, **c.values}[k]) in vals for k, vals in want.items())]
+    have = {k: list(dict.fromkeys(str({"method": c.method, **c.values}[k]) for c in sweep.cells)) for k in want}
+    for k, vals in want.items():
+        missing = sorted(vals - set(have[k]))
+        if missing:
+            raise ConfigError(f"sweep.only={sweep.options.only}: {k}={'|'.join(missing)} matches no cell; "
+                              f"the grid's values of {k}: {'|'.join(have[k])}")
+    chosen = [c for c in sweep.cells
+              if all(str({"method": c.method, **c.values}[k]) in vals for k, vals in want.items())]
+    if not chosen:
+        grid = "; ".join(f"{k}: {'|'.join(v)}" for k, v in have.items())
+        raise ConfigError(f"sweep.only={sweep.options.only}: no cell has all of these values together ({grid})")
+    return chosen
 
 
 def _resolve_base(base: str | None, sweep_file: Path) -> str | None:
@@ -194,9 +209,17 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None) -> Sweep:
     from lpdt.runs import config_hash
 
     path = Path(path)
+    if not path.is_file():
+        here = Path("configs") / "sweeps"
+        known = sorted(p.name for p in here.glob("*.yaml")) if here.is_dir() else []
+        raise ConfigError(f"sweep file {str(path)!r} not found; sweep files live in configs/sweeps/"
+                          + (f" ({', '.join(known[:8])}{', ...' if len(known) > 8 else ''})" if known else ""))
     spec = _read_spec(path)
     name = str(spec.get("name") or path.stem)
     sweep_over, cell_over = _split_overrides(list(overrides or []))
+    # where data and runs live is not what a cell is: a command line's data_dir=/runs_dir= moves them without
+    # renaming a cell (its name hashes the sweep file's own settings)
+    cell_over_id = [o for o in cell_over if o.partition("=")[0].strip() not in PATH_KEYS]
     options = _options({**(spec.get("sweep") or {}), **sweep_over})
     base = _resolve_base(spec.get("base"), path)
     common = [str(o) for o in _as_list(spec.get("overrides") or [], "overrides")]
@@ -223,8 +246,9 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None) -> Sweep:
             cfg = make_config(base, ov)
         except ConfigError as e:
             raise ConfigError(f"sweep {path}, cell {method} {v}: {e}") from None
+        id_cfg = cfg if cell_over_id == cell_over else make_config(base, ov[: len(ov) - len(cell_over)] + cell_over_id)
         t = cfg.train
-        cell_name = (f"{method}_{_fmt(cfg.family)}_{t.quality}-r{t.ratio}_{config_hash(cfg)}_s{t.seed}")
+        cell_name = (f"{method}_{_fmt(cfg.family)}_{t.quality}-r{t.ratio}_{config_hash(id_cfg)}_s{t.seed}")
         cfg = config_from_dict({**to_dict(cfg), "name": cell_name, "method": method,
                                 "runs_dir": str(Path(cfg.runs_dir) / name)})
         cells.append(Cell(method, v, cfg))
@@ -290,15 +314,44 @@ def cell_state(cell: Cell) -> str:
     if "method" not in saved:  # run before runs stored their method name: the label is not a difference
         want.pop("method", None)
         have.pop("method", None)
+    for d in (want, have):  # a moved data or runs folder is the same experiment
+        for k in PATH_KEYS:
+            d.pop(k, None)
     diff = _differences(have, want)
     if diff:
-        raise ConfigError(
-            f"sweep cell {run} was run with another config ({'; '.join(diff[:4])}); delete that folder to rerun it, "
-            "or give the sweep another name"
+        raise CellMismatch(
+            f"sweep cell {run} was run with another config ({'; '.join(diff[:4])}); to run this config, give the "
+            "sweep another name (or move that folder away)"
         )
-    if (run / "eval" / f"{cell.config.eval.checkpoint}.json").is_file():
+    ev = run / "eval" / f"{cell.config.eval.checkpoint}.json"
+    if ev.is_file():
+        try:
+            ok = isinstance(json.loads(ev.read_text()), dict)
+        except (json.JSONDecodeError, UnicodeDecodeError, OSError):
+            ok = False
+        if not ok:
+            raise DataError(f"{ev} is damaged (not a JSON object); delete it and re-run the sweep to evaluate the "
+                            "cell again (its training is kept)")
         return "done"
+    if (run / "checkpoints" / "last.json").is_file():  # a damaged pointer: said now, not after other cells ran
+        from lpdt.train.checkpoint import checkpoint_step
+
+        checkpoint_step(run)
     return "stopped"
+
+
+class CellMismatch(ConfigError):
+    """A cell's run folder holds a run of another config."""
+
+
+def cell_status(cell: Cell) -> tuple[str, str]:
+    """:func:`cell_state`, or ``("mismatch" | "damaged", why)`` instead of its error (for ``--list``)."""
+    try:
+        return cell_state(cell), ""
+    except CellMismatch as e:
+        return "mismatch", str(e)
+    except DataError as e:
+        return "damaged", str(e)
 
 
 def run_cell(config: dict[str, Any], progress: Any = None) -> dict[str, Any]:

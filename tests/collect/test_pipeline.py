@@ -92,6 +92,59 @@ def test_resume_rolls_out_missing_datasets_without_retraining(tmp_path: Path) ->
         np.testing.assert_array_equal(a.actions, b.actions)
 
 
+@pytest.mark.parametrize("backend", ["ensemble", "sb3"])
+def test_a_collection_stopped_during_sac_finishes_when_run_again(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                 backend: str) -> None:
+    """Ctrl-C in the SAC stage, when task 2's checkpoints are on disk but no dataset is: the second run
+    keeps task 2's checkpoint file (not retrained), trains only tasks 3 and 9, and writes every dataset;
+    task 2's data equal those of a collection that was never stopped."""
+    import lpdt.collect.jobs as jobs
+
+    cfg = tiny(tmp_path / "stopped", "collect.tasks=[2,3,9]", f"collect.backend={backend}")
+    with monkeypatch.context() as m:
+        if backend == "ensemble":  # one job trains the three tasks together, then saves their files in turn
+            real_save, saved = jobs.save_task_checkpoints, []
+
+            def save_then_stop(path, task, *a, **k):
+                if saved:
+                    raise KeyboardInterrupt
+                saved.append(task)
+                return real_save(path, task, *a, **k)
+
+            m.setattr(jobs, "save_task_checkpoints", save_then_stop)
+        else:  # one job per task: stop task 2's job after its SAC, before its rollouts
+
+            def stop(*a, **k):
+                raise KeyboardInterrupt
+
+            m.setattr(jobs, "score_checkpoints", stop)
+        with pytest.raises(KeyboardInterrupt):
+            collect(cfg, progress=False)
+    data = tmp_path / "stopped"
+    ck = {t: checkpoint_path(data, FAM, t) for t in (2, 3, 9)}
+    assert ck[2].is_file() and not ck[3].exists() and not ck[9].exists()
+    assert all(st.dataset_info(data, FAM, t, q) is None for t in (2, 3, 9) for q in ("medium", "expert", st.PROMPT))
+    ck2 = ck[2].stat().st_mtime_ns
+
+    trained: list[list[int]] = []
+    real_train = jobs._train
+    monkeypatch.setattr(jobs, "_train", lambda c, fam, tasks, *a: (trained.append(list(tasks)),
+                                                                  real_train(c, fam, tasks, *a))[1])
+    collect(cfg, progress=False)
+    assert sorted(t for ts in trained for t in ts) == [3, 9]  # task 2 was only rolled out
+    assert ck[2].stat().st_mtime_ns == ck2
+    assert len(st.read_manifest(data, FAM)["datasets"]) == 3 * 4  # medium, expert, mixed, prompt of each task
+    st.verify_checksums(data, FAM)
+
+    collect(tiny(tmp_path / "whole", "collect.tasks=[2,3,9]", f"collect.backend={backend}"), progress=False)
+    for q in ("medium", "expert"):
+        a = st.load_episodes(data, FAM, q, [2])[2]
+        b = st.load_episodes(tmp_path / "whole", FAM, q, [2])[2]
+        assert len(a) == len(b) == 4
+        for x, y in zip(a, b, strict=True):
+            np.testing.assert_array_equal(x.actions, y.actions)
+
+
 def test_rollout_noise_rerolls_the_data_but_reuses_the_sac_checkpoints(tmp_path: Path) -> None:
     import shutil
 
@@ -133,11 +186,37 @@ def test_sb3_backend_through_the_pipeline(tmp_path: Path) -> None:
     assert info["backend"] == "sb3" and info["n_episodes"] == 4
 
 
-def test_process_pool_executor(tmp_path: Path) -> None:
+def run_job_with_pid(*args, progress=None):
+    """``run_job``, returning also the id of the process it ran in (module level: pool workers import it)."""
+    import os
+
+    from lpdt.collect.jobs import run_job
+
+    return os.getpid(), run_job(*args, progress=progress)
+
+
+def test_process_pool_executor(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """executor=process: one job per task, each run in a pool worker (not here), every dataset written."""
+    import os
+
+    import lpdt.collect.pipeline as pipeline
+    from lpdt.collect.jobs import run_job
+
+    pids: list[int] = []
+    real = pipeline.run_jobs
+
+    def spy(fn, jobs, *a, **k):
+        assert fn is run_job
+        out = real(run_job_with_pid, jobs, *a, **k)
+        pids.extend(p for p, _ in out)
+        return [r for _, r in out]
+
+    monkeypatch.setattr(pipeline, "run_jobs", spy)
     cfg = make_config(overrides=[f"data_dir={tmp_path}", "collect.tasks=[7,8]", "collect.executor=process",
                                  "collect.workers=2", *TINY])
     collect(cfg, progress=True)
     assert len(st.read_manifest(tmp_path, FAM)["datasets"]) == 8
+    assert len(pids) == 2 and os.getpid() not in pids, f"collection jobs ran in this process ({os.getpid()}): {pids}"
 
 
 def test_bad_settings_are_config_errors(tmp_path: Path) -> None:
@@ -149,11 +228,23 @@ def test_bad_settings_are_config_errors(tmp_path: Path) -> None:
         collect(make_config(overrides=["family=nope", f"data_dir={tmp_path}"]), progress=False)
 
 
-def test_ray_missing_gives_the_install_hint(tmp_path: Path) -> None:
-    try:
-        import ray  # noqa: F401
-    except ImportError:
-        with pytest.raises(MissingDependency, match=r"pip install 'lpdt\[ray\]'"):
-            collect(tiny(tmp_path, "collect.executor=ray"), progress=False)
-    else:
-        pytest.skip("ray is installed")
+def test_ray_missing_gives_the_install_hint(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """executor=ray without Ray: one error naming the install command (Ray is hidden where it is installed)."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` now raises ImportError
+    with pytest.raises(MissingDependency, match=r"pip install 'lpdt\[ray\]'"):
+        collect(tiny(tmp_path, "collect.executor=ray"), progress=False)
+    assert not list(tmp_path.rglob("*.hdf5"))  # refused before any work
+
+
+def test_medium_and_expert_from_one_checkpoint_is_warned(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """A budget of one SAC checkpoint gives every task's medium and expert data from that one policy: said."""
+    collect(tiny(tmp_path, "collect.tasks=[5]", "collect.sac_steps=20", "collect.checkpoint_every=20",
+                 "collect.qualities=[medium,expert]"), progress=False)
+    err = capsys.readouterr().err
+    assert "warning: the medium and expert data of 1 task(s) (5) come from the same SAC checkpoint" in err
+    assert "collect.sac_steps=20 saves 1 checkpoint(s)" in err
+    collect(tiny(tmp_path / "b", "collect.tasks=[5]", "collect.qualities=[expert]",
+                 "collect.sac_steps=20", "collect.checkpoint_every=20"), progress=False)
+    assert "warning" not in capsys.readouterr().err  # no medium data: nothing to warn about

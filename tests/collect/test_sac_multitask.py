@@ -89,7 +89,11 @@ def test_multitask_learns_point_robot(fam) -> None:
 
 
 def test_multitask_backend_through_the_pipeline(tmp_path: Path) -> None:
+    """backend=multitask: the tasks' saved actors are one network (every tensor shared) with the task input
+    folded into the first layer's bias (the only tensor that differs); per-task SAC shares nothing."""
+    from lpdt.collect.jobs import checkpoint_path
     from lpdt.collect.pipeline import collect
+    from lpdt.collect.policy import ACTOR_KEYS, load_task_checkpoints
     from lpdt.data import storage as st
     from tests.collect.test_pipeline import FAM, tiny
 
@@ -97,3 +101,12 @@ def test_multitask_backend_through_the_pipeline(tmp_path: Path) -> None:
     for t in (2, 5):
         info = st.dataset_info(tmp_path, FAM, t, "expert")
         assert info["backend"] == "multitask" and info["n_episodes"] == 4
+    a, b = (load_task_checkpoints(checkpoint_path(tmp_path, FAM, t)) for t in (2, 5))
+    assert a.steps == b.steps == [20, 40, 60]
+    for s in a.steps:
+        for k in ACTOR_KEYS:
+            same = torch.equal(a.actor[s][k], b.actor[s][k])
+            if k == "l0.bias":
+                assert not same, f"step {s}: tasks 2 and 5 have the same first-layer bias (no task input)"
+            else:
+                assert same, f"step {s}: {k} differs between tasks 2 and 5: not one shared network"

@@ -21,9 +21,9 @@ K, KP = 6, 3
 CLS = {"dt": PromptDT, "reinformer": PromptReinformer, "edt": PromptEDT}
 
 
-def _model(variant: str, backbone: BackboneConfig) -> torch.nn.Module:
+def _model(variant: str, backbone: BackboneConfig, **mkw: object) -> torch.nn.Module:
     torch.manual_seed(0)
-    cfg = ModelConfig(variant=variant, context_len=K, prompt_len=KP, backbone=backbone)
+    cfg = ModelConfig(variant=variant, context_len=K, prompt_len=KP, backbone=backbone, **mkw)
     model = CLS[variant](cfg, 2, 2, 20, 3, action_high=torch.tensor([0.1, 0.1]))
     with torch.no_grad():  # LoRA's B starts at zero: make the adapters matter
         for name, p in model.named_parameters():
@@ -42,23 +42,32 @@ def _backbone(kind: str, lm_dirs: dict) -> BackboneConfig:
                           position_embeddings=kind == "gpt2_wpe")
 
 
-def _prompts(short: bool) -> list[dict[str, np.ndarray]]:
+#: prompt episode lengths of the two tasks: by default a mixed batch, a 2-step prompt episode (shorter than
+#: K* = 3: its window is left-padded, prompt positions skip the pad) beside a full-length one, so each row
+#: must keep its own prompt mask, length and positions (row 0's for every row gives other actions)
+MIXED, SHORT = (2, 20), (2, 2)
+
+
+def _prompts(lengths: tuple[int, int]) -> list[dict[str, np.ndarray]]:
     fam = get_family("point_robot")
     tasks = fam.test_tasks[:2]
-    # a 2-step prompt episode is shorter than K* = 3: its window is left-padded (prompt positions skip the pad)
-    eps = make_episodes(tasks, n_eps=1, T=2 if short else 20, obs_dim=2, act_dim=2)
-    for es in eps.values():
-        es[0].observations[:] = es[0].observations / 1000.0  # keep inputs O(1)
     rng = np.random.default_rng(0)
-    return [prompt_window(eps[t][0], KP, rng) for t in tasks for _ in range(2)]
+    out = []
+    for t, T in zip(tasks, lengths, strict=True):
+        ep = make_episodes([t], n_eps=1, T=T, obs_dim=2, act_dim=2)[t][0]
+        ep.observations[:] = ep.observations / 1000.0  # keep inputs O(1)
+        w = prompt_window(ep, KP, rng)
+        assert w["mask"].sum() == min(T, KP)
+        out += [w, w]  # the task's two episodes
+    return out
 
 
-def _rollout(model: torch.nn.Module, variant: str, fast: bool, short: bool = False, device: str = "cpu",
-             **ekw: object) -> np.ndarray:
+def _rollout(model: torch.nn.Module, variant: str, fast: bool, lengths: tuple[int, int] = MIXED,
+             device: str = "cpu", **ekw: object) -> np.ndarray:
     fam = get_family("point_robot")
     norm = StateNorm(np.zeros(2, np.float32), np.full(2, 0.5, np.float32))
     ecfg = EvalConfig(fast=fast, **ekw)
-    pol = make_policy(model, model.cfg, ecfg, _prompts(short), norm, 10.0, 0.0, fam.max_episode_steps, 2, device)
+    pol = make_policy(model, model.cfg, ecfg, _prompts(lengths), norm, 10.0, 0.0, fam.max_episode_steps, 2, device)
     assert supports_fast(model) and isinstance(pol, (FastDTPolicy, FastReinformerPolicy, FastEDTPolicy)) == fast
     run_batched(fam, fam.test_tasks[:2], 2, pol, seed=0)
     return pol.actions.copy()  # [N, T, act]
@@ -76,6 +85,7 @@ CASES = [
 
 @pytest.mark.parametrize("variant,kind,ekw", CASES, ids=[f"{v}-{k}-{e.get('rein_inference', '')}" for v, k, e in CASES])
 def test_fast_rollout_gives_the_plain_actions(variant: str, kind: str, ekw: dict, lm_dirs: dict) -> None:
+    """Same actions on a batch whose rows have prompts of different lengths (MIXED)."""
     model = _model(variant, _backbone(kind, lm_dirs))
     plain = _rollout(model, variant, False, **ekw)
     fast = _rollout(model, variant, True, **ekw)
@@ -85,10 +95,23 @@ def test_fast_rollout_gives_the_plain_actions(variant: str, kind: str, ekw: dict
 
 @pytest.mark.parametrize("kind", ["scratch_wpe", "llama"])
 def test_fast_rollout_with_a_left_padded_prompt(kind: str, lm_dirs: dict) -> None:
-    """Prompt padding: the cached prompt keeps its mask and the window's positions skip the pad."""
+    """Prompt padding on every row: the cached prompt keeps its mask and the window's positions skip the pad."""
     model = _model("dt", _backbone(kind, lm_dirs))
-    np.testing.assert_allclose(_rollout(model, "dt", True, short=True), _rollout(model, "dt", False, short=True),
+    np.testing.assert_allclose(_rollout(model, "dt", True, SHORT), _rollout(model, "dt", False, SHORT),
                                atol=2e-6, rtol=1e-5)
+
+
+@pytest.mark.parametrize("variant,text_lm,ekw", [("dt", "gpt2", {}), ("dt", "llama", {}),
+                                                 ("reinformer", "gpt2", {"rein_inference": "predicted"})],
+                         ids=["dt-gpt2", "dt-llama", "reinformer-gpt2"])
+def test_fast_rollout_with_a_text_embedded_prompt(variant: str, text_lm: str, ekw: dict, lm_dirs: dict) -> None:
+    """model.prompt_embed=text (a frozen LM embeds the prompt) takes the fast path by default: same actions."""
+    model = _model(variant, _backbone("scratch", lm_dirs), prompt_embed="text", text_lm=str(lm_dirs[text_lm]))
+    assert type(model.prompt_embed).__name__ == "TextPromptEmbedding"
+    plain = _rollout(model, variant, False, **ekw)
+    fast = _rollout(model, variant, True, **ekw)
+    assert np.abs(plain).max() > 1e-3 and np.unique(plain.round(6)).size > 10, "a non-trivial policy"
+    np.testing.assert_allclose(fast, plain, atol=2e-6, rtol=1e-5)
 
 
 def test_fast_dt_runs_three_tokens_per_step_then_the_window_up_to_s_t(lm_dirs: dict) -> None:

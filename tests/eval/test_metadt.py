@@ -68,18 +68,69 @@ def test_histories_in_the_policy_are_the_envs_own_last_transitions(trained):
     assert "prompt_states" not in pol.context(3)
 
 
+def test_policy_histories_equal_the_samplers_for_a_replayed_episode():
+    """Train/test parity: replaying a training episode through the policy gives, at every step, the same
+    ``hist_*`` as the sampler builds for the window ending there (states normalised by the same,
+    non-trivial norm)."""
+    from lpdt.data.metadt_sampler import MetaDTSampler, histories
+    from lpdt.eval.metadt import blank_window
+    from tests.models.test_metadt import toy_data
+
+    eps, prompts = toy_data([0, 1], n_eps=2, n_prompts=1)
+    K, h = 4, 3
+    s = MetaDTSampler(eps, prompts, [0, 1], horizon=h, context_len=K, prompt_len=3, batch_per_task=1,
+                      rtg_scale=10.0)
+    norm = s.norm
+    assert not np.allclose(norm.mean, 0.0) and not np.allclose(norm.std, 1.0)
+    e = 3  # task 1's second episode
+    ep, tab = eps[1][1], s.data
+    assert np.array_equal(tab.states[tab.ep_start[e]: tab.ep_start[e] + tab.ep_len[e]], ep.observations)
+    pol = MetaDTPolicy(None, [blank_window(3, 2, 2)], norm, 10.0, 0.0, K, 20, 2, horizon=h, use_prompt=False)
+    pol.reset(1)
+    for t in range(len(ep)):
+        pol.record(ep.observations[t][None], t)
+        steps = np.arange(t - K + 1, t + 1)  # the window of K steps ending at t, left-padded
+        want = histories(tab, tab.ep_start[e] + np.clip(steps, 0, None), steps >= 0, norm, h)
+        got = pol.histories(t)
+        for k in ("hist_states", "hist_actions", "hist_rewards"):
+            np.testing.assert_allclose(got[k][0].numpy(), want[k], rtol=1e-5, atol=1e-6, err_msg=f"{k} at step {t}")
+        pol.actions[:, t] = ep.actions[t]  # what the agent did, then what the env gave
+        pol.observe(ep.rewards[t][None])
+    assert np.abs(want["hist_states"]).sum() > 0
+
+
 def test_evaluate_few_shot_uses_the_complementary_demo_window(trained, toy_store):  # noqa: F811
+    """The prompt each evaluated env receives: in a demo of its task, the world model's highest-error window."""
     model, cfg, info = trained()
     ecfg = loop.replace(cfg.eval, episodes=2, seeds=(0,))
-    res = ev.evaluate_model(model, cfg, info, ecfg)
+    got = []
+
+    def capture(pol):  # the policy that is rolled out, as evaluate_model built it
+        got.append({k: v.cpu().numpy() for k, v in pol.prompt.items()})
+        return pol
+
+    res = ev.evaluate_model(model, cfg, info, ecfg, wrap_policy=capture)
     assert res["metadt_prompt"] == "complementary" and len(res["timing"]["prompt_s"]) == 1
-    assert set(res["seeds"][0]["per_task"]) == {45, 46, 47, 48, 49}
-    # the chosen windows: in a demo of the task, the world model's highest-error window
+    tasks = [45, 46, 47, 48, 49]
+    assert set(res["seeds"][0]["per_task"]) == set(tasks)
+    (prompt,) = got
+    assert prompt["prompt_timesteps"].shape == (len(tasks) * 2, 3)  # tasks x episodes, K* = 3
     norm = StateNorm.from_dict(info.norm)
-    wins = complementary_prompts(model, cfg, norm, toy_store.prompts, [45, 46], np.random.default_rng(0))
-    for t, w in wins.items():
-        starts = [select_start(episode_errors(model.world, ep, norm, 3, 1.0), 3, 3) for ep in toy_store.prompts[t]]
-        assert int(w["timesteps"][0]) in starts and w["mask"].all()
+    assert not np.allclose(norm.std, 1.0)  # a real normalisation: states are compared as the model reads them
+    for i, t in enumerate(t for t in tasks for _ in range(2)):
+        # the complementary windows of the task's demos (one of them was drawn)
+        wins = []
+        for ep in toy_store.prompts[t]:
+            start = select_start(episode_errors(model.world, ep, norm, 3, 1.0), 3, 3)
+            wins.append((start, norm.apply(ep.observations[start:start + 3])))
+        assert prompt["prompt_mask"][i].all()
+        assert any(int(prompt["prompt_timesteps"][i, 0]) == start and np.allclose(prompt["prompt_states"][i], states,
+                                                                                     atol=1e-5)
+                   for start, states in wins), (
+            f"env {i} (task {t}) got the prompt window at steps {prompt['prompt_timesteps'][i].tolist()}, not "
+            f"the highest-error window of a demo (starts {[w[0] for w in wins]})")
+    # both episodes of a task share its window
+    np.testing.assert_array_equal(prompt["prompt_timesteps"][0::2], prompt["prompt_timesteps"][1::2])
 
 
 def test_evaluate_zero_shot_runs_without_a_prompt(trained, monkeypatch):
@@ -114,6 +165,50 @@ def test_evaluate_with_own_rollouts_spends_a_reported_budget(trained, toy_store)
     demo_states = np.concatenate([ep.observations for ep in toy_store.prompts[45]])
     assert not any(np.allclose(w["states"][0], s) for s in demo_states)  # not a demonstration's state
     np.testing.assert_allclose(np.diff(w["states"], axis=0), w["actions"][:-1].clip(-0.1, 0.1), atol=1e-5)
+
+
+def test_own_rollout_prompt_comes_from_one_of_the_3_best_episodes(trained, monkeypatch):
+    """eval.metadt_prompt_source=own: of 6 own episodes with known, distinct returns, the window is cut
+    from one of the 3 best (never from the 3 worst), whatever the draw among them."""
+    import lpdt.eval.metadt as em
+
+    model, cfg, info = trained()
+    ecfg = loop.replace(cfg.eval, episodes=1, seeds=(0,), metadt_prompt_source="own", metadt_own_episodes=6)
+    fam = get_family("point_robot")
+    norm = StateNorm.from_dict(info.norm)
+    speed = np.array([0.02, 0.1, 0.05, 0.0, 0.08, 0.03])  # env i walks straight to the goal at speed[i]
+    goal = np.asarray(fam.task_params(45)["goal"], np.float32)
+    step = (speed[:, None] * (goal / np.linalg.norm(goal))[None]).astype(np.float32)  # [6, 2]
+    seen = {}
+    real_run = em.run_batched
+
+    def scripted_run(fam_, tasks, n, pol, seed, **kw):
+        def act(obs, t):  # the policy keeps its history as usual; only its actions are scripted
+            pol.record(obs, t)
+            pol.actions[:, t] = step
+            return step.copy()
+
+        pol.act = act
+        res = real_run(fam_, tasks, n, pol, seed, **kw)
+        seen["returns"] = res.returns[0].copy()
+        seen["eps"] = pol.episodes(list(tasks) * n)
+        return res
+
+    monkeypatch.setattr(em, "run_batched", scripted_run)
+    chosen = set()
+    for draw in range(6):
+        wins, used = em.own_rollout_prompts(model, cfg, ecfg, fam, norm, info.rtg_scale, 0.0, [45],
+                                            np.random.default_rng(draw), 0)
+        w, returns = wins[45], seen["returns"]
+        assert used == 6 and len(set(np.round(returns, 6))) == 6  # six different returns
+        start = int(w["timesteps"][0])
+        src = [k for k, ep in enumerate(seen["eps"]) if np.allclose(ep.observations[start:start + 3], w["states"])]
+        assert len(src) == 1, f"the window matches own episodes {src}"
+        rank = int(np.sum(returns > returns[src[0]]))  # 0: the best episode
+        assert rank < 3, f"the prompt came from own episode {src[0]} (return {returns[src[0]]:.2f}, rank {rank} of " \
+                         f"{np.round(np.sort(returns)[::-1], 2).tolist()}), not one of the 3 best"
+        chosen.add(src[0])
+    assert len(chosen) > 1  # the draw does pick among the best, not always the same one
 
 
 def test_own_rollout_results_are_saved_beside_the_demo_results(tmp_path, toy_store, monkeypatch):  # noqa: F811

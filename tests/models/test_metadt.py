@@ -238,9 +238,12 @@ def test_histories_are_the_previous_transitions_of_the_same_episode(tmp_path, to
     tab = sampler.data
     ep = 5
     idx = tab.ep_start[ep] + np.arange(4)  # steps 0..3 of episode 5
-    h = histories(tab, idx, np.ones(4, bool), StateNorm(np.zeros(2, np.float32), np.ones(2, np.float32)), 3)
+    norm = StateNorm(np.array([0.5, -1.0], np.float32), np.array([2.0, 0.25], np.float32))  # not the identity
+    h = histories(tab, idx, np.ones(4, bool), norm, 3)
     assert np.all(h["hist_states"][0] == 0)  # step 0: nothing before it
-    np.testing.assert_array_equal(h["hist_states"][3], tab.states[idx[:3]])  # step 3 sees steps 0, 1, 2
+    # step 3 sees steps 0, 1, 2, normalised as the policy's states are
+    np.testing.assert_allclose(h["hist_states"][3], (tab.states[idx[:3]] - norm.mean) / norm.std, rtol=1e-6)
+    assert not np.allclose(h["hist_states"][3], tab.states[idx[:3]])
     np.testing.assert_array_equal(h["hist_rewards"][2, :, 0], [0.0, tab.rewards[idx[0]], tab.rewards[idx[1]]])
     assert list(history_offsets(3)) == [-3, -2, -1]
 

@@ -25,6 +25,23 @@ def _losses(run_dir):
     return [r["loss"] for r in loop.read_metrics(run_dir / "metrics.jsonl") if "loss" in r]
 
 
+def assert_timestep_rows_trained(model, before, batches):
+    """The timestep tables: the rows of the timesteps that ``batches`` use (unmasked steps) moved, every other
+    row stayed put (no gradient, no weight decay; 45 tasks' windows often use every step of the trajectory)."""
+    tables = [n for n, p in model.named_parameters() if n.endswith("timestep.weight") and p.requires_grad]
+    assert any(n.startswith("traj_embed.") for n in tables) and any(n.startswith("prompt_embed.") for n in tables)
+    for n in tables:
+        key = "prompt_" if n.startswith("prompt_embed.") else ""
+        used = torch.unique(torch.cat([b[f"{key}timesteps"][b[f"{key}mask"].bool()] for b in batches]))
+        after = dict(model.named_parameters())[n].detach()
+        moved = (before[n] != after).any(dim=1)  # [max_timestep]
+        assert moved[used].all(), f"{n}: rows {used[~moved[used]].tolist()} of timesteps in the batch did not train"
+        unused = torch.ones_like(moved)
+        unused[used] = False
+        assert not moved[unused].any(), f"{n}: rows {unused.nonzero().flatten().tolist()} of timesteps not in the " \
+                                        "batch changed"
+
+
 @pytest.mark.parametrize("reg", ["none", "classifier", "infonce"])
 def test_one_step_changes_every_trainable_tensor(tmp_path, fake_data, reg):
     cfg = tiny_cfg(tmp_path, f"model.reg={reg}", "train.lr=1e-2")
@@ -41,6 +58,7 @@ def test_one_step_changes_every_trainable_tensor(tmp_path, fake_data, reg):
             if n.startswith("traj_embed.timestep") or n.startswith("prompt_embed.timestep"):
                 continue  # rows of unseen timesteps stay put; checked below on the used rows
             assert not torch.equal(before[n], p.detach()), f"{n} did not train"
+    assert_timestep_rows_trained(model, before, [batch])
     if reg != "none":
         assert any(n.startswith("prompt_encoder") for n, _ in model.named_parameters())
 
@@ -309,3 +327,81 @@ def test_wandb_offline_logs_config_and_metrics(tmp_path, fake_data, monkeypatch)
         time.sleep(0.1)
     assert b"0.0042" in stream and b"warmup_steps" in stream  # the resolved config as hyperparameters
     assert b"action_mse" in stream and b"grad_norm" in stream  # the metrics
+
+
+def test_resume_refuses_a_run_whose_checkpoints_are_gone(tmp_path, fake_data):
+    """A run whose checkpoints/ was deleted would restart at step 0 and overwrite its log: refused, log intact."""
+    import shutil
+
+    run = loop.train(tiny_cfg(tmp_path), progress=False)
+    (run / "eval").mkdir()
+    (run / "eval" / "last.json").write_text("{}")
+    log = (run / "metrics.jsonl").read_text()
+    shutil.rmtree(run / "checkpoints")
+    with pytest.raises(DataError, match=r"checkpoints are gone .* logs training to step 6 .*Restore"):
+        loop.train(loop.resume_config(run), resume=True, progress=False)
+    assert (run / "metrics.jsonl").read_text() == log
+    # step folders left but their pointer lost: the pointer to write is named, nothing is touched
+    run2 = loop.train(tiny_cfg(tmp_path, "name=t2"), progress=False)
+    (run2 / "checkpoints" / "last.json").unlink()
+    log2 = (run2 / "metrics.jsonl").read_text()
+    with pytest.raises(DataError, match='write {"step": 6, "path": "step_00000006"} into it'):
+        loop.train(loop.resume_config(run2), resume=True, progress=False)
+    assert (run2 / "metrics.jsonl").read_text() == log2
+
+
+def test_resume_refuses_overrides_that_change_the_run(tmp_path, fake_data):
+    run = loop.train(tiny_cfg(tmp_path), progress=False)
+    saved = (run / "config.yaml").read_text()
+    with pytest.raises(ConfigError, match=r"model.reg would change it \(model.reg: 'none' -> 'infonce'\)"):
+        loop.resume_config(run, ["model.reg=infonce"])
+    with pytest.raises(ConfigError, match="train.seed"):
+        loop.resume_config(run, ["train.seed=3"])
+    loop.resume_config(run, ["train.steps=9", "eval.episodes=2", "train.log_every=3", f"data_dir={tmp_path}"])
+    # fewer steps than the run has: said, and the saved config (6 steps) is not rewritten to claim 3
+    with pytest.raises(ConfigError, match=r"already trained to step 6, past train.steps=3.*eval.checkpoint=3"):
+        loop.train(loop.resume_config(run, ["train.steps=3"]), resume=True, progress=False)
+    assert (run / "config.yaml").read_text() == saved
+
+
+def test_damaged_run_files_are_one_error_naming_the_file_and_the_fix(tmp_path, fake_data):
+    run = loop.train(tiny_cfg(tmp_path), progress=False)
+    ptr = run / "checkpoints" / "last.json"
+    good = ptr.read_text()
+    ptr.write_text('{"step": 6, "pa')  # torn
+    with pytest.raises(DataError, match=r"last.json is damaged .*eval.checkpoint=6 \(saved: 3, 6\)"):
+        loop.load_run(run)
+    log = (run / "metrics.jsonl").read_text()
+    with pytest.raises(DataError, match="last.json is damaged"):
+        loop.train(loop.resume_config(run, ["train.steps=9"]), resume=True, progress=False)
+    assert (run / "metrics.jsonl").read_text() == log
+    ptr.write_text(json.dumps({"step": 7, "path": "step_00000007"}))  # points at a folder that is gone
+    with pytest.raises(DataError, match=r"step_00000007, which is gone; evaluate a saved step with eval.checkpoint=6"):
+        loop.load_run(run)
+    ptr.write_text(good)
+    (find_checkpoint(run) / "model.safetensors").write_bytes(b"garbage")
+    with pytest.raises(DataError, match=r"unreadable .*eval.checkpoint=3 \(saved: 3\).*"
+                                        r'write {"step": 3, "path": "step_00000003"}'):
+        loop.load_run(run)
+    (run / "run.json").write_text('{"family": "po')
+    with pytest.raises(DataError, match=r"run.json is damaged .*lpdt train --resume"):
+        loop.load_run(run)
+    (run / "config.yaml").write_text("model: 3\n")  # valid YAML, not a config
+    with pytest.raises(DataError, match=r"config.yaml: not a valid run config \(model is a section"):
+        loop.load_run(run)
+
+
+def test_a_damaged_training_state_refuses_the_resume_and_changes_nothing(tmp_path, fake_data):
+    run = loop.train(tiny_cfg(tmp_path), progress=False)
+    (find_checkpoint(run) / "optim.safetensors").write_bytes(b"half")
+    before = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}
+    with pytest.raises(DataError, match=r"cannot be resumed: its training state is unreadable .*step_00000003"):
+        loop.train(loop.resume_config(run, ["train.steps=9"]), resume=True, progress=False)
+    assert {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()} == before
+
+
+def test_a_warm_up_longer_than_training_is_warned(tmp_path, fake_data, capsys):
+    loop.train(tiny_cfg(tmp_path, "train.warmup_steps=10"), progress=False)
+    assert "warning: train.warmup_steps=10 is longer than train.steps=6" in capsys.readouterr().err
+    loop.train(tiny_cfg(tmp_path, "name=short", "train.warmup_steps=6"), progress=False)
+    assert "warning" not in capsys.readouterr().err

@@ -6,7 +6,7 @@ from safetensors.torch import load_file
 
 import lpdt.train.loop as loop
 from lpdt.train.checkpoint import find_checkpoint
-from tests.train.test_loop import tiny_cfg
+from tests.train.test_loop import assert_timestep_rows_trained, tiny_cfg
 
 
 def lpdt_cfg(tmp_path, lm_dirs, arch, finetune, reg, *extra):
@@ -38,8 +38,10 @@ def test_one_step_trains_exactly_the_trainable_set(tmp_path, fake_data, lm_dirs,
     opt = loop.make_optimizer(model, cfg)
     in_opt = {id(p) for g in opt.param_groups for p in g["params"]}
     assert in_opt == {id(p) for p in model.parameters() if p.requires_grad}
+    batches = []
     for _ in range(2):  # LoRA B starts at 0, so A moves only from the second step
         batch = sampler.sample_torch()
+        batches.append(batch)
         loss, _ = loop.total_loss(model(batch), batch, cfg.model)
         opt.zero_grad()
         loss.backward()
@@ -50,6 +52,7 @@ def test_one_step_trains_exactly_the_trainable_set(tmp_path, fake_data, lm_dirs,
             assert changed, f"{n} should train"
         if n not in trainable:
             assert not changed, f"{n} is frozen but changed"
+    assert_timestep_rows_trained(model, before, batches)  # the tables skipped above, row by row
 
 
 @pytest.mark.parametrize("arch", ["gpt2", "llama"])

@@ -18,6 +18,7 @@ out again. Existing data made with different settings is an error, not silently 
 from __future__ import annotations
 
 import shutil
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -133,11 +134,14 @@ def collect(cfg: Config, progress: bool = True) -> Path:
                 on_progress("data", sum(len(nd[t]) for t in tasks))
 
         try:
-            run_jobs(run_job, [(config, ch, nd) for ch, nd in jobs], c.executor, c.workers,
-                     on_progress=on_progress, on_result=on_result, initializer=worker_setup)
+            results = run_jobs(run_job, [(config, ch, nd) for ch, nd in jobs], c.executor, c.workers,
+                               on_progress=on_progress, on_result=on_result, initializer=worker_setup)
         finally:
             bar_sac.close()
             bar_data.close()
+        warning = same_checkpoint_warning([s for res in results for s in res or []], needed, steps, c.checkpoint_every)
+        if warning:
+            print(f"warning: {warning}", file=sys.stderr, flush=True)
     path = write_manifest(cfg.data_dir, fam, to_dict(c), extra={"sac_steps": steps, "fingerprint": fp})
     if c.references and "expert" in c.qualities:  # normalised-score references (cached in the manifest)
         print(f"references of {len(tasks)} task(s): random policy {REFERENCE_EPISODES} episodes x "
@@ -145,6 +149,21 @@ def collect(cfg: Config, progress: bool = True) -> Path:
         reference_returns(cfg.data_dir, fam, tasks)
     print(f"datasets of {fam.name} in {fdir} (manifest {path.name})", flush=True)
     return fdir
+
+
+def same_checkpoint_warning(summaries: list[dict[str, Any]], needed: dict[int, list[str]], steps: int,
+                            checkpoint_every: int) -> str | None:
+    """The warning when tasks' medium and expert data were rolled out of the same SAC checkpoint (a budget
+    too small for a learning curve: ``collect.sac_steps`` of only a checkpoint or two); None otherwise."""
+    same = sorted(s["task_id"] for s in summaries if s.get("medium_step") == s.get("expert_step")
+                  and any(q in ("medium", "mixed") for q in needed.get(s["task_id"], [])))
+    if not same:
+        return None
+    n_ck = -(-int(steps) // int(checkpoint_every))
+    return (f"the medium and expert data of {len(same)} task(s) ({_ranges(same)}) come from the same SAC checkpoint "
+            f"(collect.sac_steps={steps} saves {n_ck} checkpoint(s), one every collect.checkpoint_every="
+            f"{checkpoint_every}): they are one policy's data; raise collect.sac_steps (or lower "
+            "collect.checkpoint_every) for a medium policy apart from the expert")
 
 
 def _ranges(ids: list[int]) -> str:

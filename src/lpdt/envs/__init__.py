@@ -95,14 +95,24 @@ def family_from_config(cfg: Any) -> TaskFamily:
     return get_family(cfg.family, tasks_file=getattr(cfg, "family_tasks", "") or "")
 
 
+def check_family_name(name: str, what: str = "task family") -> None:
+    """A ConfigError (with the closest known name) when ``name`` is no family of the registry; imports nothing."""
+    if (name.startswith("ml1/") and "ml1/*" in _FAMILIES) or name in _FAMILIES:
+        return
+    import difflib
+
+    close = difflib.get_close_matches(name, list_families(), n=1)
+    hint = f"did you mean {close[0]}? " if close else ""
+    raise ConfigError(f"unknown {what} {name!r}; {hint}known families: {', '.join(list_families())}")
+
+
 def _build(name: str) -> TaskFamily:
     _register_gym_ids()
+    check_family_name(name)
     if name.startswith("ml1/") and "ml1/*" in _FAMILIES:
         factory, args = _FAMILIES["ml1/*"], (name.split("/", 1)[1],)
-    elif name in _FAMILIES:
-        factory, args = _FAMILIES[name], ()
     else:
-        raise ConfigError(f"unknown task family {name!r}; known families: {', '.join(list_families())}")
+        factory, args = _FAMILIES[name], ()
     try:
         fam = _load(factory)(*args)
     except ImportError as e:  # optional dependency missing
@@ -114,4 +124,4 @@ def _build(name: str) -> TaskFamily:
 
 _register_gym_ids()
 
-__all__ = ["TaskFamily", "family_from_config", "get_family", "list_families", "register_family"]
+__all__ = ["TaskFamily", "check_family_name", "family_from_config", "get_family", "list_families", "register_family"]

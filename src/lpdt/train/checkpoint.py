@@ -105,15 +105,66 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o)}")
 
 
+def saved_steps(run_dir: Path) -> list[int]:
+    """The steps of the checkpoint folders ``checkpoints/step_*`` that hold a model file, ascending."""
+    ck = Path(run_dir) / "checkpoints"
+    out = []
+    for p in ck.glob("step_*") if ck.is_dir() else []:
+        num = p.name.removeprefix("step_")
+        if num.isdigit() and (p / "model.safetensors").is_file():
+            out.append(int(num))
+    return sorted(out)
+
+
+def _other_steps_hint(run_dir: Path, bad: int | None = None) -> str:
+    """What to do when a run's checkpoint cannot be used: the other saved steps to evaluate, or resume from."""
+    run_dir = Path(run_dir)
+    steps = [s for s in saved_steps(run_dir) if s != bad]
+    if not (run_dir / "config.yaml").is_file():  # a stage's folder (e.g. worldmodel/): no eval.checkpoint there
+        return f"delete {run_dir / 'checkpoints'} to train that stage again"
+    if not steps:
+        return "no other checkpoint is saved: delete the run folder and train it again"
+    s = steps[-1]
+    pointer = json.dumps({"step": s, "path": step_dir(run_dir, s).name})
+    return (f"evaluate {'a' if bad is None else 'another'} saved step with eval.checkpoint={s} "
+            f"(saved: {', '.join(map(str, steps))}); "
+            f"to resume from it, write {pointer} into {run_dir / 'checkpoints' / 'last.json'}")
+
+
+def checkpoint_step(run_dir: Path) -> int:
+    """The step ``checkpoints/last.json`` points at (a DataError naming the file when it is damaged)."""
+    return int(find_checkpoint(run_dir).name.removeprefix("step_"))
+
+
 def find_checkpoint(run_dir: Path, which: str | int = "last") -> Path:
-    """The folder of checkpoint ``which`` (``last`` or a step number)."""
+    """The folder of checkpoint ``which`` (``last`` or a step number).
+
+    A damaged ``last.json`` (torn, garbled, pointing at a folder that is gone) is a DataError naming it and
+    the saved steps that are left.
+    """
     ck = Path(run_dir) / "checkpoints"
     if str(which) == "last":
         ptr = ck / "last.json"
         if not ptr.is_file():
             raise DataError(f"run {str(run_dir)!r} has no checkpoint yet; train it with `lpdt train`")
-        return ck / json.loads(ptr.read_text())["path"]
-    path = step_dir(run_dir, int(which))
+        try:
+            rec = json.loads(ptr.read_text())
+            name = rec["path"]
+            if not isinstance(name, str) or "/" in name or not name.startswith("step_"):
+                raise ValueError(f"'path' is {name!r}")
+        except (json.JSONDecodeError, UnicodeDecodeError, OSError) as e:
+            raise DataError(f"{ptr} is damaged (not valid JSON: {e}); {_other_steps_hint(run_dir)}") from None
+        except (KeyError, TypeError, ValueError) as e:
+            raise DataError(f"{ptr} is damaged (no checkpoint folder in it: {e}); "
+                            f"{_other_steps_hint(run_dir)}") from None
+        if not (ck / name).is_dir():
+            raise DataError(f"{ptr} points at {name}, which is gone; {_other_steps_hint(run_dir)}")
+        return ck / name
+    try:
+        step = int(which)
+    except ValueError:
+        raise DataError(f"checkpoint {which!r}: use `last` or a step number") from None
+    path = step_dir(run_dir, step)
     if not path.is_dir():
         have = sorted(p.name for p in ck.glob("step_*")) if ck.is_dir() else []
         raise DataError(
@@ -122,12 +173,18 @@ def find_checkpoint(run_dir: Path, which: str | int = "last") -> Path:
     return path
 
 
+def _step_of(ckpt: Path) -> int | None:
+    num = Path(ckpt).name.removeprefix("step_")
+    return int(num) if num.isdigit() else None
+
+
 def load_model_state(model: nn.Module, ckpt: Path) -> None:
     """Load a checkpoint's tensors; only frozen backbone tensors may be left to the rebuild."""
     try:
         state = load_file(str(Path(ckpt) / "model.safetensors"))
     except (SafetensorError, OSError, ValueError) as e:
-        raise DataError(f"checkpoint {str(ckpt)!r} is unreadable ({e}); delete it and use an earlier one") from None
+        raise DataError(f"checkpoint {str(ckpt)!r} is unreadable ({str(e).splitlines()[0] if str(e) else e!r}); "
+                        f"{_other_steps_hint(Path(ckpt).parent.parent, _step_of(ckpt))}") from None
     missing, unexpected = model.load_state_dict(state, strict=False)
     trainable = {n for n, p in model.named_parameters() if p.requires_grad}
     bad_missing = [k for k in missing if k in trainable or not k.startswith(REBUILT_PREFIXES)]
@@ -158,8 +215,15 @@ def load_training_state(
     ckpt: Path, optimizer: torch.optim.Optimizer, scheduler: Any, device: torch.device | str | None = None
 ) -> dict[str, Any]:
     """Restore optimiser, scheduler and torch RNGs (CPU; CUDA when training on CUDA); return the metadata."""
-    meta = json.loads((Path(ckpt) / "meta.json").read_text())
-    tensors = load_file(str(Path(ckpt) / "optim.safetensors"))
+    try:
+        meta = json.loads((Path(ckpt) / "meta.json").read_text())
+        tensors = load_file(str(Path(ckpt) / "optim.safetensors"))
+        if not isinstance(meta, dict) or "optimizer" not in meta or "rng.torch_cpu" not in tensors:
+            raise ValueError("no optimiser state in it")
+    except (json.JSONDecodeError, UnicodeDecodeError, SafetensorError, OSError, ValueError) as e:
+        raise DataError(f"checkpoint {str(ckpt)!r} cannot be resumed: its training state is unreadable "
+                        f"({str(e).splitlines()[0] if str(e) else e!r}); "
+                        f"{_other_steps_hint(Path(ckpt).parent.parent, _step_of(ckpt))}") from None
     torch.set_rng_state(tensors.pop("rng.torch_cpu"))
     cuda = {int(k.removeprefix("rng.torch_cuda")): tensors.pop(k)
             for k in list(tensors) if k.startswith("rng.torch_cuda")}

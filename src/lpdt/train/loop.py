@@ -15,6 +15,7 @@ the uninterrupted run would have had. The run folder's layout and readers are ``
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -42,11 +43,13 @@ from lpdt.learners.dt import (  # noqa: F401  (the sequence models' primitives, 
 )
 from lpdt.runs import RunInfo, load_run, read_metrics  # noqa: F401  (the run-folder protocol, re-exported)
 from lpdt.train.checkpoint import (
+    checkpoint_step,
     find_checkpoint,
     load_model_state,
     load_training_state,
     remove_stale_tmp,
     save_checkpoint,
+    saved_steps,
 )
 from lpdt.train.losses import total_loss  # noqa: F401
 from lpdt.utils import atomic_write_json, atomic_write_text, resolve_device, seed_everything
@@ -132,7 +135,85 @@ def resume_config(run_dir: str | Path, overrides: list[str] | None = None) -> Co
         raise DataError(f"cannot resume {str(run_dir)!r}: it has no config.yaml (was it ever started?)")
     saved = saved_run_config(runs.read_saved_config(run_dir))
     cfg = make_config(base=saved, overrides=overrides)
+    if overrides:
+        before, after = _flat(to_dict(make_config(base=saved))), _flat(to_dict(cfg))
+        changed = [k for k in after if after[k] != before.get(k) and not _resume_may_change(k)]
+        if changed:
+            what = "; ".join(f"{k}: {before.get(k)!r} -> {after[k]!r}" for k in changed[:4])
+            raise ConfigError(
+                f"`lpdt train --resume` continues {str(run_dir)!r} under the config it was trained with, and "
+                f"{', '.join(changed[:4])} would change it ({what}): train a new run for that config instead (without "
+                f"--resume; name=... keeps it apart). A resume may change only {', '.join(RESUME_KEYS)}, eval.* and "
+                "collect.*"
+            )
     return config_from_dict({**to_dict(cfg), "name": Path(run_dir).name, "runs_dir": str(Path(run_dir).parent)})
+
+
+RESUME_KEYS = ("train.steps", "train.log_every", "train.ckpt_every", "train.eval_every", "train.tensorboard",
+               "train.wandb", "train.wandb_project", "train.wandb_mode", "train.compile", "device", "data_dir",
+               "model.metadt.wm_steps", "model.metadt.wm_log_every", "model.corro.cvae_steps",
+               "model.corro.encoder_steps", "model.corro.stage_log_every")
+"""Config keys an override may change when a run is resumed (besides ``eval.*`` and ``collect.*``, which
+training does not read): how long it (or a stage before its main one) trains, how it logs, where its data
+lives; nothing that changes what the steps already taken would have been. A stage's budget is checked by
+its stage (it refuses once the main stage has begun)."""
+
+
+def _resume_may_change(key: str) -> bool:
+    return key in RESUME_KEYS or key.startswith(("eval.", "collect."))
+
+
+def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def _check_resumable(run_dir: Path, cfg: Config) -> None:
+    """Refuse a resume that would lose or misstate what the run folder holds (before anything is rewritten).
+
+    - ``checkpoints/last.json`` damaged: a DataError naming it (:func:`lpdt.train.checkpoint.find_checkpoint`);
+    - the last checkpoint past ``train.steps``: nothing to train, and the saved config would then claim
+      fewer steps than its checkpoint has;
+    - no checkpoint, though the run's log or evaluations show one was written (``checkpoints/`` deleted or
+      lost): resuming would start at step 0 and overwrite ``metrics.jsonl``. A run killed before its first
+      checkpoint (its log ends before ``train.ckpt_every``) restarts as before.
+    """
+    ck = run_dir / "checkpoints"
+    if (ck / "last.json").is_file():
+        step = checkpoint_step(run_dir)
+        if step > cfg.train.steps:
+            earlier = [s for s in saved_steps(run_dir) if s <= cfg.train.steps]
+            hint = f"; or evaluate step {earlier[-1]} with `lpdt eval {run_dir} eval.checkpoint={earlier[-1]}`" \
+                if earlier else ""
+            raise ConfigError(f"run {str(run_dir)!r} is already trained to step {step}, past train.steps="
+                              f"{cfg.train.steps}: nothing to train (a resume never goes back); continue it with "
+                              f"train.steps above {step}{hint}")
+        if step == cfg.train.steps:
+            print(f"run {run_dir} is already trained to train.steps={step}: nothing to train "
+                  f"(continue it with train.steps=N above {step})")
+        return
+    steps = saved_steps(run_dir)
+    if steps:
+        pointer = json.dumps({"step": steps[-1], "path": f"step_{steps[-1]:08d}"})
+        raise DataError(f"cannot resume {str(run_dir)!r}: {ck / 'last.json'} is missing though checkpoints of step(s) "
+                        f"{', '.join(map(str, steps))} are saved; write {pointer} into it to resume from step "
+                        f"{steps[-1]}")
+    saved = runs.read_run_config(run_dir).train
+    logged = max((r["step"] for r in read_metrics(run_dir / "metrics.jsonl")), default=0)
+    evals = sorted(p.name for p in (run_dir / "eval").glob("*.json")) if (run_dir / "eval").is_dir() else []
+    if logged >= min(saved.ckpt_every, saved.steps) or evals:
+        shown = f"its metrics.jsonl logs training to step {logged}" if logged else "it"
+        shown += f" and eval/ holds {', '.join(evals[:3])}" if evals else ""
+        raise DataError(
+            f"cannot resume {str(run_dir)!r}: its checkpoints are gone ({ck} holds none), but {shown}; resuming would "
+            f"start again at step 0 and overwrite that log. Restore {ck} (e.g. from a backup), or delete the run "
+            "folder to train it again from the start"
+        )
 
 
 def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
@@ -150,6 +231,7 @@ def fit(cfg: Config, resume: bool = False, progress: bool = True) -> tuple[Path,
     if resume:
         if not (run_dir / "config.yaml").is_file():
             raise DataError(f"cannot resume {str(run_dir)!r}: it has no config.yaml (was it ever started?)")
+        _check_resumable(run_dir, cfg)
     elif any((run_dir / sub / "checkpoints" / "last.json").is_file() for sub in (".", *_stage_dirs(run_dir))):
         raise ConfigError(
             f"run {str(run_dir)!r} already has checkpoints; continue it with `lpdt train --resume {run_dir}` "
@@ -163,6 +245,10 @@ def fit(cfg: Config, resume: bool = False, progress: bool = True) -> tuple[Path,
     print(learner.describe(model))
     optimizer = learner.make_optimizer(model, cfg)
     scheduler = learner.make_scheduler(optimizer, cfg)
+    if scheduler is not None and cfg.train.warmup_steps > cfg.train.steps:
+        print(f"warning: train.warmup_steps={cfg.train.warmup_steps} is longer than train.steps={cfg.train.steps}: "
+              f"the learning rate never reaches train.lr (it ends at {cfg.train.steps / cfg.train.warmup_steps:.0%} "
+              "of it); lower train.warmup_steps", file=sys.stderr, flush=True)
     start = 0
     remove_stale_tmp(run_dir)
     if resume and (run_dir / "checkpoints" / "last.json").is_file():
