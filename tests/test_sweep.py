@@ -136,13 +136,14 @@ def test_extends_takes_the_other_files_keys_under_its_own(tmp_path):
 
 def test_cli_lists_cells(tmp_path, capsys):
     assert main(["sweep", "-c", str(write_sweep(tmp_path)), "--list"]) == 0
-    lines = capsys.readouterr().out.strip().splitlines()
-    assert len(lines) == 4 and all(ln.startswith("new") for ln in lines)
+    *lines, total = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 4 and all(ln.startswith("new") and "no estimate" in ln for ln in lines)
+    assert total.startswith("0 of 4 cells done; 4 left") and "4 without an estimate" in total
     assert main(["sweep", "-c", str(write_sweep(tmp_path)), "--list", "sweep.only=method=wide,train.seed=1"]) == 0
-    (line,) = capsys.readouterr().out.strip().splitlines()
-    assert "/wide_point_robot" in line and line.endswith("_s1")
+    (line, _) = capsys.readouterr().out.strip().splitlines()
+    assert "/wide_point_robot" in line and "_s1  (" in line
     assert main(["sweep", "-c", str(write_sweep(tmp_path)), "--list", "sweep.only=method=wide|prompt-dt"]) == 0
-    assert len(capsys.readouterr().out.strip().splitlines()) == 4
+    assert len(capsys.readouterr().out.strip().splitlines()) == 5
     assert main(["sweep", "-c", str(write_sweep(tmp_path)), "--list", "sweep.only=colour=red"]) == 2
     assert "not among the grid keys" in capsys.readouterr().err
     assert main(["sweep", "-c", str(write_sweep(tmp_path)), "--list", "sweep.only=seed"]) == 2
@@ -442,7 +443,8 @@ def test_moved_runs_and_data_folders_keep_the_cells(tmp_path, capsys):
     out = capsys.readouterr().out.splitlines()
     assert out[0].startswith(f"mismatch {moved[0].run_dir}") and "train.lr: 0.5 -> 0.0001" in out[1]
     assert out[2].startswith(f"damaged  {moved[1].run_dir}") and "last.json is damaged" in out[3]
-    assert [ln.split()[0] for ln in out[4:]] == ["done", "done"]
+    assert [ln.split()[0] for ln in out[4:-1]] == ["done", "done"]
+    assert out[-1].startswith("2 of 4 cells done; 2 left")
     # running it refuses with one line naming the file and the fix
     assert main(["sweep", "-c", str(path), f"runs_dir={tmp_path}/moved", "sweep.only=train.seed=1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -462,3 +464,42 @@ def test_only_matching_no_cell_says_so(tmp_path):
     with pytest.raises(ConfigError, match=r"train.seed=2 matches no cell; .*train.seed: 0\|1"):
         sw.select_cells(sw.load_sweep(path, ["sweep.only=method=wide,train.seed=1|2"]))
     assert len(sw.select_cells(sw.load_sweep(path, ["sweep.only=method=wide,train.seed=1"]))) == 1
+
+
+def test_list_estimates_what_the_cells_left_cost_from_the_finished_ones(tmp_path, capsys):
+    """--list: a cell left costs its method's finished cells' seconds per sequence-step x its batch x its steps,
+    plus their evaluation's seconds per env step x its own, plus their stages' seconds."""
+    path = write_sweep(tmp_path, grid={"method": ["prompt-dt", "wide"], "train.seed": [0, 1],
+                                       "train.batch_per_task": [1, 2]})
+    cells = sw.select_cells(sw.load_sweep(path))
+    done = next(c for c in cells if c.method == "prompt-dt" and c.config.train.seed == 0
+                and c.config.train.batch_per_task == 1)
+    _fake_done(done)
+    # 4 steps in two windows: 2 steps at 1 step/s, 2 at 0.5 step/s -> 6 s, 1.5 s a step; a 10 s stage;
+    # evaluation: rollouts of 3 s + 5 s
+    recs = [{"step": 2, "loss": 1.0, "steps_per_s": 1.0}, {"step": 4, "loss": 1.0, "steps_per_s": 0.5},
+            {"step": 0, "stage": "cvae", "stage_step": 2, "stage_train_s": 10.0}]
+    (done.run_dir / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    (done.run_dir / "eval" / "last.json").write_text(json.dumps({"timing": {"rollout_s": [3.0, 5.0]}}))
+    assert sw.measured_seconds(done.run_dir) == (1.5, 10.0, 8.0, 4)
+    states = {c.run_dir: sw.cell_state(c) for c in cells}
+    costs = sw.estimate_costs(cells, states)
+    batch, env_steps = sw._sizes(done.config)
+    per_seq, per_env = 1.5 / batch, 8.0 / env_steps
+    for c in cells:
+        if c is done:
+            assert c.run_dir not in costs
+            continue
+        est = costs[c.run_dir]
+        if c.method == "wide":
+            assert est is None  # no finished cell of its method
+            continue
+        b, e = sw._sizes(c.config)
+        assert est[0] == pytest.approx(per_seq * b * 4 + 10.0 + per_env * e)
+        assert "1 finished prompt-dt cell(s) on point_robot" in est[1]
+    twice = next(c for c in cells if c.method == "prompt-dt" and c.config.train.batch_per_task == 2)
+    assert costs[twice.run_dir][0] == pytest.approx(2 * 1.5 * 4 + 10.0 + 8.0)  # twice the batch, twice the step
+    assert main(["sweep", "-c", str(path), "--list"]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    assert out[-1].startswith("1 of 8 cells done; 7 left, estimated") and "3 of them" in out[-1]
+    assert "4 without an estimate" in out[-1]

@@ -400,9 +400,25 @@ def main(argv: list[str] | None = None) -> int:
 
             sweep = load_sweep(args.config, args.overrides)
             if args.list:
-                for c in select_cells(sweep):
-                    state, why = cell_status(c)
-                    print(f"{state:8s} {c.run_dir}" + (f"\n         {why}" if why else ""))
+                from lpdt.report.compute import fmt_duration
+                from lpdt.sweep import estimate_costs
+
+                cells = select_cells(sweep)
+                status = {c.run_dir: cell_status(c) for c in cells}
+                costs = estimate_costs(cells, {d: s for d, (s, _) in status.items()})
+                for c in cells:
+                    state, why = status[c.run_dir]
+                    est = costs.get(c.run_dir)
+                    cost = "" if state == "done" else \
+                        ("  (no estimate: no finished cell of its method)" if est is None else
+                         f"  (~{fmt_duration(est[0])}, from {est[1]})")
+                    print(f"{state:8s} {c.run_dir}{cost}" + (f"\n         {why}" if why else ""))
+                left = [c for c in cells if status[c.run_dir][0] != "done"]
+                known = [costs[c.run_dir][0] for c in left if costs.get(c.run_dir)]
+                unknown = f", {len(left) - len(known)} without an estimate" if len(known) < len(left) else ""
+                print(f"{len(cells) - len(left)} of {len(cells)} cells done; {len(left)} left, estimated "
+                      f"{sum(known) / 3600:.1f} process-hours for {len(known)} of them (as the finished cells ran: "
+                      f"their machine and load){unknown}")
             else:
                 run_sweep(sweep)
         elif args.command == "report":

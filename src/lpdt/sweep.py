@@ -354,6 +354,85 @@ def cell_status(cell: Cell) -> tuple[str, str]:
         return "damaged", str(e)
 
 
+def _sizes(cfg: Config) -> tuple[int, int]:
+    """A cell's sequences per training step and env steps of its evaluation (what its cost scales with)."""
+    from lpdt.envs import family_from_config
+
+    fam = family_from_config(cfg)
+    batch = cfg.train.batch_per_task * len(fam.train_tasks)
+    return batch, len(fam.test_tasks) * cfg.eval.episodes * len(cfg.eval.seeds) * fam.max_episode_steps
+
+
+def measured_seconds(run: Path) -> tuple[float, float, float, int] | None:
+    """What a finished run cost: ``(seconds per main-stage step, seconds of its stages before the main one,
+    seconds of its evaluation, steps)`` from its ``metrics.jsonl`` (the loop's ``steps_per_s`` windows,
+    Meta-DT's ``wm_train_s``, a learner stage's ``stage_train_s``) and ``eval/last.json``
+    (``timing.rollout_s``); None when the log has no throughput records."""
+    from lpdt.runs import read_metrics
+
+    recs = read_metrics(run / "metrics.jsonl")
+    windows = [r for r in recs if isinstance(r.get("steps_per_s"), (int, float)) and r["steps_per_s"] > 0
+               and "stage" not in r]
+    if not windows:
+        return None
+    t, prev = 0.0, 0
+    for r in windows:
+        t += (int(r["step"]) - prev) / float(r["steps_per_s"])
+        prev = int(r["step"])
+    wm = [float(r["wm_train_s"]) for r in recs if isinstance(r.get("wm_train_s"), (int, float))][-1:]
+    stages: dict[str, float] = {}
+    for r in recs:
+        if isinstance(r.get("stage_train_s"), (int, float)):
+            stages[str(r.get("stage"))] = float(r["stage_train_s"])
+    try:
+        ev = float(sum(json.loads((run / "eval" / "last.json").read_text()).get("timing", {}).get("rollout_s", [])))
+    except (OSError, ValueError, AttributeError, TypeError):
+        ev = 0.0
+    return t / max(prev, 1), sum(wm) + sum(stages.values()), ev, prev
+
+
+def estimate_costs(cells: list[Cell], states: dict[Path, str]) -> dict[Path, tuple[float, str] | None]:
+    """Seconds each not-done cell should take (training + evaluation), from the sweep's finished cells.
+
+    A cell is estimated from the finished cells of its method and family, else from its method's cells on
+    other families (said so), else None: their seconds per training step scaled by the cell's batch
+    (sequences per step) and its ``train.steps``, their evaluation's seconds by its evaluation's env steps,
+    plus their stages' seconds. A stopped cell counts only its main-stage steps left. It is the cost on
+    the machine that ran those cells, under the load it had.
+    """
+    done: dict[tuple[str, str], list[tuple[float, float, float]]] = {}
+    for c in cells:
+        if states.get(c.run_dir) == "done" and (m := measured_seconds(c.run_dir)) is not None:
+            batch, env_steps = _sizes(c.config)
+            done.setdefault((c.method, c.config.family), []).append(
+                (m[0] / batch, m[1], m[2] / max(env_steps, 1)))  # per sequence-step, stages, per env step
+    out: dict[Path, tuple[float, str] | None] = {}
+    for c in cells:
+        if states.get(c.run_dir) == "done":
+            continue
+        basis = done.get((c.method, c.config.family))
+        where = f"{len(basis)} finished {c.method} cell(s) on {c.config.family}" if basis else ""
+        if not basis:
+            other = {f: v for (m, f), v in done.items() if m == c.method}
+            basis = [x for v in other.values() for x in v]
+            where = f"{len(basis)} finished {c.method} cell(s) on {', '.join(sorted(other))}, scaled" if basis else ""
+        if not basis:
+            out[c.run_dir] = None
+            continue
+        left = c.config.train.steps
+        if states.get(c.run_dir) == "stopped":
+            from lpdt.train.checkpoint import checkpoint_step
+
+            try:
+                left = max(0, left - checkpoint_step(c.run_dir))
+            except (DataError, OSError, ValueError):
+                pass
+        batch, env_steps = _sizes(c.config)
+        per_seq, stages, per_env = (sum(b[i] for b in basis) / len(basis) for i in range(3))
+        out[c.run_dir] = (per_seq * batch * left + stages + per_env * env_steps, where)
+    return out
+
+
 def run_cell(config: dict[str, Any], progress: Any = None) -> dict[str, Any]:
     """Train (or resume) and evaluate one cell; a picklable job for every executor."""
     import torch
