@@ -503,3 +503,30 @@ def test_list_estimates_what_the_cells_left_cost_from_the_finished_ones(tmp_path
     out = capsys.readouterr().out.strip().splitlines()
     assert out[-1].startswith("1 of 8 cells done; 7 left, estimated") and "3 of them" in out[-1]
     assert "4 without an estimate" in out[-1]
+
+
+def test_depth_probe_shares_round_twos_two_layer_cells_and_changes_only_the_depth():
+    """configs/sweeps/cheetah_depth_cpu.yaml: its 2-layer cells are round two's LPDT-Classifier cells (same run
+    folders, so the committed ones count as done); the 8- and 30-layer cells differ from them in the depth alone,
+    the random-init control in its weights and fine-tuning too."""
+    from lpdt.config import to_dict
+
+    sweeps = ROOT / "configs" / "sweeps"
+    depth = sw.load_sweep(sweeps / "cheetah_depth_cpu.yaml").cells
+    r2 = {c.run_dir: c for c in sw.load_sweep(sweeps / "cheetah_cpu_r2.yaml").cells if c.method == "lpdt-classifier"}
+    assert len(depth) == 24
+    base = {(c.config.train.ratio, c.config.train.seed): c for c in depth if c.method == "lpdt-classifier"}
+    assert set(c.run_dir for c in base.values()) <= set(r2)
+    for c in base.values():
+        assert not sw._differences(to_dict(c.config), to_dict(r2[c.run_dir].config))
+    allowed = {"lpdt-classifier-l8": {"model.backbone.n_layers_keep"},
+               "lpdt-classifier-l30": {"model.backbone.n_layers_keep"},
+               "random-init-l8": {"model.backbone.n_layers_keep", "model.backbone.init", "model.backbone.finetune",
+                                  "model.backbone.lora_r", "model.backbone.lora_alpha"}}
+    for c in depth:
+        if c.method == "lpdt-classifier":
+            continue
+        ref = base[(c.config.train.ratio, c.config.train.seed)]
+        keys = {d.split(":")[0] for d in sw._differences(to_dict(c.config), to_dict(ref.config))} - {"name", "method"}
+        assert keys <= allowed[c.method] and "model.backbone.n_layers_keep" in keys, (c.method, keys)
+        assert c.config.model.backbone.n_layers_keep == (None if c.method.endswith("l30") else 8)
