@@ -39,12 +39,13 @@ def test_point_robot_videos_are_the_evaluated_episodes(tiny_run, tmp_path: Path)
     fam = get_family("point_robot")
     plain = evaluate.evaluate_model(model, cfg, info, ecfg)
     rec = EpisodeRecorder(fam, tmp_path / "vid")
-    res = evaluate.evaluate_model(model, cfg, info, ecfg, recorder=rec)
+    pols = []
+    res = evaluate.evaluate_model(model, cfg, info, ecfg, recorder=rec, wrap_policy=lambda p: pols.append(p) or p)
     assert [s["per_task"] for s in res["seeds"]] == [s["per_task"] for s in plain["seeds"]]  # recording changes nothing
     written = rec.finish()
     assert sorted(p.name.split("_")[2] for p in written) == sorted(f"task{t}" for t in fam.test_tasks)
-    # the first seed's first episode of each task: its return is in the name
-    ep0 = run_batched(fam, fam.test_tasks, 2, evaluate_policy_again(model, cfg, info, ecfg), seed=4)
+    # the first seed's first episode of each task (replayed with that seed's policy): its return is in the name
+    ep0 = run_batched(fam, fam.test_tasks, 2, pols[0], seed=4)
     for k, t in enumerate(fam.test_tasks):
         (path,) = [p for p in written if f"_task{t}_" in p.name]
         assert float(re.search(r"_return(-?[0-9.]+)\.gif$", path.name).group(1)) == pytest.approx(
@@ -53,14 +54,6 @@ def test_point_robot_videos_are_the_evaluated_episodes(tiny_run, tmp_path: Path)
         assert len(frames) == fam.max_episode_steps + 1  # the start, then one frame per step
         assert frames[0].shape == (240, 320, 3)
         assert not np.array_equal(frames[1], frames[-1])  # the path grows
-
-
-def evaluate_policy_again(model, cfg, info, ecfg):
-    """The policy evaluate_model builds for its first seed (to replay that seed's episodes)."""
-    got = []
-    evaluate.evaluate_model(model, cfg, info, make_config(overrides=["eval.episodes=2", "eval.seeds=[4]"]).eval,
-                            wrap_policy=lambda pol: got.append(pol) or pol)
-    return got[0]
 
 
 def test_a_rendering_failure_is_one_line_and_the_evaluation_runs_on(tmp_path: Path, monkeypatch) -> None:
