@@ -107,6 +107,18 @@ def run_name(cfg: Config) -> str:
     return f"{fam}_{get_learner(cfg).run_tag(cfg)}_{t.quality}-r{t.ratio}_{config_hash(cfg)}_s{t.seed}"
 
 
+def stage_seconds(records: list[dict[str, Any]]) -> float:
+    """Seconds of the stages a run trained before its main one, from its metrics records: Meta-DT's world
+    model (its last ``wm_train_s``) and every learner stage's last ``stage_train_s`` (CORRO's CVAE and
+    encoder); 0 without any."""
+    wm = [float(r["wm_train_s"]) for r in records if isinstance(r.get("wm_train_s"), (int, float))]
+    stages: dict[str, float] = {}
+    for r in records:
+        if isinstance(r.get("stage_train_s"), (int, float)):
+            stages[str(r.get("stage"))] = float(r["stage_train_s"])
+    return (wm[-1] if wm else 0.0) + sum(stages.values())
+
+
 def read_metrics(path: str | Path) -> list[dict[str, Any]]:
     """The records of a ``metrics.jsonl``; a torn or garbled line (a kill mid-write) is skipped."""
     out = []

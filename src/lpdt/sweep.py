@@ -368,7 +368,7 @@ def measured_seconds(run: Path) -> tuple[float, float, float, int] | None:
     seconds of its evaluation, steps)`` from its ``metrics.jsonl`` (the loop's ``steps_per_s`` windows,
     Meta-DT's ``wm_train_s``, a learner stage's ``stage_train_s``) and ``eval/last.json``
     (``timing.rollout_s``); None when the log has no throughput records."""
-    from lpdt.runs import read_metrics
+    from lpdt.runs import read_metrics, stage_seconds
 
     recs = read_metrics(run / "metrics.jsonl")
     windows = [r for r in recs if isinstance(r.get("steps_per_s"), (int, float)) and r["steps_per_s"] > 0
@@ -379,16 +379,11 @@ def measured_seconds(run: Path) -> tuple[float, float, float, int] | None:
     for r in windows:
         t += (int(r["step"]) - prev) / float(r["steps_per_s"])
         prev = int(r["step"])
-    wm = [float(r["wm_train_s"]) for r in recs if isinstance(r.get("wm_train_s"), (int, float))][-1:]
-    stages: dict[str, float] = {}
-    for r in recs:
-        if isinstance(r.get("stage_train_s"), (int, float)):
-            stages[str(r.get("stage"))] = float(r["stage_train_s"])
     try:
         ev = float(sum(json.loads((run / "eval" / "last.json").read_text()).get("timing", {}).get("rollout_s", [])))
     except (OSError, ValueError, AttributeError, TypeError):
         ev = 0.0
-    return t / max(prev, 1), sum(wm) + sum(stages.values()), ev, prev
+    return t / max(prev, 1), stage_seconds(recs), ev, prev
 
 
 def estimate_costs(cells: list[Cell], states: dict[Path, str]) -> dict[Path, tuple[float, str] | None]:

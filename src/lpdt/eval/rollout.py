@@ -77,13 +77,13 @@ def run_batched(
     tasks = [int(t) for t in tasks]
     n = len(tasks) * episodes  # env i: task i // episodes
     seeds = [seed * 100_003 + i for i in range(n)]
-    recorded = recorder.select(tasks, episodes) if recorder is not None else []
+    recorded = set(recorder.select(tasks, episodes)) if recorder is not None else set()  # env indices
     venv = _async_envs(family, tasks, episodes) if vector_env == "async" and not recorded else None
     envs = [family.make_env(t, **(recorder.env_kwargs() if i in recorded else {}))  # type: ignore[union-attr]
             for i, t in enumerate(t for t in tasks for _ in range(episodes))] if venv is None else []
     if venv is None:
         obs = np.stack([env.reset(seed=s)[0] for s, env in zip(seeds, envs, strict=True)]).astype(np.float32)
-        for i in recorded:
+        for i in sorted(recorded):
             recorder.capture(i, envs[i], -1, obs[i], 0.0)  # type: ignore[union-attr]
     else:
         obs = np.asarray(venv.reset(seed=seeds)[0], dtype=np.float32)  # [N, obs]

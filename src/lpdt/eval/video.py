@@ -54,7 +54,8 @@ class EpisodeRecorder:
         self.drawn = fam.name == "point_robot"  # no renderer: the 2-D path is drawn
         self.envs: dict[int, int] = {}  # env index -> task
         self.frames: dict[int, list[np.ndarray]] = {}
-        self.paths: dict[int, list[np.ndarray]] = {}
+        self.paths: dict[int, list[np.ndarray]] = {}  # Point-robot: the positions
+        self.rewards: dict[int, list[float]] = {}
         self.returns: dict[int, float] = {}
         self.error: str | None = None
         self.written: list[Path] = []
@@ -64,6 +65,7 @@ class EpisodeRecorder:
         self.envs = {k * episodes: int(t) for k, t in enumerate(tasks)}
         self.frames = {i: [] for i in self.envs}
         self.paths = {i: [] for i in self.envs}
+        self.rewards = {i: [] for i in self.envs}
         self.returns = {i: 0.0 for i in self.envs}
         return list(self.envs)
 
@@ -82,8 +84,11 @@ class EpisodeRecorder:
         if self.error is not None:
             return
         self.returns[i] += float(reward)
-        self.paths[i].append(np.asarray(obs, dtype=np.float64)[:2].copy())
-        if self.drawn or (t + 1) % self.every:
+        self.rewards[i].append(float(reward))
+        if self.drawn:
+            self.paths[i].append(np.asarray(obs, dtype=np.float64)[:2].copy())
+            return
+        if (t + 1) % self.every:
             return
         try:
             frame = env.render()
@@ -114,10 +119,10 @@ class EpisodeRecorder:
         def px(p: np.ndarray) -> tuple[float, float]:
             return (w / 2 + p[0] / span * (min(h, w) / 2 - 10), h / 2 - p[1] / span * (min(h, w) / 2 - 10))
 
-        frames, ret = [], 0.0
-        rets = np.concatenate([[0.0], -np.linalg.norm(pts[1:] - goal, axis=1)])  # the env's reward per step
+        frames = []
+        rets = np.cumsum(self.rewards[i])  # the return after each recorded step (0 after the reset)
         for k in range(1, len(pts) + 1):
-            ret = float(rets[:k].sum())
+            ret = float(rets[k - 1])
             img = Image.new("RGB", (w, h), (255, 255, 255))
             d = ImageDraw.Draw(img)
             d.ellipse([px(np.zeros(2))[0] - 3, px(np.zeros(2))[1] - 3, px(np.zeros(2))[0] + 3,

@@ -29,17 +29,12 @@ import numpy as np
 
 from lpdt.report.cells import Cell
 from lpdt.report.load import RunRecord
+from lpdt.runs import stage_seconds
 
 
 def pretrain_seconds(run: RunRecord) -> float:
-    """Seconds of the stages trained before the main one: Meta-DT's world model (its ``wm_train_s`` record) and
-    every learner stage's last ``stage_train_s`` record (CORRO's CVAE and encoder), else 0."""
-    vals = [float(r["wm_train_s"]) for r in run.metrics if isinstance(r.get("wm_train_s"), (int, float))]
-    stages: dict[str, float] = {}
-    for r in run.metrics:
-        if isinstance(r.get("stage_train_s"), (int, float)):
-            stages[str(r.get("stage"))] = float(r["stage_train_s"])
-    return (vals[-1] if vals else 0.0) + sum(stages.values())
+    """Seconds of the stages trained before the main one (:func:`lpdt.runs.stage_seconds`)."""
+    return stage_seconds(run.metrics)
 
 
 def time_to_target(run: RunRecord, target: float) -> float | None:
