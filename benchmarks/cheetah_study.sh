@@ -8,6 +8,9 @@
 #      sweep.only=family=cheetah_dir
 #   3. every finished Cheetah-dir cell evaluated again at the family's target 1500 (eval/last_target1500.json;
 #      the sweep's own evaluation uses 700, which fits the CPU data)
+#   3b. every finished Meta-DT cell evaluated for the sweep at eval.target=dataset_max (round two) evaluated
+#      again at the study's fixed target (700 on Cheetah-dir, 0 on Cheetah-vel; eval/last_target700.json,
+#      last_target0.json): the target's effect on the same checkpoint
 #   4. the small files of every run copied to results/cheetah-cpu/ (scripts/export_results.sh)
 #   5. the report of results/cheetah-cpu (tables, rliable aggregates, plots under docs/img/cheetah-cpu/)
 #      to results/cheetah-cpu/report.md and report_target1500.md
@@ -34,6 +37,14 @@ for run in "$runs"/*_cheetah_dir_*/; do
   run=${run%/}
   if [ -f "$run/eval/last.json" ] && [ ! -f "$run/eval/last_target1500.json" ]; then
     "$lpdt" eval "$run" eval.target=1500 eval.label=target1500
+  fi
+done
+for run in "$runs"/meta-dt_*/; do
+  run=${run%/}
+  case "$run" in *_cheetah_dir_*) t=700 ;; *_cheetah_vel_*) t=0 ;; *) continue ;; esac
+  if [ -f "$run/eval/last.json" ] && grep -q '"target": "dataset_max"' "$run/eval/last.json" \
+     && [ ! -f "$run/eval/last_target$t.json" ]; then
+    "$lpdt" eval "$run" eval.target=$t eval.label=target$t
   fi
 done
 scripts/export_results.sh "$runs" "$out"
