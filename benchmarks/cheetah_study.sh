@@ -14,9 +14,10 @@
 #   4. the small files of every run copied to results/cheetah-cpu/ (scripts/export_results.sh)
 #   5. the report of results/cheetah-cpu (tables, rliable aggregates, plots under docs/img/cheetah-cpu/)
 #      to results/cheetah-cpu/report.md and report_target1500.md
-# Usage: [SWEEP=FILE] benchmarks/cheetah_study.sh [KEY=VALUE ...]      (LPDT=path/to/lpdt to pick the binary)
+# Usage: [SWEEP=FILE] benchmarks/cheetah_study.sh [KEY=VALUE ...]      (LPDT=path/to/lpdt to pick the binary;
+#   STUDY_ROOT=DIR to work in another checkout, e.g. a frozen copy of this script running on a live one)
 set -euo pipefail
-cd "$(dirname "$0")/.."
+cd "${STUDY_ROOT:-$(dirname "$0")/..}"
 lpdt=${LPDT:-.venv/bin/lpdt}
 sweep=${SWEEP:-configs/sweeps/cheetah_cpu.yaml}
 # the sweep's name names the runs folder and the results folder (cheetah-cpu, cheetah-cpu-r2, ...)
