@@ -225,14 +225,37 @@ def test_committed_infonce_arm_cells_count_as_done(tmp_path, monkeypatch):
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _restore_committed(cells) -> int:
-    """Copy each cell's committed config and eval file from results/cheetah-cpu/ into its run folder (as
+def test_every_committed_run_is_a_done_cell_of_its_sweep(tmp_path, monkeypatch):
+    """Every run committed under results/<name>/ is a cell of a sweep file of that name under configs/sweeps/,
+    and that sweep takes it as done: no committed result is left behind by a change of a default (it would
+    show as new and be trained again, under a name no table reads). The fix when this fails: pin the old
+    behaviour in that sweep file, as configs/sweeps/cheetah_cpu.yaml does, or run the cells again."""
+    from collections import defaultdict
+
+    by_name = defaultdict(list)
+    for f in sorted((ROOT / "configs" / "sweeps").glob("*.yaml")):
+        s = sw.load_sweep(f)
+        by_name[s.name].extend(s.cells)
+    monkeypatch.chdir(tmp_path)
+    studies = [d for d in sorted((ROOT / "results").iterdir()) if any(d.glob("*/config.yaml"))]
+    assert {"smoke", "cheetah-cpu", "cheetah-cpu-r2", "cheetah-cpu-context"} <= {d.name for d in studies}
+    for d in studies:
+        committed = {r.parent.name for r in d.glob("*/config.yaml")}
+        cells = {c.run_dir.name: c for c in by_name.get(d.name, [])}
+        assert committed <= set(cells), (d.name, sorted(committed - set(cells))[:3])
+        mine = [cells[n] for n in sorted(committed)]
+        assert _restore_committed(mine, d.name) == len(committed)
+        assert [sw.cell_state(c) for c in mine] == ["done"] * len(mine), d.name
+
+
+def _restore_committed(cells, study: str = "cheetah-cpu") -> int:
+    """Copy each cell's committed config and eval file from results/<study>/ into its run folder (as
     ``benchmarks/cheetah_study.sh`` does); returns how many cells had them."""
     import shutil
 
     n = 0
     for c in cells:
-        src = ROOT / "results" / "cheetah-cpu" / c.run_dir.name
+        src = ROOT / "results" / study / c.run_dir.name
         if not (src / "config.yaml").is_file():
             continue
         assert (src / "eval" / "last.json").is_file(), c.run_dir.name
@@ -391,22 +414,27 @@ def test_collect_and_sweep_on_a_real_local_ray_cluster(tmp_path):
 
 
 def test_round_two_cells_differ_from_the_committed_study_only_where_round_two_changed():
-    """configs/sweeps/cheetah_cpu_r2.yaml re-runs the study's Prompt-DT and LPDT cells ("after"); each cell
-    equals its committed "before" cell (cheetah_cpu.yaml, or its InfoNCE arm) but for round two's keys."""
+    """configs/sweeps/cheetah_cpu_r2.yaml re-runs the study's Prompt-DT, LPDT and Meta-DT cells ("after"); each
+    cell equals its committed "before" cell (cheetah_cpu.yaml, or its InfoNCE arm) but for round two's keys
+    (Meta-DT: also its evaluation target, each test task's best offline return)."""
     from lpdt.config import to_dict
 
     sweeps = ROOT / "configs" / "sweeps"
     after = sw.load_sweep(sweeps / "cheetah_cpu_r2.yaml").cells
     before = {(c.method, c.config.family, c.config.train.ratio, c.config.train.seed): c
               for f in ("cheetah_cpu.yaml", "cheetah_cpu_infonce.yaml") for c in sw.load_sweep(sweeps / f).cells}
-    assert len(after) == 36 and {c.method for c in after} == {"prompt-dt", "lpdt-classifier", "lpdt-infonce"}
+    assert len(after) == 48
+    assert {c.method for c in after} == {"prompt-dt", "lpdt-classifier", "lpdt-infonce", "meta-dt"}
     allowed = {"name", "runs_dir", "model.reg_hidden", "model.reg_arch", "model.infonce_temperature",
                "model.infonce_pairs", "model.prompt_rtg", "model.prompt_window"}
     for a in after:
         b = before[(a.method, a.config.family, a.config.train.ratio, a.config.train.seed)]
         keys = {d.split(":")[0] for d in sw._differences(to_dict(a.config), to_dict(b.config))}
-        assert keys <= allowed, (a.run_dir.name, keys - allowed)
+        mine = allowed | ({"eval.target"} if a.method == "meta-dt" else set())
+        assert keys <= mine, (a.run_dir.name, keys - mine)
         assert {"model.reg_arch", "model.prompt_rtg"} <= keys
+        if a.method == "meta-dt":
+            assert a.config.eval.target == "dataset_max" and b.config.eval.target in (None, 700.0)
         assert a.run_dir.parent.name == "cheetah-cpu-r2" and b.run_dir.parent.name == "cheetah-cpu"
 
 

@@ -23,7 +23,18 @@ overrides:
   - model.metadt.wm_steps=1000
   - model.metadt.wm_batch_size=128
   - model.metadt.no_prompt_steps=100      # Meta-DT: the first 20 % of the steps without a prompt
+  # what lpdt did before fidelity round two, pinned so the committed cells stay this study (as in
+  # configs/sweeps/cheetah_cpu.yaml): the classifier's deeper head, InfoNCE's old form, the prompt's RTG
+  - model.reg_hidden=128
+  - model.reg_arch=deep
+  - model.infonce_temperature=1.0
+  - model.infonce_pairs=all
+  - model.prompt_rtg=episode
+  - model.prompt_window=random
 methods:
+  # Meta-DT as it ran here: evaluated at the family's target (its default now is eval.target=dataset_max)
+  meta-dt: [model.backbone.kind=scratch, model.variant=metadt, model.reg=none, model.metadt.prompt=complementary]
+  meta-dt-zero-shot: [model.backbone.kind=scratch, model.variant=metadt, model.reg=none, model.metadt.prompt=none]
   lpdt-classifier: [model.backbone.kind=pretrained, model.backbone.lm=smollm2-135m, model.backbone.n_layers_keep=2,
                     model.backbone.finetune=lora, model.reg=classifier]
 grid:                      # cells in this order: seed, then method (a partial run stays balanced)

@@ -11,6 +11,19 @@
 #   lpdt report --runs-dir results/metadt-point-robot-cpu results/point-robot-cpu-context --table all
 extends: metadt_point_robot_cpu.yaml
 name: point-robot-cpu-context
+overrides:   # metadt_point_robot_cpu.yaml's, without its pins of the pre-round-two DT behaviour
+  - runs_dir=runs/cpu
+  - data_dir=data/cpu
+  - train.steps=500
+  - train.warmup_steps=50
+  - train.lr=1.0e-3
+  - train.batch_per_task=1
+  - train.eval_every=250
+  - eval.episodes=20
+  - eval.seeds=[0,1,2]
+  - model.metadt.wm_steps=1000
+  - model.metadt.wm_batch_size=128
+  - model.metadt.no_prompt_steps=100
 methods:
   corro: [model.backbone.kind=scratch, model.variant=corro, model.reg=none, train.steps=2000,
           "model.corro.hidden=[64,64]", model.corro.cvae_steps=1000, model.corro.encoder_steps=1000]
