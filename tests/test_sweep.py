@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from functools import partial
 from pathlib import Path
 
@@ -558,3 +559,111 @@ def test_depth_probe_shares_round_twos_two_layer_cells_and_changes_only_the_dept
         keys = {d.split(":")[0] for d in sw._differences(to_dict(c.config), to_dict(ref.config))} - {"name", "method"}
         assert keys <= allowed[c.method] and "model.backbone.n_layers_keep" in keys, (c.method, keys)
         assert c.config.model.backbone.n_layers_keep == (None if c.method.endswith("l30") else 8)
+
+
+def _spec(tmp_path: Path, name: str, **over) -> Path:
+    """A sweep file ``name``.yaml beside the others in tmp_path (write_sweep's spec under another name)."""
+    spec = {"name": name, "overrides": [f"runs_dir={tmp_path}/runs", *TINY],
+            "methods": {"wide": ["model.backbone.kind=scratch", "model.backbone.hidden=36", "model.reg=classifier"]},
+            "grid": {"method": ["prompt-dt", "wide"], "train.seed": [0, 1]}, "sweep": {"executor": "serial"}}
+    spec.update(over)
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    return path
+
+
+def test_a_sweep_of_sweeps_takes_each_cell_as_its_own_sweep_makes_it(tmp_path):
+    """include: the union's cells are the included sweeps' cells (same names, configs and runs folders), a part
+    of one with ``only``, a cell included twice once; sweep.only on the union reads a key that only one
+    included grid has from the other cells' configs."""
+    a = sw.load_sweep(_spec(tmp_path, "a"))
+    b = sw.load_sweep(_spec(tmp_path, "b", grid={"method": ["prompt-dt"], "train.seed": [0, 1, 2],
+                                               "train.ratio": [1.0, 0.5]}))
+    (tmp_path / "u.yaml").write_text(yaml.safe_dump(
+        {"name": "u", "include": ["a.yaml", {"sweep": "b.yaml", "only": "train.ratio=0.5"}, "a.yaml"],
+         "sweep": {"executor": "serial", "workers": 3}}))
+    u = sw.load_sweep(tmp_path / "u.yaml")
+    b_half = [c for c in b.cells if c.config.train.ratio == 0.5]
+    assert [c.run_dir for c in u.cells] == [c.run_dir for c in a.cells] + [c.run_dir for c in b_half]
+    assert len(u.cells) == 4 + 3 and u.options.workers == 3 and u.name == "u"
+    assert {c.run_dir.parent.name for c in u.cells} == {"a", "b"}  # each cell in its own study's folder
+    assert [c.config for c in u.cells[:4]] == [c.config for c in a.cells]
+    # a's cells have no train.ratio in their grid: their config's 1.0 is used
+    picked = sw.select_cells(sw.load_sweep(tmp_path / "u.yaml", ["sweep.only=train.ratio=1.0,method=prompt-dt"]))
+    assert [c.run_dir for c in picked] == [c.run_dir for c in a.cells if c.method == "prompt-dt"]
+    # the command line reaches every included cell
+    u2 = sw.load_sweep(tmp_path / "u.yaml", ["train.lr=0.005"])
+    assert all(c.config.train.lr == 0.005 for c in u2.cells)
+
+
+def test_a_sweep_of_sweeps_refuses_cells_of_its_own_and_itself(tmp_path):
+    _spec(tmp_path, "a")
+    for bad, msg in (({"include": ["a.yaml"], "grid": {"method": ["prompt-dt"]}}, "takes no ['grid']"),
+                     ({"include": ["u.yaml"]}, "includes itself"),
+                     ({"include": [{"file": "a.yaml"}]}, "an include entry is FILE"),
+                     ({"include": ["missing.yaml"]}, "not found")):
+        (tmp_path / "u.yaml").write_text(yaml.safe_dump({"name": "u", **bad}))
+        with pytest.raises(ConfigError, match=re.escape(msg)):
+            sw.load_sweep(tmp_path / "u.yaml")
+
+
+def test_table1_cpu_is_the_union_of_the_family_studies():
+    """configs/sweeps/table1_cpu.yaml: Table 1's seven methods at ratio 1.0, expert data, 3 seeds, on the three
+    families with CPU data presets; every cell is a cell of its family's study sweep (so committed ones are
+    done), and the cells committed under results/ are those the studies ran."""
+    sweeps = ROOT / "configs" / "sweeps"
+    t = sw.load_sweep(sweeps / "table1_cpu.yaml")
+    assert {c.config.train.ratio for c in t.cells} == {1.0} and {c.config.train.quality for c in t.cells} == {"expert"}
+    methods = {"prompt-dt", "prompt-rein", "corro", "csro", "meta-dt", "lpdt-classifier", "lpdt-infonce"}
+    for fam in ("point_robot", "cheetah_dir", "cheetah_vel"):
+        mine = [c for c in t.cells if c.config.family == fam]
+        assert {c.method for c in mine} == methods, fam
+        for m in methods:
+            assert sorted(c.config.train.seed for c in mine if c.method == m) == [0, 1, 2], (fam, m)
+    r2 = {c.run_dir for c in sw.load_sweep(sweeps / "cheetah_cpu_r2.yaml").cells}
+    dt_cheetah = [c for c in t.cells if c.config.family != "point_robot" and c.method not in ("corro", "csro",
+                                                                                              "prompt-rein")]
+    assert dt_cheetah and all(c.run_dir in r2 for c in dt_cheetah)
+    dt = [c for c in t.cells if c.method not in ("corro", "csro")]
+    assert {c.config.train.steps for c in dt} == {2000} and {c.config.eval.episodes for c in dt} == {20}
+    lpdt = [c for c in t.cells if c.method.startswith("lpdt")]
+    assert {(c.config.model.backbone.n_layers_keep, c.config.model.backbone.lora_r) for c in lpdt} == {(2, 64)}
+    assert {c.config.eval.target for c in t.cells if c.method == "meta-dt"} == {"dataset_max"}
+
+
+def test_report_of_a_sweep_reads_exactly_its_cells(tmp_path, capsys):
+    """lpdt report --sweep FILE runs_dir=results: the committed cells of that sweep, not the other runs in the same
+    folders (the depth probe's, ratio 0.1's); how many cells have not run is said on stderr."""
+    from lpdt.cli import _sweep_run_dirs
+
+    sweep = ROOT / "configs" / "sweeps" / "table1_cpu.yaml"
+    found = _sweep_run_dirs(str(sweep), [str(ROOT / "results")])
+    assert found and all("-r1.0_" in Path(d).name for d in found)
+    assert not any("-l8_" in d or "-l30_" in d for d in found)
+    cells = {str(c.run_dir) for c in sw.load_sweep(sweep, [f"runs_dir={ROOT / 'results'}"]).cells}
+    assert set(found) <= cells
+    assert "cells of sweep table1-cpu have no run folder" in capsys.readouterr().err
+    assert main(["report", "--sweep", str(sweep), f"runs_dir={ROOT / 'results'}", "--table", "1"]) == 0
+    out = capsys.readouterr().out
+    table = out.split("**Table 1: return on the test tasks", 1)[1].split("\n\n", 2)[1]
+    assert "cheetah_dir" in table.splitlines()[0] and "point_robot" in table.splitlines()[0]
+    rows = {ln.split("|")[1].strip() for ln in table.splitlines()[2:]}
+    assert {"prompt-dt", "lpdt-classifier", "corro", "csro"} <= rows and not any("-l8" in r for r in rows)
+    with pytest.raises(ConfigError, match="one runs_dir=DIR at most"):
+        _sweep_run_dirs(str(sweep), ["a", "b"])
+    with pytest.raises(ConfigError, match="has a run folder under"):
+        _sweep_run_dirs(str(sweep), [str(tmp_path)])
+
+
+def test_a_context_learners_cost_scales_with_its_own_batch():
+    """--list estimates a CORRO/CSRO cell from its transitions per update (meta_batch tasks, at most the
+    training tasks, x batch_size), not from DT sequences."""
+    from lpdt.config import make_config
+
+    for variant in ("corro", "csro"):
+        c2 = make_config(None, ["family=cheetah_dir", f"model.variant={variant}", "model.reg=none"])
+        c45 = make_config(None, ["family=point_robot", f"model.variant={variant}", "model.reg=none"])
+        sec = getattr(c2.model, variant)
+        assert sw._sizes(c2)[0] == 2 * sec.batch_size and sw._sizes(c45)[0] == 16 * sec.batch_size
+    dt = make_config(None, ["family=point_robot", "train.batch_per_task=3"])
+    assert sw._sizes(dt)[0] == 3 * 45

@@ -186,6 +186,10 @@ def build_parser() -> argparse.ArgumentParser:
                        "reportable.")
     p.add_argument("--runs-dir", nargs="+", metavar="DIR",
                    help="folders of runs (or run folders) to report (default: runs)")
+    p.add_argument("--sweep", metavar="SWEEP",
+                   help="report exactly the cells of this sweep file (configs/sweeps/*.yaml; a sweep of sweeps such "
+                   "as table1_cpu.yaml spans studies), read under their runs folders; with runs_dir=DIR (e.g. "
+                   "results, the committed small files) under DIR instead")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
                    help="runs_dir=DIR: the same as --runs-dir DIR (the only config key a report reads)")
     p.add_argument("--checkpoint", default="last", help="which evaluation to report (default: last; e.g. last_select)")
@@ -454,6 +458,8 @@ def _report(args: argparse.Namespace) -> None:
             raise ConfigError(f"`lpdt report` takes only runs_dir=DIR (or --runs-dir DIR), got {o!r}; its other "
                               "options are flags (lpdt report -h)")
         runs_dirs.append(value)
+    if args.sweep:
+        runs_dirs = _sweep_run_dirs(args.sweep, runs_dirs)
     targets = parse_targets(args.target)
     from lpdt.envs import check_family_name
 
@@ -470,6 +476,28 @@ def _report(args: argparse.Namespace) -> None:
     for line in rep.skipped:
         print(f"skipped: {line}", file=sys.stderr)
     print(json.dumps(to_json(rep), indent=1) if args.json else render(rep, args.format, args.table), end="")
+
+
+def _sweep_run_dirs(sweep_file: str, runs_dirs: list[str]) -> list[str]:
+    """The run folders of a sweep's cells that exist (under ``runs_dirs[0]`` when given); the others are
+    counted on stderr. Refuses several runs folders (a sweep's cells have one place each)."""
+    from lpdt.errors import ConfigError
+    from lpdt.sweep import load_sweep
+
+    if len(runs_dirs) > 1:
+        raise ConfigError(f"--sweep takes one runs_dir=DIR at most (the folder its cells' runs are under, e.g. "
+                          f"results), got {len(runs_dirs)}: {', '.join(runs_dirs)}")
+    sweep = load_sweep(sweep_file, [f"runs_dir={runs_dirs[0]}"] if runs_dirs else [])
+    found = [str(c.run_dir) for c in sweep.cells if c.run_dir.is_dir()]
+    if len(found) < len(sweep.cells):
+        print(f"note: {len(sweep.cells) - len(found)} of the {len(sweep.cells)} cells of sweep {sweep.name} have no "
+              f"run folder{' under ' + runs_dirs[0] if runs_dirs else ''} yet (lpdt sweep -c {sweep_file} --list)",
+              file=sys.stderr)
+    if not found:
+        where = f" under {runs_dirs[0]}" if runs_dirs else ""
+        raise ConfigError(f"no cell of sweep {sweep.name} has a run folder{where}: run `lpdt sweep -c {sweep_file}` "
+                          "first, or pass runs_dir=results for the committed results")
+    return found
 
 
 def _eval_target(args: argparse.Namespace) -> tuple[Path, list[str]]:

@@ -18,6 +18,17 @@ A sweep file (YAML, ``configs/sweeps/``)::
     collect: true                    # collect each family's data first (skips what exists)
     sweep: {executor: process, workers: 2, ray_address: null}
 
+A sweep of sweeps (a table spanning studies, e.g. ``configs/sweeps/table1_cpu.yaml``)::
+
+    name: table1-cpu
+    include:                         # sweep files beside this one, whole or in part (``only``)
+      - point_robot_cpu_table1.yaml
+      - {sweep: cheetah_cpu_r2.yaml, only: "train.ratio=1.0"}
+    sweep: {executor: process, workers: 2}
+
+its cells are the included sweeps' cells, each with the name and runs folder its own sweep gives it (see
+:func:`_union_sweep`); ``lpdt report --sweep FILE`` reports exactly those cells.
+
 A cell's config is: defaults ← ``base`` ← ``overrides`` ← ``family_overrides`` ← the method's
 overrides ← the grid values ← the command line's ``KEY=VALUE`` (``sweep.*`` keys set the sweep
 itself). Each cell trains and then evaluates (``eval.*``). Re-running a sweep skips finished cells
@@ -46,7 +57,9 @@ from lpdt.methods import METHODS
 from lpdt.runs import read_saved_config
 
 _SPEC_KEYS = ("name", "base", "extends", "overrides", "methods", "grid", "family_overrides", "collect", "sweep",
-              "description")
+              "description", "include")
+_CELL_KEYS = ("base", "overrides", "methods", "grid", "family_overrides", "collect")
+"""What makes cells; a sweep of other sweeps (``include``) takes none of them."""
 _SWEEP_KEYS = ("executor", "workers", "ray_address", "only")
 PATH_KEYS = ("data_dir", "runs_dir")
 """Where a cell's data and run live: not part of what the cell is (its saved config may differ in them)."""
@@ -142,23 +155,35 @@ def _parse_only(only: str) -> dict[str, set[str]]:
     return out
 
 
+def _cell_value(cell: Cell, key: str) -> str:
+    """A cell's value of a grid key, as text; a cell of a sweep of sweeps whose own grid lacks the key gives
+    its config's value (``train.ratio`` of a cell whose sweep has one ratio)."""
+    if key == "method":
+        return str(cell.method)
+    if key in cell.values:
+        return str(cell.values[key])
+    node: Any = to_dict(cell.config)
+    for part in key.split("."):
+        node = node.get(part) if isinstance(node, dict) else None
+    return str(node)
+
+
 def select_cells(sweep: Sweep) -> list[Cell]:
     """The cells ``sweep.options.only`` selects (all without it); a key not in the grid is an error."""
     if sweep.options.only is None:
         return list(sweep.cells)
     want = _parse_only(sweep.options.only)
-    keys = {"method", *(sweep.cells[0].values if sweep.cells else {})}
+    keys = {"method", *(k for c in sweep.cells for k in c.values)}
     bad = sorted(set(want) - keys)
     if bad:
         raise ConfigError(f"sweep.only: {bad} not among the grid keys {sorted(keys)}")
-    have = {k: list(dict.fromkeys(str({"method": c.method, **c.values}[k]) for c in sweep.cells)) for k in want}
+    have = {k: list(dict.fromkeys(_cell_value(c, k) for c in sweep.cells)) for k in want}
     for k, vals in want.items():
         missing = sorted(vals - set(have[k]))
         if missing:
             raise ConfigError(f"sweep.only={sweep.options.only}: {k}={'|'.join(missing)} matches no cell; "
                               f"the grid's values of {k}: {'|'.join(have[k])}")
-    chosen = [c for c in sweep.cells
-              if all(str({"method": c.method, **c.values}[k]) in vals for k, vals in want.items())]
+    chosen = [c for c in sweep.cells if all(_cell_value(c, k) in vals for k, vals in want.items())]
     if not chosen:
         grid = "; ".join(f"{k}: {'|'.join(v)}" for k, v in have.items())
         raise ConfigError(f"sweep.only={sweep.options.only}: no cell has all of these values together ({grid})")
@@ -217,6 +242,8 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None) -> Sweep:
     spec = _read_spec(path)
     name = str(spec.get("name") or path.stem)
     sweep_over, cell_over = _split_overrides(list(overrides or []))
+    if spec.get("include") is not None:
+        return _union_sweep(path, spec, name, sweep_over, cell_over)
     # where data and runs live is not what a cell is: a command line's data_dir=/runs_dir= moves them without
     # renaming a cell (its name hashes the sweep file's own settings)
     cell_over_id = [o for o in cell_over if o.partition("=")[0].strip() not in PATH_KEYS]
@@ -258,6 +285,47 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None) -> Sweep:
         raise ConfigError(f"sweep {path}: cells {dup[:3]} have the same config; remove the duplicate grid values")
     families = list(dict.fromkeys(c.config.family for c in cells))
     return Sweep(name, path, cells, options, bool(spec.get("collect", False)), families)
+
+
+def _union_sweep(path: Path, spec: dict[str, Any], name: str, sweep_over: dict[str, Any],
+                 cell_over: list[str]) -> Sweep:
+    """A sweep of other sweeps' cells (``include: [A.yaml, B.yaml]``, beside it): each cell keeps the name,
+    config and runs folder its own sweep gives it, so a cell that sweep finished (or that is committed under
+    ``results/<its sweep's name>/``) counts as done here too. A cell in two included sweeps is one cell.
+
+    This is how a table spanning studies is one sweep: Table 1 is the union of each family's study, whose
+    per-method budgets (CORRO's updates are not a DT's steps) stay where they are set. The command line's
+    ``KEY=VALUE`` reach every included cell; the union's own ``sweep:`` options run them.
+    """
+    own = sorted(k for k in _CELL_KEYS if spec.get(k) not in (None, [], {}))
+    if own:
+        raise ConfigError(f"sweep {path}: 'include' makes a sweep of other sweeps' cells; it takes no {own} of its "
+                          "own (set them in the included sweep files)")
+    cells: list[Cell] = []
+    seen: set[Path] = set()
+    collect = False
+    for entry in _as_list(spec["include"], "include"):
+        f, only = entry, None
+        if isinstance(entry, dict):  # {sweep: FILE, only: "train.ratio=1.0"}: part of that sweep
+            bad = sorted(set(entry) - {"sweep", "only"})
+            if bad or "sweep" not in entry:
+                raise ConfigError(f"sweep {path}: an include entry is FILE or {{sweep: FILE, only: KEY=VALUE,...}}, "
+                                  f"got {entry!r}")
+            f, only = entry["sweep"], entry.get("only")
+        sub_path = path.parent / str(f)
+        if sub_path.resolve() == path.resolve():
+            raise ConfigError(f"sweep {path}: includes itself")
+        sub = load_sweep(sub_path, cell_over + ([f"sweep.only={only}"] if only else []))
+        collect = collect or sub.collect
+        for c in select_cells(sub):
+            if c.run_dir not in seen:
+                seen.add(c.run_dir)
+                cells.append(c)
+    if not cells:
+        raise ConfigError(f"sweep {path}: 'include' lists no sweep with cells")
+    options = _options({**(spec.get("sweep") or {}), **sweep_over})
+    families = list(dict.fromkeys(c.config.family for c in cells))
+    return Sweep(name, path, cells, options, collect, families)
 
 
 def _differences(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> list[str]:
@@ -355,11 +423,13 @@ def cell_status(cell: Cell) -> tuple[str, str]:
 
 
 def _sizes(cfg: Config) -> tuple[int, int]:
-    """A cell's sequences per training step and env steps of its evaluation (what its cost scales with)."""
+    """A cell's samples per training step (its learner's :meth:`~lpdt.learners.base.Learner.step_batch`: DT
+    sequences, CORRO's transitions) and env steps of its evaluation (what its cost scales with)."""
     from lpdt.envs import family_from_config
+    from lpdt.learners import get_learner
 
     fam = family_from_config(cfg)
-    batch = cfg.train.batch_per_task * len(fam.train_tasks)
+    batch = get_learner(cfg).step_batch(cfg, len(fam.train_tasks))
     return batch, len(fam.test_tasks) * cfg.eval.episodes * len(cfg.eval.seeds) * fam.max_episode_steps
 
 

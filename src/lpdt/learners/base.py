@@ -113,6 +113,11 @@ class Learner:
         """The report's method label of a run that does not store its ``method``."""
         return self.variant
 
+    def step_batch(self, cfg: Config, n_train_tasks: int) -> int:
+        """Samples in one training step (what a step's cost scales with; ``lpdt sweep --list`` estimates
+        from it): ``train.batch_per_task`` sequences per training task by default."""
+        return cfg.train.batch_per_task * n_train_tasks
+
     # ------------------------------------------------------------------ training
     def make_sampler(self, cfg: Config, data: TrainingData) -> BatchSampler:
         raise NotImplementedError

@@ -117,6 +117,11 @@ class CSROLearner(Learner):
     sections = ("csro",)
     prompted = False
 
+    def step_batch(self, cfg: Config, n_train_tasks: int) -> int:
+        """Transitions in one update: ``meta_batch`` tasks (at most the training tasks) x ``batch_size``."""
+        c = cfg.model.csro
+        return min(c.meta_batch, n_train_tasks) * c.batch_size
+
     def make_sampler(self, cfg: Config, data: TrainingData) -> ContextSampler:
         c = cfg.model.csro
         return ContextSampler(TransitionTable(data.episodes, data.tasks), c.meta_batch, c.batch_size, "uniform",
