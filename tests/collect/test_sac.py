@@ -237,3 +237,33 @@ def test_rollout_noise_scale_interpolates_between_the_mean_and_the_policy(fam) -
     # the mean and the full-noise one (tanh is monotone, the same draw z), strictly, per dimension
     a0, h0, f0 = mean[0].actions[0], half[0].actions[0], full[0].actions[0]
     assert np.all(np.abs(h0 - a0) < np.abs(f0 - a0)) and np.all(np.sign(h0 - a0) == np.sign(f0 - a0))
+
+
+def test_rollout_records_whether_an_episode_ever_succeeded(fam) -> None:
+    """An env that reports info["success"] (Meta-World) gives each episode ``success``: true when any step
+    reported it; an env without the key leaves it None (and its datasets get no success rate)."""
+
+    class Succeeds:  # a point_robot env reporting success from the 5th step of the episode whose seed is odd
+        def __init__(self, env) -> None:
+            self.env, self.t, self.odd = env, 0, False
+
+        def reset(self, seed=None):
+            self.t, self.odd = 0, bool(seed % 2)
+            return self.env.reset(seed=seed)
+
+        def step(self, a):
+            o, r, te, tr, info = self.env.step(a)
+            self.t += 1
+            return o, r, te, tr, {**info, "success": float(self.odd and self.t >= 5)}
+
+    class Fam:
+        def __getattr__(self, k):
+            return getattr(fam, k)
+
+        def make_env(self, t):
+            return Succeeds(fam.make_env(t))
+
+    pol = Policy(EnsembleSAC(1, 2, 2, hidden=16, seed=6).actor_state(), *fam.action_bounds())
+    eps = rollout(pol, Fam(), [3], 6, True, [0])[0]
+    assert [e.success for e in eps] == [bool(e.seed % 2) for e in eps] and len({e.success for e in eps}) == 2
+    assert all(e.success is None for e in rollout(pol, fam, [3], 2, True, [0])[0])

@@ -138,3 +138,38 @@ def test_cheetah_vel_info_shows_the_velocity_error_of_each_dataset(tmp_path: Pat
     assert row.split()[7] == "0.200"
     point = di.family_summary(make_data(tmp_path / "pr"), FAM)
     assert "velocity_error" not in point["qualities"]["expert"]["per_task"]["3"]
+
+
+def test_ant_dir_info_shows_each_tasks_velocity_along_its_goal(tmp_path: Path) -> None:
+    """Rewards r = v·d - 0.5 |a|^2 + 1 with known v·d: data info's goal velocity is their episode mean."""
+    fam = get_family("ant_dir")
+    T = 10
+    eps = []
+    for v in (0.5, 1.5):
+        a = np.full((T, 8), 0.5, np.float32)  # 0.5 * |a|^2 = 0.5 * 8 * 0.25 = 1
+        eps.append(st.Episode(np.zeros((T, 27), np.float32), a, np.full(T, v - 1.0 + 1.0, np.float32), 47))
+    st.write_task_dataset(tmp_path, fam, 47, "expert", eps)
+    st.write_manifest(tmp_path, fam, to_dict(CollectConfig()), extra={"sac_steps": 10})
+    s = di.family_summary(tmp_path, "ant_dir")
+    assert s["qualities"]["expert"]["per_task"]["47"]["goal_velocity"] == pytest.approx(1.0, abs=1e-5)
+    lines = di.format_summary(s).splitlines()
+    assert "v_goal" in next(ln for ln in lines if ln.split()[:1] == ["task"])
+    assert next(ln for ln in lines if ln.split()[:2] == ["47", "test"]).split()[7] == "1.000"
+
+
+def test_success_rate_is_stored_with_a_dataset_and_shown(tmp_path: Path) -> None:
+    """Episodes that know whether they succeeded (Meta-World's info["success"]) give the dataset a success
+    rate in its metadata, which data info shows; episodes that do not know give none."""
+    fam = get_family(FAM)
+    eps = [ep(47, -1.0, seed=i) for i in range(4)]
+    for e, s in zip(eps, (True, False, True, True), strict=True):
+        e.success = s
+    st.write_task_dataset(tmp_path, fam, 47, "expert", eps)
+    st.write_task_dataset(tmp_path, fam, 3, "expert", [ep(3, -2.0)])
+    st.write_manifest(tmp_path, fam, to_dict(CollectConfig()), extra={"sac_steps": 10})
+    assert st.dataset_info(tmp_path, FAM, 47, "expert")["success_rate"] == 0.75
+    assert "success_rate" not in st.dataset_info(tmp_path, FAM, 3, "expert")
+    s = di.family_summary(tmp_path, FAM)
+    assert s["qualities"]["expert"]["per_task"]["47"]["success_rate"] == 0.75
+    row = next(ln for ln in di.format_summary(s).splitlines() if ln.split()[:2] == ["47", "test"])
+    assert row.split()[7] == "0.75"

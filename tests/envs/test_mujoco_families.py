@@ -188,3 +188,25 @@ def test_velocity_error_from_observations_matches_the_reward() -> None:
     got = velocity_error(np.array(states[:-1]), states[-1], target)
     assert got == pytest.approx(-np.mean(runs), rel=1e-6)
     assert velocity_error(np.array(states[:-1]), states[-1], target + 10) > got + 5
+
+
+def test_ant_goal_velocity_from_rewards_and_actions_matches_the_env() -> None:
+    """goal_velocity inverts the reward: it equals the env's own v_xy · (cos θ, sin θ) at every step."""
+    from lpdt.envs.ant import goal_velocity
+
+    fam = get_family("ant_dir")
+    env = fam.make_env(46)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    rews, acts, fwd = [], [], []
+    theta = fam.task_params(46)["angle"]
+    for _ in range(25):
+        a = rng.uniform(-1, 1, 8)
+        _, r, _, _, info = env.step(a)
+        rews.append(r)
+        acts.append(a)
+        fwd.append(info["x_velocity"] * np.cos(theta) + info["y_velocity"] * np.sin(theta))
+    env.close()
+    got = goal_velocity(np.array(rews, np.float32), np.array(acts, np.float32))
+    assert got.shape == (25,) and np.allclose(got, fwd, atol=1e-4)
+    assert not np.allclose(got, np.array(rews) - 1.0, atol=1e-3)  # the control cost is added back

@@ -239,6 +239,7 @@ def rollout(
     done = np.zeros(n, bool)
     last = [None] * n
     term = np.zeros(n, bool)
+    success: list[bool | None] = [None] * n  # info["success"] ever > 0 (Meta-World); None: never reported
     while not done.all():
         live = np.nonzero(~done)[0]
         noise = None
@@ -251,7 +252,9 @@ def rollout(
                 noise *= noise_scale
         acts = policy.act(obs[live], row_of[live], deterministic=deterministic, noise=noise)
         for j, i in enumerate(live):
-            o2, rew, te, tr, _ = slots[i][1].step(acts[j])
+            o2, rew, te, tr, step_info = slots[i][1].step(acts[j])
+            if "success" in step_info:
+                success[i] = bool(success[i]) or float(step_info["success"]) > 0
             buf_o[i].append(obs[i].copy())
             buf_a[i].append(acts[j])
             buf_r[i].append(float(rew))
@@ -263,5 +266,6 @@ def rollout(
         r = int(row_of[i])
         out[r].append(Episode(np.asarray(buf_o[i], np.float32), np.asarray(buf_a[i], np.float32),
                               np.asarray(buf_r[i], np.float32), int(task_ids[r]),
-                              last_observation=last[i], terminated=bool(term[i]), seed=ep_seeds[i]))
+                              last_observation=last[i], terminated=bool(term[i]), seed=ep_seeds[i],
+                              success=success[i]))
     return out

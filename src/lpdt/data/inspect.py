@@ -1,7 +1,9 @@
 """``lpdt data info`` and ``lpdt data verify``: what a data folder holds, and whether it is intact.
 
-Both read only the manifest and the datasets' HDF5 files (with h5py, no env, no optional
-dependency of the family), and never modify anything.
+Both read only the manifest and the datasets' HDF5 files (with h5py, no env), and never modify anything.
+Per task, ``data info`` adds what the family's own measure of a task is: Cheetah-vel's mean |v − v*|,
+Ant-dir's mean velocity along the goal direction (both from the env module's formulas, which import
+MuJoCo), Meta-World's success rate (stored with the dataset when it was collected).
 """
 
 from __future__ import annotations
@@ -70,6 +72,20 @@ def velocity_errors(file: str | Path, target: float) -> np.ndarray:
     return np.asarray(out, np.float64)
 
 
+def goal_velocities(file: str | Path) -> np.ndarray:
+    """Ant-dir: each episode's mean velocity along its goal direction (m/s), from the stored rewards and
+    actions (:func:`lpdt.envs.ant.goal_velocity`)."""
+    import h5py
+
+    from lpdt.envs.ant import goal_velocity
+
+    out = []
+    with h5py.File(file, "r") as f:
+        for k in sorted((k for k in f if k.startswith("episode_")), key=lambda k: int(k.split("_")[1])):
+            out.append(float(goal_velocity(np.asarray(f[k]["rewards"]), np.asarray(f[k]["actions"])).mean()))
+    return np.asarray(out, np.float64)
+
+
 def family_summary(data_dir: str | Path, family_name: str) -> dict[str, Any]:
     """Everything ``lpdt data info`` shows of one family, as plain JSON types (see module docstring)."""
     from lpdt.data.storage import ratio_count
@@ -97,6 +113,10 @@ def family_summary(data_dir: str | Path, family_name: str) -> dict[str, Any]:
         target = (info.get("task_params") or {}).get("velocity")
         if fam.get("name", family_name) == "cheetah_vel" and target is not None and len(rets):
             row["velocity_error"] = float(velocity_errors(file, float(target)).mean())  # mean |v - v*|, m/s
+        if fam.get("name", family_name) == "ant_dir" and len(rets):
+            row["goal_velocity"] = float(goal_velocities(file).mean())  # along the goal direction, m/s
+        if info.get("success_rate") is not None:  # Meta-World: episodes with info["success"] at some step
+            row["success_rate"] = float(info["success_rate"])
         for k in ("checkpoint_step", "checkpoint_score", "source", "source_file"):
             if info.get(k) is not None:
                 row[k] = info[k]
@@ -125,6 +145,11 @@ def family_summary(data_dir: str | Path, family_name: str) -> dict[str, Any]:
     }
 
 
+PER_TASK_COLUMNS = (("velocity_error", "|v-v*|", ".3f"), ("goal_velocity", "v_goal", ".3f"),
+                    ("success_rate", "success", ".2f"))
+"""The family-specific per-task columns of ``data info``: (key, header, format)."""
+
+
 def _num(x: Any, fmt: str = ".2f") -> str:
     return "-" if x is None else format(float(x), fmt)
 
@@ -142,9 +167,9 @@ def format_summary(s: dict[str, Any]) -> str:
         sizes = {r: sorted({row["ratio_episodes"].get(str(r)) for row in qd["per_task"].values()}) for r in RATIOS}
         lines.append("    ratio subsets (episodes per task): " + ", ".join(
             f"{r}: {v[0] if len(v) == 1 else f'{v[0]}-{v[-1]}'}" for r, v in sizes.items() if v and v[0] is not None))
-        vel = any("velocity_error" in row for row in qd["per_task"].values())
+        extra = [(k, head, f) for k, head, f in PER_TASK_COLUMNS if any(k in row for row in qd["per_task"].values())]
         lines.append(f"    {'task':>5} {'split':>6} {'eps':>5} {'steps':>7} {'mean':>10} {'min':>10} {'max':>10}"
-                     + (f" {'|v-v*|':>7}" if vel else "")
+                     + "".join(f" {head:>7}" for _, head, _ in extra)
                      + ("  reference random / expert" if q == "expert" and refs else ""))
         for t, row in qd["per_task"].items():
             ref = ""
@@ -152,7 +177,7 @@ def format_summary(s: dict[str, Any]) -> str:
                 ref = f"  {_num(refs['random'][t])} / {_num((refs.get('expert') or {}).get(t))}"
             lines.append(f"    {t:>5} {row['split']:>6} {row['episodes']:>5} {row['steps']:>7} "
                          f"{_num(row['return_mean']):>10} {_num(row['return_min']):>10} {_num(row['return_max']):>10}"
-                         + (f" {_num(row.get('velocity_error'), '.3f'):>7}" if vel else "") + ref)
+                         + "".join(f" {_num(row.get(k), f):>7}" for k, _, f in extra) + ref)
     if s["checkpoints"]:
         lines.append("  SAC checkpoints chosen (step: score):")
         for t, ck in s["checkpoints"].items():

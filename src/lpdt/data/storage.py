@@ -77,6 +77,9 @@ class Episode:
     """True when the episode ended in a terminal state (False: cut by the time limit)."""
     seed: int | None = None
     """The env reset seed of this episode, when known."""
+    success: bool | None = None
+    """Whether the env reported ``info["success"]`` at any step (Meta-World); None where it reports none.
+    A dataset stores the rate over its episodes in its metadata (``success_rate``)."""
 
     def __len__(self) -> int:
         return int(self.rewards.shape[0])
@@ -195,6 +198,8 @@ def write_task_dataset(
                     "mean_return": float(np.mean(returns)),
                     "std_return": float(np.std(returns)),
                     "max_return": float(np.max(returns)),
+                    **({"success_rate": float(np.mean([bool(e.success) for e in episodes]))}
+                       if all(e.success is not None for e in episodes) else {}),
                     "sha256": sha256_file(built / "data" / DATA_FILE),
                     "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                     "code": version,

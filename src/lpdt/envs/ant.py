@@ -44,6 +44,15 @@ def ant_angles(n_tasks: int = N_TASKS, seed: int = ANGLE_SEED) -> np.ndarray:
     return rng.uniform(0.0, 2.0 * np.pi, size=n_tasks)
 
 
+def goal_velocity(rewards: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """The torso's planar velocity along the goal direction at each step, ``v_xy · (cos θ, sin θ)``, [T],
+    recovered exactly from the stored rewards [T] and actions [T, 8] by inverting the reward above
+    (``lpdt data info`` shows its episode mean per task, as it shows |v − v*| for Cheetah-vel)."""
+    r = np.asarray(rewards, np.float64).reshape(-1)
+    a = np.asarray(actions, np.float64).reshape(r.shape[0], -1)
+    return r - SURVIVE_REWARD + CTRL_COST * np.sum(np.square(a), axis=1)
+
+
 class AntDirEnv(AntEnv):
     """Move the ant's torso along a goal direction. ``task_id`` picks it; ``angle`` overrides it."""
 
