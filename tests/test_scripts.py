@@ -5,6 +5,8 @@ from __future__ import annotations
 import subprocess
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -60,3 +62,28 @@ def test_gpu_scripts_parse_and_the_gpu_study_runs_the_cpu_studys_cells(tmp_path:
     lpdt = cfgs["lpdt-classifier"].model.backbone
     assert lpdt.n_layers_keep is None and lpdt.lm == "/x/body.gguf" and lpdt.finetune == "lora"
     assert study["lpdt-classifier"].model.backbone.n_layers_keep == 2  # what the CPU study keeps
+
+
+def test_depth_report_reads_the_probe_cells_and_prompt_dts_band(tmp_path: Path) -> None:
+    """benchmarks/depth_report.py on the committed cells: the 2-layer points are round two's LPDT-Classifier
+    cells (3 seeds per ratio, their committed returns), Prompt-DT is there as the band, unrun cells are listed."""
+    import importlib.util
+    import json
+
+    spec = importlib.util.spec_from_file_location("depth_report", ROOT / "benchmarks" / "depth_report.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    rep = mod.collect(str(ROOT / "results"))
+    by = {(p["method"], p["ratio"]): p for p in rep["points"]}
+    for ratio in (1.0, 0.1):
+        two = by[("lpdt-classifier", ratio)]
+        assert two["layers"] == 2 and two["seeds"] == [0, 1, 2] and by[("prompt-dt", ratio)]["layers"] is None
+        runs = sorted((ROOT / "results" / "cheetah-cpu-r2").glob(f"lpdt-classifier_cheetah_dir_expert-r{ratio}_*"))
+        want = [json.loads((r / "eval" / "last.json").read_text())["mean"] for r in runs]
+        assert two["return"] == pytest.approx(sum(want) / len(want), abs=1e-6)
+        assert two["ci"][0] <= two["return"] <= two["ci"][1] and "return_1500" in two and "action_mse" in two
+    assert all("cheetah-cpu-r2" in m for m in rep["missing"])
+    assert "| 0.1 | lpdt-classifier | 2 | 3 (0, 1, 2) |" in mod.markdown(rep)
+    written = mod.plots(rep, tmp_path)
+    assert [p.name for p in written] == ["return_vs_depth.png", "loss_and_step_time_vs_depth.png"]
+    assert all(p.stat().st_size > 5000 for p in written)
