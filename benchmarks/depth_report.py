@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT / "src"))
 
 from lpdt.report.load import load_run  # noqa: E402
 from lpdt.report.stats import bootstrap_ci, mean_std  # noqa: E402
-from lpdt.sweep import load_sweep  # noqa: E402
+from lpdt.sweep import cell_status, load_sweep  # noqa: E402
 
 FULL_DEPTH = 30
 """SmolLM2-135M's layer count: ``n_layers_keep: null`` keeps them all."""
@@ -77,8 +77,9 @@ def collect(runs_dir: str | None) -> dict[str, Any]:
     missing = []
     for c in cells:
         g = groups.setdefault((c.method, c.config.train.ratio), {"runs": [], "runs1500": [], "cfg": c.config})
-        if not (c.run_dir / "eval" / "last.json").is_file():
-            missing.append(str(c.run_dir))
+        state, why = cell_status(c)  # a folder of another config (a stale study) is not this cell
+        if state != "done":
+            missing.append(str(c.run_dir) + (f" ({why})" if why else ""))
             continue
         g["runs"].append(load_run(c.run_dir)[0])
         if (c.run_dir / "eval" / "last_target1500.json").is_file():
@@ -179,7 +180,8 @@ def plots(rep: dict[str, Any], out: Path) -> list[Path]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--runs-dir", default="results", help="where the sweeps' run folders are (default: results)")
+    ap.add_argument("--runs-dir", default=str(ROOT / "results"),
+                    help="where the sweeps' run folders are (default: the repository's results/)")
     ap.add_argument("--plots", type=Path, help="write the PNG plots into this folder")
     ap.add_argument("--md", type=Path, help="write the markdown table here (default: print it)")
     ap.add_argument("--json", type=Path, help="write the points as JSON here")

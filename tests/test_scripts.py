@@ -87,3 +87,19 @@ def test_depth_report_reads_the_probe_cells_and_prompt_dts_band(tmp_path: Path) 
     written = mod.plots(rep, tmp_path)
     assert [p.name for p in written] == ["return_vs_depth.png", "loss_and_step_time_vs_depth.png"]
     assert all(p.stat().st_size > 5000 for p in written)
+
+
+def test_cheetah_study_finds_meta_dt_evaluations_at_dataset_max(tmp_path: Path) -> None:
+    """The study script re-evaluates a Meta-DT cell at the study's fixed target when its eval file says
+    ``"target": "dataset_max"``: the pattern it greps for is what lpdt's eval writer writes (and not a number)."""
+    import re as _re
+
+    from lpdt.utils import atomic_write_json
+
+    script = (ROOT / "benchmarks" / "cheetah_study.sh").read_text()
+    (pattern,) = _re.findall(r"grep -q '([^']+)' \"\$run/eval/last.json\"", script)
+    atomic_write_json(tmp_path / "max.json", {"mean": 1.0, "target": "dataset_max", "tasks": [0]})
+    atomic_write_json(tmp_path / "fixed.json", {"mean": 1.0, "target": 700.0, "tasks": [0]})
+    grep = [subprocess.run(["grep", "-q", pattern, str(tmp_path / f)]).returncode for f in ("max.json", "fixed.json")]
+    assert grep == [0, 1]
+    assert "*_cheetah_dir_*) t=700" in script and "*_cheetah_vel_*) t=0" in script

@@ -588,23 +588,59 @@ def test_a_sweep_of_sweeps_takes_each_cell_as_its_own_sweep_makes_it(tmp_path):
     assert len(u.cells) == 4 + 3 and u.options.workers == 3 and u.name == "u"
     assert {c.run_dir.parent.name for c in u.cells} == {"a", "b"}  # each cell in its own study's folder
     assert [c.config for c in u.cells[:4]] == [c.config for c in a.cells]
-    # a's cells have no train.ratio in their grid: their config's 1.0 is used
-    picked = sw.select_cells(sw.load_sweep(tmp_path / "u.yaml", ["sweep.only=train.ratio=1.0,method=prompt-dt"]))
-    assert [c.run_dir for c in picked] == [c.run_dir for c in a.cells if c.method == "prompt-dt"]
+    # a's cells have no train.ratio in their grid: their config's 1.0 is used (and "1" matches it: parsed values)
+    for only in ("train.ratio=1.0,method=prompt-dt", "train.ratio=1,method=prompt-dt"):
+        picked = sw.select_cells(sw.load_sweep(tmp_path / "u.yaml", [f"sweep.only={only}"]))
+        assert [c.run_dir for c in picked] == [c.run_dir for c in a.cells if c.method == "prompt-dt"], only
+    # a plain sweep takes a config key that its grid does not vary, too
+    assert len(sw.select_cells(sw.load_sweep(tmp_path / "a.yaml", ["sweep.only=train.ratio=1.0"]))) == 4
+    with pytest.raises(ConfigError, match="nor config keys"):
+        sw.select_cells(sw.load_sweep(tmp_path / "a.yaml", ["sweep.only=train.nope=1"]))
     # the command line reaches every included cell
     u2 = sw.load_sweep(tmp_path / "u.yaml", ["train.lr=0.005"])
     assert all(c.config.train.lr == 0.005 for c in u2.cells)
 
 
-def test_a_sweep_of_sweeps_refuses_cells_of_its_own_and_itself(tmp_path):
+def test_a_sweep_of_sweeps_refuses_cells_of_its_own_and_cycles(tmp_path):
     _spec(tmp_path, "a")
+    (tmp_path / "c1.yaml").write_text(yaml.safe_dump({"name": "c1", "include": ["c2.yaml"]}))
+    (tmp_path / "c2.yaml").write_text(yaml.safe_dump({"name": "c2", "include": ["a.yaml", "c1.yaml"]}))
+    with pytest.raises(ConfigError, match="includes it back"):
+        sw.load_sweep(tmp_path / "c1.yaml")
     for bad, msg in (({"include": ["a.yaml"], "grid": {"method": ["prompt-dt"]}}, "takes no ['grid']"),
                      ({"include": ["u.yaml"]}, "includes itself"),
+                     ({"include": ["a.yaml"], "collect": True}, "takes only 'collect: false'"),
                      ({"include": [{"file": "a.yaml"}]}, "an include entry is FILE"),
-                     ({"include": ["missing.yaml"]}, "not found")):
+                     ({"include": ["missing.yaml"]}, "includes 'missing.yaml', but")):
         (tmp_path / "u.yaml").write_text(yaml.safe_dump({"name": "u", **bad}))
         with pytest.raises(ConfigError, match=re.escape(msg)):
             sw.load_sweep(tmp_path / "u.yaml")
+
+
+def test_a_sweep_of_sweeps_runs_cells_of_one_config_in_two_studies_apart(tmp_path, monkeypatch):
+    """Two studies that make the same config give two cells of one name in two folders: the union runs the one
+    that is not done (it used to key cells by name, and a done twin hid it), and collects each distinct dataset
+    once, only for the cells whose sweep collects."""
+    a = sw.load_sweep(_spec(tmp_path, "a", grid={"method": ["prompt-dt"], "train.seed": [0]}, collect=True))
+    b = sw.load_sweep(_spec(tmp_path, "b", grid={"method": ["prompt-dt"], "train.seed": [0]}))
+    assert a.cells[0].config.name == b.cells[0].config.name and a.cells[0].run_dir != b.cells[0].run_dir
+    (tmp_path / "u.yaml").write_text(yaml.safe_dump({"name": "u", "include": ["b.yaml", "a.yaml"],
+                                                     "sweep": {"executor": "serial"}}))
+    u = sw.load_sweep(tmp_path / "u.yaml")
+    assert [c.collect for c in u.cells] == [False, True] and u.collect and u.families == ["point_robot"]
+    _fake_done(u.cells[0])  # b's twin is done, a's is new
+    ran, collected = [], []
+    monkeypatch.setattr(sw, "run_cell", lambda config, progress=None: ran.append(config["runs_dir"]) or
+                        {"run": config["name"], "mean": 0.0, "std": 0.0, "resumed_from": 0, "train_s": 0.0})
+    import lpdt.collect.pipeline as pipeline
+
+    monkeypatch.setattr(pipeline, "collect", lambda cfg, progress=True: collected.append(cfg.runs_dir))
+    out = sw.run_sweep(u, progress=False)
+    assert ran == [str(a.cells[0].run_dir.parent)] and collected == [str(a.cells[0].run_dir.parent)]
+    assert [r["state"] for r in out] == ["skipped (done)", "ran"]
+    off = tmp_path / "off.yaml"
+    off.write_text(yaml.safe_dump({"name": "off", "include": ["a.yaml"], "collect": False}))
+    assert not sw.load_sweep(off).collect and not any(c.collect for c in sw.load_sweep(off).cells)
 
 
 def test_table1_cpu_is_the_union_of_the_family_studies():
@@ -642,7 +678,7 @@ def test_report_of_a_sweep_reads_exactly_its_cells(tmp_path, capsys):
     assert not any("-l8_" in d or "-l30_" in d for d in found)
     cells = {str(c.run_dir) for c in sw.load_sweep(sweep, [f"runs_dir={ROOT / 'results'}"]).cells}
     assert set(found) <= cells
-    assert "cells of sweep table1-cpu have no run folder" in capsys.readouterr().err
+    assert "cells of sweep table1-cpu are not done" in capsys.readouterr().err
     assert main(["report", "--sweep", str(sweep), f"runs_dir={ROOT / 'results'}", "--table", "1"]) == 0
     out = capsys.readouterr().out
     table = out.split("**Table 1: return on the test tasks", 1)[1].split("\n\n", 2)[1]
@@ -651,8 +687,18 @@ def test_report_of_a_sweep_reads_exactly_its_cells(tmp_path, capsys):
     assert {"prompt-dt", "lpdt-classifier", "corro", "csro"} <= rows and not any("-l8" in r for r in rows)
     with pytest.raises(ConfigError, match="one runs_dir=DIR at most"):
         _sweep_run_dirs(str(sweep), ["a", "b"])
-    with pytest.raises(ConfigError, match="has a run folder under"):
+    with pytest.raises(ConfigError, match="is done under"):
         _sweep_run_dirs(str(sweep), [str(tmp_path)])
+    # a folder of another config (a stale study) is not reported as the cell: it is named on stderr
+    (c,) = sw.select_cells(sw.load_sweep(sweep, [f"runs_dir={tmp_path}", "sweep.only=family=point_robot,"
+                                                 "method=prompt-dt,train.seed=0"]))
+    _fake_done(c)
+    cfg = yaml.safe_load((c.run_dir / "config.yaml").read_text())
+    cfg["train"]["lr"] = 0.5
+    (c.run_dir / "config.yaml").write_text(yaml.safe_dump(cfg))
+    with pytest.raises(ConfigError, match="is done under"):
+        _sweep_run_dirs(str(sweep), [str(tmp_path)])
+    assert "was run with another config (train.lr" in capsys.readouterr().err
 
 
 def test_a_context_learners_cost_scales_with_its_own_batch():
@@ -660,10 +706,11 @@ def test_a_context_learners_cost_scales_with_its_own_batch():
     training tasks, x batch_size), not from DT sequences."""
     from lpdt.config import make_config
 
-    for variant in ("corro", "csro"):
-        c2 = make_config(None, ["family=cheetah_dir", f"model.variant={variant}", "model.reg=none"])
-        c45 = make_config(None, ["family=point_robot", f"model.variant={variant}", "model.reg=none"])
-        sec = getattr(c2.model, variant)
-        assert sw._sizes(c2)[0] == 2 * sec.batch_size and sw._sizes(c45)[0] == 16 * sec.batch_size
+    for variant, extra in (("corro", 0), ("csro", 100)):
+        own = [f"model.{variant}.batch_size=96", f"model.{variant}.meta_batch=12"]
+        c2 = make_config(None, ["family=cheetah_dir", f"model.variant={variant}", "model.reg=none", *own])
+        c45 = make_config(None, ["family=point_robot", f"model.variant={variant}", "model.reg=none", *own])
+        # CSRO: its context transitions (context_batch, 100 by default) per task, beside the RL batch
+        assert sw._sizes(c2)[0] == 2 * (96 + extra) and sw._sizes(c45)[0] == 12 * (96 + extra), variant
     dt = make_config(None, ["family=point_robot", "train.batch_per_task=3"])
     assert sw._sizes(dt)[0] == 3 * 45

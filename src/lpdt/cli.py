@@ -479,23 +479,30 @@ def _report(args: argparse.Namespace) -> None:
 
 
 def _sweep_run_dirs(sweep_file: str, runs_dirs: list[str]) -> list[str]:
-    """The run folders of a sweep's cells that exist (under ``runs_dirs[0]`` when given); the others are
-    counted on stderr. Refuses several runs folders (a sweep's cells have one place each)."""
+    """The run folders of a sweep's (selected) cells that are done (under ``runs_dirs[0]`` when given); how many
+    are not, and any folder that holds another config or a damaged file, is said on stderr. Refuses several
+    runs folders (a sweep's cells have one place each)."""
     from lpdt.errors import ConfigError
-    from lpdt.sweep import load_sweep
+    from lpdt.sweep import cell_status, load_sweep, select_cells
 
     if len(runs_dirs) > 1:
         raise ConfigError(f"--sweep takes one runs_dir=DIR at most (the folder its cells' runs are under, e.g. "
                           f"results), got {len(runs_dirs)}: {', '.join(runs_dirs)}")
     sweep = load_sweep(sweep_file, [f"runs_dir={runs_dirs[0]}"] if runs_dirs else [])
-    found = [str(c.run_dir) for c in sweep.cells if c.run_dir.is_dir()]
-    if len(found) < len(sweep.cells):
-        print(f"note: {len(sweep.cells) - len(found)} of the {len(sweep.cells)} cells of sweep {sweep.name} have no "
-              f"run folder{' under ' + runs_dirs[0] if runs_dirs else ''} yet (lpdt sweep -c {sweep_file} --list)",
-              file=sys.stderr)
+    cells = select_cells(sweep)
+    found = []
+    for c in cells:
+        state, why = cell_status(c)
+        if state == "done":
+            found.append(str(c.run_dir))
+        elif state in ("mismatch", "damaged"):
+            print(f"skipped: {why}", file=sys.stderr)
+    if len(found) < len(cells):
+        print(f"note: {len(cells) - len(found)} of the {len(cells)} cells of sweep {sweep.name} are not done"
+              f"{' under ' + runs_dirs[0] if runs_dirs else ''} (lpdt sweep -c {sweep_file} --list)", file=sys.stderr)
     if not found:
         where = f" under {runs_dirs[0]}" if runs_dirs else ""
-        raise ConfigError(f"no cell of sweep {sweep.name} has a run folder{where}: run `lpdt sweep -c {sweep_file}` "
+        raise ConfigError(f"no cell of sweep {sweep.name} is done{where}: run `lpdt sweep -c {sweep_file}` "
                           "first, or pass runs_dir=results for the committed results")
     return found
 

@@ -41,6 +41,7 @@ name hashes the sweep file's own settings, so moving a data or runs folder keeps
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import os
@@ -58,8 +59,9 @@ from lpdt.runs import read_saved_config
 
 _SPEC_KEYS = ("name", "base", "extends", "overrides", "methods", "grid", "family_overrides", "collect", "sweep",
               "description", "include")
-_CELL_KEYS = ("base", "overrides", "methods", "grid", "family_overrides", "collect")
-"""What makes cells; a sweep of other sweeps (``include``) takes none of them."""
+_CELL_KEYS = ("base", "overrides", "methods", "grid", "family_overrides")
+"""What makes cells; a sweep of other sweeps (``include``) takes none of them (``collect: false`` it may take:
+then none of its cells collects)."""
 _SWEEP_KEYS = ("executor", "workers", "ray_address", "only")
 PATH_KEYS = ("data_dir", "runs_dir")
 """Where a cell's data and run live: not part of what the cell is (its saved config may differ in them)."""
@@ -89,6 +91,8 @@ class Cell:
     values: dict[str, Any]
     """Grid values of this cell (dotted keys, ``method`` excluded)."""
     config: Config
+    collect: bool = False
+    """Whether its sweep collects the family's data (its collect settings) before training it."""
 
     @property
     def run_dir(self) -> Path:
@@ -155,17 +159,32 @@ def _parse_only(only: str) -> dict[str, set[str]]:
     return out
 
 
-def _cell_value(cell: Cell, key: str) -> str:
-    """A cell's value of a grid key, as text; a cell of a sweep of sweeps whose own grid lacks the key gives
-    its config's value (``train.ratio`` of a cell whose sweep has one ratio)."""
+_ABSENT = object()
+
+
+def _cell_value(cell: Cell, key: str) -> Any:
+    """A cell's value of a grid key; where its grid lacks the key (a cell of a sweep of sweeps, or a key that no
+    grid varies), its config's value (``train.ratio`` of a cell whose sweep has one ratio); ``_ABSENT`` for a key
+    the config does not have either."""
     if key == "method":
-        return str(cell.method)
+        return cell.method
     if key in cell.values:
-        return str(cell.values[key])
+        return cell.values[key]
     node: Any = to_dict(cell.config)
     for part in key.split("."):
-        node = node.get(part) if isinstance(node, dict) else None
-    return str(node)
+        node = node.get(part, _ABSENT) if isinstance(node, dict) else _ABSENT
+    return node
+
+
+def _same(value: Any, text: str) -> bool:
+    """Whether a cell's value is the one ``sweep.only`` wrote: as text, or as the value the text parses to
+    (``700`` matches a config's ``700.0``, ``true`` a ``True``)."""
+    if str(value) == text:
+        return True
+    try:
+        return parse_yaml(text) == value
+    except Exception:  # noqa: BLE001 - text that does not parse is compared as text only
+        return False
 
 
 def select_cells(sweep: Sweep) -> list[Cell]:
@@ -174,16 +193,17 @@ def select_cells(sweep: Sweep) -> list[Cell]:
         return list(sweep.cells)
     want = _parse_only(sweep.options.only)
     keys = {"method", *(k for c in sweep.cells for k in c.values)}
-    bad = sorted(set(want) - keys)
+    bad = sorted(k for k in set(want) - keys if not sweep.cells or _cell_value(sweep.cells[0], k) is _ABSENT)
     if bad:
-        raise ConfigError(f"sweep.only: {bad} not among the grid keys {sorted(keys)}")
-    have = {k: list(dict.fromkeys(_cell_value(c, k) for c in sweep.cells)) for k in want}
+        raise ConfigError(f"sweep.only: {bad} not among the grid keys {sorted(keys)} (nor config keys)")
+    have = {k: list(dict.fromkeys(str(_cell_value(c, k)) for c in sweep.cells)) for k in want}
     for k, vals in want.items():
-        missing = sorted(vals - set(have[k]))
+        missing = sorted(v for v in vals if not any(_same(_cell_value(c, k), v) for c in sweep.cells))
         if missing:
             raise ConfigError(f"sweep.only={sweep.options.only}: {k}={'|'.join(missing)} matches no cell; "
                               f"the grid's values of {k}: {'|'.join(have[k])}")
-    chosen = [c for c in sweep.cells if all(_cell_value(c, k) in vals for k, vals in want.items())]
+    chosen = [c for c in sweep.cells
+              if all(any(_same(_cell_value(c, k), v) for v in vals) for k, vals in want.items())]
     if not chosen:
         grid = "; ".join(f"{k}: {'|'.join(v)}" for k, v in have.items())
         raise ConfigError(f"sweep.only={sweep.options.only}: no cell has all of these values together ({grid})")
@@ -229,7 +249,7 @@ def _read_spec(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
     return {**out, **spec}
 
 
-def load_sweep(path: str | Path, overrides: list[str] | None = None) -> Sweep:
+def load_sweep(path: str | Path, overrides: list[str] | None = None, _including: tuple[Path, ...] = ()) -> Sweep:
     """Read a sweep file and build every cell's config (validated: a bad cell fails before any runs)."""
     from lpdt.runs import config_hash
 
@@ -243,7 +263,7 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None) -> Sweep:
     name = str(spec.get("name") or path.stem)
     sweep_over, cell_over = _split_overrides(list(overrides or []))
     if spec.get("include") is not None:
-        return _union_sweep(path, spec, name, sweep_over, cell_over)
+        return _union_sweep(path, spec, name, sweep_over, cell_over, (*_including, path.resolve()))
     # where data and runs live is not what a cell is: a command line's data_dir=/runs_dir= moves them without
     # renaming a cell (its name hashes the sweep file's own settings)
     cell_over_id = [o for o in cell_over if o.partition("=")[0].strip() not in PATH_KEYS]
@@ -278,7 +298,7 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None) -> Sweep:
         cell_name = (f"{method}_{_fmt(cfg.family)}_{t.quality}-r{t.ratio}_{config_hash(id_cfg)}_s{t.seed}")
         cfg = config_from_dict({**to_dict(cfg), "name": cell_name, "method": method,
                                 "runs_dir": str(Path(cfg.runs_dir) / name)})
-        cells.append(Cell(method, v, cfg))
+        cells.append(Cell(method, v, cfg, bool(spec.get("collect", False))))
     names = [c.config.name for c in cells]
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})
@@ -288,7 +308,7 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None) -> Sweep:
 
 
 def _union_sweep(path: Path, spec: dict[str, Any], name: str, sweep_over: dict[str, Any],
-                 cell_over: list[str]) -> Sweep:
+                 cell_over: list[str], chain: tuple[Path, ...]) -> Sweep:
     """A sweep of other sweeps' cells (``include: [A.yaml, B.yaml]``, beside it): each cell keeps the name,
     config and runs folder its own sweep gives it, so a cell that sweep finished (or that is committed under
     ``results/<its sweep's name>/``) counts as done here too. A cell in two included sweeps is one cell.
@@ -301,9 +321,11 @@ def _union_sweep(path: Path, spec: dict[str, Any], name: str, sweep_over: dict[s
     if own:
         raise ConfigError(f"sweep {path}: 'include' makes a sweep of other sweeps' cells; it takes no {own} of its "
                           "own (set them in the included sweep files)")
+    if spec.get("collect") not in (None, False):
+        raise ConfigError(f"sweep {path}: a sweep of sweeps collects as its included sweeps say (their own "
+                          "'collect'); it takes only 'collect: false' (no cell collects)")
     cells: list[Cell] = []
     seen: set[Path] = set()
-    collect = False
     for entry in _as_list(spec["include"], "include"):
         f, only = entry, None
         if isinstance(entry, dict):  # {sweep: FILE, only: "train.ratio=1.0"}: part of that sweep
@@ -313,19 +335,21 @@ def _union_sweep(path: Path, spec: dict[str, Any], name: str, sweep_over: dict[s
                                   f"got {entry!r}")
             f, only = entry["sweep"], entry.get("only")
         sub_path = path.parent / str(f)
-        if sub_path.resolve() == path.resolve():
-            raise ConfigError(f"sweep {path}: includes itself")
-        sub = load_sweep(sub_path, cell_over + ([f"sweep.only={only}"] if only else []))
-        collect = collect or sub.collect
+        if sub_path.resolve() in chain:
+            raise ConfigError(f"sweep {path}: includes {f!r}, which includes it back (a cycle)"
+                              if sub_path.resolve() != path.resolve() else f"sweep {path}: includes itself")
+        if not sub_path.is_file():
+            raise ConfigError(f"sweep {path}: includes {f!r}, but {sub_path} is not a file")
+        sub = load_sweep(sub_path, cell_over + ([f"sweep.only={only}"] if only else []), chain)
         for c in select_cells(sub):
             if c.run_dir not in seen:
                 seen.add(c.run_dir)
-                cells.append(c)
+                cells.append(c if spec.get("collect") is None else dataclasses.replace(c, collect=False))
     if not cells:
         raise ConfigError(f"sweep {path}: 'include' lists no sweep with cells")
     options = _options({**(spec.get("sweep") or {}), **sweep_over})
     families = list(dict.fromkeys(c.config.family for c in cells))
-    return Sweep(name, path, cells, options, collect, families)
+    return Sweep(name, path, cells, options, any(c.collect for c in cells), families)
 
 
 def _differences(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> list[str]:
@@ -528,26 +552,35 @@ def _worker_setup(threads: int = 1) -> None:
 
 
 def run_sweep(sweep: Sweep, progress: bool = True) -> list[dict[str, Any]]:
-    """Collect (when asked), then run every cell that is not done; returns one summary per cell."""
+    """Collect (when asked), then run every cell that is not done; returns one summary per cell.
+
+    Cells are told apart by their run folder (two studies in a sweep of sweeps may give cells of one config,
+    hence one name, each in its own folder). Each distinct dataset the cells left need (family, data folder,
+    collect settings) is collected once, by the cells whose sweep says ``collect: true``.
+    """
     chosen = select_cells(sweep)
-    states = {c.config.name: cell_state(c) for c in chosen}  # refuses mismatched cells before any work
-    todo = [c for c in chosen if states[c.config.name] != "done"]
+    states = {c.run_dir: cell_state(c) for c in chosen}  # refuses mismatched cells before any work
+    todo = [c for c in chosen if states[c.run_dir] != "done"]
     n_done = len(chosen) - len(todo)
     picked = f" ({len(chosen)} selected by sweep.only={sweep.options.only})" if sweep.options.only else ""
     print(f"sweep {sweep.name}: {len(sweep.cells)} cells{picked} ({n_done} done, "
           f"{sum(s == 'stopped' for s in states.values())} to resume, {sum(s == 'new' for s in states.values())} new); "
           f"executor {sweep.options.executor}, workers {sweep.options.workers}", flush=True)
-    if sweep.collect and todo:
+    datasets: dict[str, Cell] = {}
+    for c in todo:
+        if c.collect:  # the first such cell's collect settings (base preset + overrides) per dataset
+            key = json.dumps([c.config.family, str(c.config.data_dir), to_dict(c.config)["collect"]],
+                             sort_keys=True, default=str)
+            datasets.setdefault(key, c)
+    if datasets:
         from lpdt.collect.pipeline import collect
 
-        for fam in sweep.families:
-            first = next((c for c in todo if c.config.family == fam), None)
-            if first is not None:  # the first cell's collect settings (base preset + overrides)
-                collect(first.config, progress=progress)
-    summaries: dict[str, dict[str, Any]] = {}
+        for c in datasets.values():
+            collect(c.config, progress=progress)
+    summaries: dict[Path, dict[str, Any]] = {}
 
     def on_result(i: int, res: dict[str, Any]) -> None:
-        summaries[todo[i].config.name] = res
+        summaries[todo[i].run_dir] = res
         resumed = f", resumed at step {res['resumed_from']}" if res["resumed_from"] else ""
         print(f"  [{len(summaries)}/{len(todo)}] {res['run']}: return {res['mean']:.2f} ± {res['std']:.2f} "
               f"(train {res['train_s']:.0f} s{resumed})", flush=True)
@@ -559,12 +592,14 @@ def run_sweep(sweep: Sweep, progress: bool = True) -> list[dict[str, Any]]:
              ray_address=o.ray_address)
     out = []
     for c in sweep.cells:
-        if c.config.name in summaries:
-            out.append({"method": c.method, **c.values, **summaries[c.config.name], "state": "ran"})
-        elif c.config.name not in states:
+        if c.run_dir in summaries:
+            out.append({"method": c.method, **c.values, **summaries[c.run_dir], "state": "ran"})
+        elif c.run_dir not in states:
             out.append({"method": c.method, **c.values, "run": c.config.name, "state": "not selected"})
         else:
             out.append({"method": c.method, **c.values, "run": c.config.name, "state": "skipped (done)"})
-    print(f"sweep {sweep.name}: {len(summaries)} cell(s) run, {n_done} already done; results under "
-          f"{Path(sweep.cells[0].config.runs_dir) if sweep.cells else '-'} (lpdt report --runs-dir ...)", flush=True)
+    folders = sorted({str(c.run_dir.parent) for c in sweep.cells})
+    where = folders[0] if len(folders) == 1 else f"{len(folders)} study folders ({', '.join(folders[:3])}...)"
+    print(f"sweep {sweep.name}: {len(summaries)} cell(s) run, {n_done} already done; results under {where} "
+          f"(lpdt report --sweep {sweep.path})", flush=True)
     return out

@@ -243,7 +243,7 @@ def test_rollout_records_whether_an_episode_ever_succeeded(fam) -> None:
     """An env that reports info["success"] (Meta-World) gives each episode ``success``: true when any step
     reported it; an env without the key leaves it None (and its datasets get no success rate)."""
 
-    class Succeeds:  # a point_robot env reporting success from the 5th step of the episode whose seed is odd
+    class Succeeds:  # a point_robot env reporting success at the 5th step only, in episodes whose seed is odd
         def __init__(self, env) -> None:
             self.env, self.t, self.odd = env, 0, False
 
@@ -254,7 +254,7 @@ def test_rollout_records_whether_an_episode_ever_succeeded(fam) -> None:
         def step(self, a):
             o, r, te, tr, info = self.env.step(a)
             self.t += 1
-            return o, r, te, tr, {**info, "success": float(self.odd and self.t >= 5)}
+            return o, r, te, tr, {**info, "success": float(self.odd and self.t == 5)}
 
     class Fam:
         def __getattr__(self, k):

@@ -141,13 +141,17 @@ def test_cheetah_vel_info_shows_the_velocity_error_of_each_dataset(tmp_path: Pat
 
 
 def test_ant_dir_info_shows_each_tasks_velocity_along_its_goal(tmp_path: Path) -> None:
-    """Rewards r = v·d - 0.5 |a|^2 + 1 with known v·d: data info's goal velocity is their episode mean."""
+    """Rewards r = v·d - 0.5 |a|^2 + 1 with known v·d: data info's goal velocity is their episode mean, read
+    without importing MuJoCo."""
+    import subprocess
+    import sys
+
     fam = get_family("ant_dir")
     T = 10
     eps = []
     for v in (0.5, 1.5):
-        a = np.full((T, 8), 0.5, np.float32)  # 0.5 * |a|^2 = 0.5 * 8 * 0.25 = 1
-        eps.append(st.Episode(np.zeros((T, 27), np.float32), a, np.full(T, v - 1.0 + 1.0, np.float32), 47))
+        a = np.full((T, 8), 0.25, np.float32)  # 0.5 * |a|^2 = 0.5 * 8 * 0.0625 = 0.25
+        eps.append(st.Episode(np.zeros((T, 27), np.float32), a, np.full(T, v - 0.25 + 1.0, np.float32), 47))
     st.write_task_dataset(tmp_path, fam, 47, "expert", eps)
     st.write_manifest(tmp_path, fam, to_dict(CollectConfig()), extra={"sac_steps": 10})
     s = di.family_summary(tmp_path, "ant_dir")
@@ -155,6 +159,11 @@ def test_ant_dir_info_shows_each_tasks_velocity_along_its_goal(tmp_path: Path) -
     lines = di.format_summary(s).splitlines()
     assert "v_goal" in next(ln for ln in lines if ln.split()[:1] == ["task"])
     assert next(ln for ln in lines if ln.split()[:2] == ["47", "test"]).split()[7] == "1.000"
+    code = ("import sys; from lpdt.data import inspect as di; "
+            f"s = di.family_summary({str(tmp_path)!r}, 'ant_dir'); "
+            "assert abs(s['qualities']['expert']['per_task']['47']['goal_velocity'] - 1.0) < 1e-5; "
+            "assert 'mujoco' not in sys.modules, 'data info imported mujoco'")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
 
 
 def test_success_rate_is_stored_with_a_dataset_and_shown(tmp_path: Path) -> None:
@@ -169,6 +178,10 @@ def test_success_rate_is_stored_with_a_dataset_and_shown(tmp_path: Path) -> None
     st.write_manifest(tmp_path, fam, to_dict(CollectConfig()), extra={"sac_steps": 10})
     assert st.dataset_info(tmp_path, FAM, 47, "expert")["success_rate"] == 0.75
     assert "success_rate" not in st.dataset_info(tmp_path, FAM, 3, "expert")
+    mixed = [ep(7, -1.0, seed=i) for i in range(2)]
+    mixed[0].success = True  # one episode knows, one does not: no rate (it would count the unknown as failed)
+    st.write_task_dataset(tmp_path / "m", fam, 7, "expert", mixed)
+    assert "success_rate" not in st.dataset_info(tmp_path / "m", FAM, 7, "expert")
     s = di.family_summary(tmp_path, FAM)
     assert s["qualities"]["expert"]["per_task"]["47"]["success_rate"] == 0.75
     row = next(ln for ln in di.format_summary(s).splitlines() if ln.split()[:2] == ["47", "test"])

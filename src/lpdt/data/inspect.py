@@ -2,8 +2,9 @@
 
 Both read only the manifest and the datasets' HDF5 files (with h5py, no env), and never modify anything.
 Per task, ``data info`` adds what the family's own measure of a task is: Cheetah-vel's mean |v − v*|,
-Ant-dir's mean velocity along the goal direction (both from the env module's formulas, which import
-MuJoCo), Meta-World's success rate (stored with the dataset when it was collected).
+Ant-dir's mean velocity along the goal direction (:mod:`lpdt.envs.ant_reward`, no MuJoCo; Cheetah-vel's
+formula is the env module's, which imports it), Meta-World's success rate (stored with the dataset when it
+was collected).
 """
 
 from __future__ import annotations
@@ -77,7 +78,7 @@ def goal_velocities(file: str | Path) -> np.ndarray:
     actions (:func:`lpdt.envs.ant.goal_velocity`)."""
     import h5py
 
-    from lpdt.envs.ant import goal_velocity
+    from lpdt.envs.ant_reward import goal_velocity
 
     out = []
     with h5py.File(file, "r") as f:

@@ -28,29 +28,17 @@ from gymnasium import utils
 from gymnasium.envs.mujoco.ant_v5 import AntEnv
 from gymnasium.spaces import Box
 
+from lpdt.envs.ant_reward import (  # noqa: F401 - the task's constants, re-exported here
+    ANGLE_SEED,
+    CTRL_COST,
+    MAX_STEPS,
+    N_TASKS,
+    OBS_DIM,
+    SURVIVE_REWARD,
+    ant_angles,
+    goal_velocity,
+)
 from lpdt.envs.base import TaskFamily
-
-N_TASKS = 50
-ANGLE_SEED = 4242
-CTRL_COST = 0.5
-SURVIVE_REWARD = 1.0
-MAX_STEPS = 200
-OBS_DIM = 27
-
-
-def ant_angles(n_tasks: int = N_TASKS, seed: int = ANGLE_SEED) -> np.ndarray:
-    """Goal directions of ``ant_dir`` in radians, ``[n_tasks]``, from a fixed seed."""
-    rng = np.random.default_rng(seed)
-    return rng.uniform(0.0, 2.0 * np.pi, size=n_tasks)
-
-
-def goal_velocity(rewards: np.ndarray, actions: np.ndarray) -> np.ndarray:
-    """The torso's planar velocity along the goal direction at each step, ``v_xy · (cos θ, sin θ)``, [T],
-    recovered exactly from the stored rewards [T] and actions [T, 8] by inverting the reward above
-    (``lpdt data info`` shows its episode mean per task, as it shows |v − v*| for Cheetah-vel)."""
-    r = np.asarray(rewards, np.float64).reshape(-1)
-    a = np.asarray(actions, np.float64).reshape(r.shape[0], -1)
-    return r - SURVIVE_REWARD + CTRL_COST * np.sum(np.square(a), axis=1)
 
 
 class AntDirEnv(AntEnv):

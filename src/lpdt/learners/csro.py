@@ -118,9 +118,10 @@ class CSROLearner(Learner):
     prompted = False
 
     def step_batch(self, cfg: Config, n_train_tasks: int) -> int:
-        """Transitions in one update: ``meta_batch`` tasks (at most the training tasks) x ``batch_size``."""
+        """Transitions in one update: ``meta_batch`` tasks (at most the training tasks) x (``batch_size`` for the
+        actor-critic + ``context_batch`` for the encoder)."""
         c = cfg.model.csro
-        return min(c.meta_batch, n_train_tasks) * c.batch_size
+        return min(c.meta_batch, n_train_tasks) * (c.batch_size + c.context_batch)
 
     def make_sampler(self, cfg: Config, data: TrainingData) -> ContextSampler:
         c = cfg.model.csro
