@@ -651,14 +651,17 @@ def test_table1_cpu_is_the_union_of_the_family_studies():
     t = sw.load_sweep(sweeps / "table1_cpu.yaml")
     assert {c.config.train.ratio for c in t.cells} == {1.0} and {c.config.train.quality for c in t.cells} == {"expert"}
     methods = {"prompt-dt", "prompt-rein", "corro", "csro", "meta-dt", "lpdt-classifier", "lpdt-infonce"}
-    for fam in ("point_robot", "cheetah_dir", "cheetah_vel"):
+    assert t.families == ["point_robot", "cheetah_dir", "cheetah_vel", "reach"] and t.collect
+    for fam in ("point_robot", "cheetah_dir", "cheetah_vel", "reach"):
         mine = [c for c in t.cells if c.config.family == fam]
-        assert {c.method for c in mine} == methods, fam
-        for m in methods:
+        want = methods - ({"corro", "csro"} if fam == "reach" else set())  # Reach's context budgets: not yet
+        assert {c.method for c in mine} == want, fam
+        assert all(c.collect for c in mine), fam
+        for m in want:
             assert sorted(c.config.train.seed for c in mine if c.method == m) == [0, 1, 2], (fam, m)
     r2 = {c.run_dir for c in sw.load_sweep(sweeps / "cheetah_cpu_r2.yaml").cells}
-    dt_cheetah = [c for c in t.cells if c.config.family != "point_robot" and c.method not in ("corro", "csro",
-                                                                                              "prompt-rein")]
+    dt_cheetah = [c for c in t.cells if c.config.family.startswith("cheetah")
+                  and c.method not in ("corro", "csro", "prompt-rein")]
     assert dt_cheetah and all(c.run_dir in r2 for c in dt_cheetah)
     dt = [c for c in t.cells if c.method not in ("corro", "csro")]
     assert {c.config.train.steps for c in dt} == {2000} and {c.config.eval.episodes for c in dt} == {20}
