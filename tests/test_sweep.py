@@ -534,6 +534,23 @@ def test_list_estimates_what_the_cells_left_cost_from_the_finished_ones(tmp_path
     assert "4 without an estimate" in out[-1]
 
 
+def test_list_estimates_a_method_with_no_finished_cell_from_its_backbone(tmp_path):
+    """Prompt-Rein with no finished cell is estimated from Prompt-DT's on the same backbone (said so); a method on
+    another backbone (wider) and Meta-DT (a world-model stage) are not."""
+    path = write_sweep(tmp_path, methods={
+        "wide": ["model.backbone.kind=scratch", "model.backbone.hidden=36", "model.reg=classifier"],
+        "rein": ["model.backbone.kind=scratch", "model.variant=reinformer", "model.reg=none"]},
+        grid={"method": ["prompt-dt", "wide", "rein", "meta-dt"], "train.seed": [0]})
+    cells = sw.select_cells(sw.load_sweep(path))
+    done = next(c for c in cells if c.method == "prompt-dt")
+    _fake_done(done)
+    (done.run_dir / "metrics.jsonl").write_text(json.dumps({"step": 4, "loss": 1.0, "steps_per_s": 2.0}) + "\n")
+    costs = sw.estimate_costs(cells, {c.run_dir: sw.cell_state(c) for c in cells})
+    by = {c.method: costs.get(c.run_dir) for c in cells if c is not done}
+    assert by["wide"] is None and by["meta-dt"] is None
+    assert by["rein"][0] == pytest.approx(0.5 * 4) and "same backbone (prompt-dt on point_robot)" in by["rein"][1]
+
+
 def test_depth_probe_shares_round_twos_two_layer_cells_and_changes_only_the_depth():
     """configs/sweeps/cheetah_depth_cpu.yaml: its 2-layer cells are round two's LPDT-Classifier cells (same run
     folders, so the committed ones count as done); the 8- and 30-layer cells differ from them in the depth alone,

@@ -414,7 +414,7 @@ def main(argv: list[str] | None = None) -> int:
                     state, why = status[c.run_dir]
                     est = costs.get(c.run_dir)
                     cost = "" if state == "done" else \
-                        ("  (no estimate: no finished cell of its method)" if est is None else
+                        ("  (no estimate: no finished cell of its method or backbone)" if est is None else
                          f"  (~{fmt_duration(est[0])}, from {est[1]})")
                     print(f"{state:8s} {c.run_dir}{cost}" + (f"\n         {why}" if why else ""))
                 left = [c for c in cells if status[c.run_dir][0] != "done"]
