@@ -167,14 +167,16 @@ def build_parser() -> argparse.ArgumentParser:
                        "Re-running skips finished cells and resumes stopped ones; a cell whose saved config "
                        "differs is refused (an option newer than the run counts as its default; --list marks it "
                        "mismatch). data_dir= and runs_dir= move where cells read data and write runs, without "
-                       "renaming a cell. "
+                       "renaming a cell. A sweep file with include: [A.yaml, ...] is a sweep of other sweeps' "
+                       "cells, each in its own study's folder (configs/sweeps/table1_cpu.yaml). "
                        "sweep.executor=process|serial|ray, sweep.workers=N, "
                        "sweep.ray_address=ADDR set how cells run; other KEY=VALUE apply to every cell. "
                        "Sweep files: configs/sweeps/.", epilog=keys_help("sweep"),
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--config", "-c", metavar="SWEEP", required=True, help="sweep file (configs/sweeps/*.yaml)")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="sweep.* keys, or config keys for every cell")
-    p.add_argument("--list", action="store_true", help="print the cells and their state, run nothing")
+    p.add_argument("--list", action="store_true",
+                   help="print the cells, their state and what each left is estimated to cost; run nothing")
 
     p = sub.add_parser("report", help="tables, statistics and plots of every evaluated run",
                        description="Collect RUNS_DIR/*/eval/<checkpoint>.json. Runs equal but for the training "
