@@ -47,6 +47,7 @@ PRESET_MODELS = {
     "cpu/point_robot_rein.yaml": ("reinformer", "none", "scratch", 20, 5, 0.001, 1_000, 16),
     "cpu/point_robot_text_embed.yaml": ("dt", "none", "scratch+text", 20, 5, 0.001, 1_000, 16),
     "cpu/reach.yaml": ("dt", "none", "scratch", 20, 5, 0.001, 50, 16),
+    "cpu/reach_data.yaml": ("dt", "none", "scratch", 20, 5, 0.0001, 50_000, 16),
     "paper/ant_dir.yaml": ("dt", "classifier", "gpt2/pretrained/lora", 20, 5, 0.0001, 50_000, 16),
     "paper/ant_dir_corro.yaml": ("corro", "none", "scratch", 20, 5, 0.0001, 200_000, 16),
     "paper/ant_dir_csro.yaml": ("csro", "none", "scratch", 20, 5, 0.0001, 210_000, 16),
