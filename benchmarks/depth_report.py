@@ -10,7 +10,8 @@ name>/ (``results``: the committed small files). Per point, over training seeds:
 target 700 (``eval/last.json``) and at 1500 (``last_target1500.json``), mean ± std and a 95% percentile
 bootstrap CI (lpdt.report.stats, the report's own), the final training action MSE (the mean of the logged
 ``action_mse`` over the last 10 % of steps) and the seconds per training step (the run's logged throughput,
-the machine and load it ran under). Cells that have not run are listed, not guessed. The plots: return
+:func:`lpdt.sweep.measured_seconds`; the machine and load it ran under). Cells that have not run are
+listed, not guessed. The plots: return
 against the number of pre-trained layers beside Prompt-DT's band (its CI) and the random-init control; the
 training loss and the step time against depth.
 
@@ -32,7 +33,7 @@ sys.path.insert(0, str(ROOT / "src"))
 
 from lpdt.report.load import load_run  # noqa: E402
 from lpdt.report.stats import bootstrap_ci, mean_std  # noqa: E402
-from lpdt.sweep import cell_status, load_sweep  # noqa: E402
+from lpdt.sweep import cell_status, load_sweep, measured_seconds  # noqa: E402
 
 FULL_DEPTH = 30
 """SmolLM2-135M's layer count: ``n_layers_keep: null`` keeps them all."""
@@ -55,10 +56,8 @@ def _point(runs: list[Any], runs1500: list[Any]) -> dict[str, Any]:
                 if isinstance(x.get("action_mse"), (int, float)) and x["step"] > 0.9 * steps]
         if tail:
             losses.append(sum(tail) / len(tail))
-        rates = sorted(float(x["steps_per_s"]) for x in r.metrics if isinstance(x.get("steps_per_s"), (int, float))
-                       and x["steps_per_s"] > 0 and "stage" not in x)
-        if rates:
-            sps.append(1.0 / rates[len(rates) // 2])
+        if (m := measured_seconds(r.path)) is not None:  # the sweep's own reading of the logged throughput
+            sps.append(m[0])
     if losses:
         out["action_mse"], out["action_mse_std"] = mean_std(losses)
     if sps:

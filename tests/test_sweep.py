@@ -725,6 +725,7 @@ def test_a_context_learners_cost_scales_with_its_own_batch():
     """--list estimates a CORRO/CSRO cell from its transitions per update (meta_batch tasks, at most the
     training tasks, x batch_size), not from DT sequences."""
     from lpdt.config import make_config
+    from lpdt.learners import get_learner
 
     for variant, extra in (("corro", 0), ("csro", 100)):
         own = [f"model.{variant}.batch_size=96", f"model.{variant}.meta_batch=12"]
@@ -732,5 +733,6 @@ def test_a_context_learners_cost_scales_with_its_own_batch():
         c45 = make_config(None, ["family=point_robot", f"model.variant={variant}", "model.reg=none", *own])
         # CSRO: its context transitions (context_batch, 100 by default) per task, beside the RL batch
         assert sw._sizes(c2)[0] == 2 * (96 + extra) and sw._sizes(c45)[0] == 12 * (96 + extra), variant
+        assert get_learner(c2).cost_key(c2) is None  # never estimated from a DT's cells
     dt = make_config(None, ["family=point_robot", "train.batch_per_task=3"])
     assert sw._sizes(dt)[0] == 3 * 45

@@ -1,4 +1,4 @@
-# Issue 10's study at CPU scale: Cheetah-dir and Cheetah-vel; Prompt-DT vs LPDT-Classifier (SmolLM2-135M,
+# The Cheetah study at CPU scale: Cheetah-dir and Cheetah-vel; Prompt-DT vs LPDT-Classifier (SmolLM2-135M,
 # first 2 layers, LoRA) vs the same architecture from random weights, fully fine-tuned (the pre-training
 # control) vs Meta-DT (few-shot, scratch backbone); data ratios 1.0 and 0.1; 3 training seeds; 20 eval episodes x 3 eval seeds on the test tasks;
 # learning curves every 500 steps. Data: configs/cpu/cheetah_{dir,vel}_data.yaml (collected first when
@@ -43,7 +43,7 @@ methods:
   lpdt-infonce: [model.backbone.kind=pretrained, model.backbone.lm=smollm2-135m, model.backbone.n_layers_keep=2,
                  model.backbone.init=pretrained, model.backbone.finetune=lora, model.backbone.lora_r=64,
                  model.backbone.lora_alpha=128, model.reg=infonce]
-  # Meta-DT (issue 11): world model 2000 steps, then the policy; the first 20 % of steps without a prompt
+  # Meta-DT: world model 2000 steps, then the policy; the first 20 % of steps without a prompt
   meta-dt: [model.backbone.kind=scratch, model.variant=metadt, model.reg=none, model.metadt.prompt=complementary,
             model.metadt.wm_steps=2000, model.metadt.no_prompt_steps=400]
 family_overrides:

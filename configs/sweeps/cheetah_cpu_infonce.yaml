@@ -1,4 +1,4 @@
-# Issue 10's optional arm: LPDT with InfoNCE prompt regularisation, the study's LPDT cells (both families,
+# The Cheetah study's optional arm: LPDT with InfoNCE prompt regularisation, the study's LPDT cells (both families,
 # ratios 1.0 and 0.1, 3 training seeds) with `model.reg=infonce`, beside the study of
 # configs/sweeps/cheetah_cpu.yaml. It extends that file (its settings, its `lpdt-infonce` method, its
 # name, so its runs land in runs/cheetah-cpu/ and `lpdt report --runs-dir results/cheetah-cpu` shows

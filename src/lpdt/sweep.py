@@ -480,28 +480,20 @@ def measured_seconds(run: Path) -> tuple[float, float, float, int] | None:
     return t / max(prev, 1), stage_seconds(recs), ev, prev
 
 
-def _backbone_key(cfg: Config) -> str | None:
-    """What a DT-family cell's step cost depends on besides its batch: its backbone (Prompt-Rein costs what
-    Prompt-DT costs on the same GPT). None for learners with stages or no sequence model (Meta-DT's world model,
-    CORRO, CSRO), which are estimated from their own method only."""
-    if cfg.model.variant in ("metadt", "corro", "csro"):
-        return None
-    bb = to_dict(cfg)["model"]["backbone"]
-    keys = ("kind", "n_layer", "n_head", "hidden", "lm", "n_layers_keep", "init", "finetune", "lora_r")
-    return json.dumps({k: bb.get(k) for k in keys}, sort_keys=True, default=str)
-
-
 def estimate_costs(cells: list[Cell], states: dict[Path, str]) -> dict[Path, tuple[float, str] | None]:
     """Seconds each not-done cell should take (training + evaluation), from the sweep's finished cells.
 
     A cell is estimated from the finished cells of its method and family, else from its method's cells on
     other families, else (a DT-family method with none finished, e.g. Prompt-Rein beside Prompt-DT) from the
-    finished cells of other methods on the same backbone (:func:`_backbone_key`), on its family first; each
-    fallback is said. Their seconds per training sample (:meth:`~lpdt.learners.base.Learner.step_batch`) are
-    scaled by the cell's batch and its ``train.steps``, their evaluation's seconds by its evaluation's env
-    steps, and their stages' seconds added as they were. A stopped cell counts only its main-stage steps left.
-    It is the cost on the machine that ran those cells, under the load it had.
+    finished cells of other methods with the same :meth:`~lpdt.learners.base.Learner.cost_key` (the backbone),
+    on its family first; each fallback is said. Their seconds per training sample
+    (:meth:`~lpdt.learners.base.Learner.step_batch`) are scaled by the cell's batch and its ``train.steps``,
+    their evaluation's seconds by its evaluation's env steps, and their stages' seconds added as they were.
+    A stopped cell counts only its main-stage steps left. It is the cost on the machine that ran those cells,
+    under the load it had.
     """
+    from lpdt.learners import get_learner
+
     done: dict[tuple[str, str], list[tuple[float, float, float]]] = {}
     by_backbone: dict[tuple[str, str], list[tuple[str, tuple[float, float, float]]]] = {}
     for c in cells:
@@ -509,7 +501,7 @@ def estimate_costs(cells: list[Cell], states: dict[Path, str]) -> dict[Path, tup
             batch, env_steps = _sizes(c.config)
             x = (m[0] / batch, m[1], m[2] / max(env_steps, 1))  # per sample-step, stages, per env step
             done.setdefault((c.method, c.config.family), []).append(x)
-            if (bk := _backbone_key(c.config)) is not None:
+            if (bk := get_learner(c.config).cost_key(c.config)) is not None:
                 by_backbone.setdefault((bk, c.config.family), []).append((c.method, x))
     out: dict[Path, tuple[float, str] | None] = {}
     for c in cells:
@@ -521,7 +513,7 @@ def estimate_costs(cells: list[Cell], states: dict[Path, str]) -> dict[Path, tup
             other = {f: v for (m, f), v in done.items() if m == c.method}
             basis = [x for v in other.values() for x in v]
             where = f"{len(basis)} finished {c.method} cell(s) on {', '.join(sorted(other))}, scaled" if basis else ""
-        bk = _backbone_key(c.config)
+        bk = get_learner(c.config).cost_key(c.config)
         if not basis and bk is not None:
             fams = [c.config.family] if (bk, c.config.family) in by_backbone else \
                 sorted(f for (k, f) in by_backbone if k == bk)

@@ -75,7 +75,7 @@ def velocity_errors(file: str | Path, target: float) -> np.ndarray:
 
 def goal_velocities(file: str | Path) -> np.ndarray:
     """Ant-dir: each episode's mean velocity along its goal direction (m/s), from the stored rewards and
-    actions (:func:`lpdt.envs.ant.goal_velocity`)."""
+    actions (:func:`lpdt.envs.ant_reward.goal_velocity`)."""
     import h5py
 
     from lpdt.envs.ant_reward import goal_velocity

@@ -118,6 +118,12 @@ class Learner:
         from it): ``train.batch_per_task`` sequences per training task by default."""
         return cfg.train.batch_per_task * n_train_tasks
 
+    def cost_key(self, cfg: Config) -> str | None:
+        """What a step's cost depends on besides :meth:`step_batch`, for ``lpdt sweep --list`` to estimate a
+        method with no finished cell from other methods' cells with the same key; None (the default): estimated
+        from its own method's cells only (learners with stages before the main one, or no sequence model)."""
+        return None
+
     # ------------------------------------------------------------------ training
     def make_sampler(self, cfg: Config, data: TrainingData) -> BatchSampler:
         raise NotImplementedError

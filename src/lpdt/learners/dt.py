@@ -150,6 +150,14 @@ class DTLearner(Learner):
             model += "-textemb"
         return f"{model}_{cfg.model.reg}"
 
+    def cost_key(self, cfg: Config) -> str | None:
+        """The backbone: a DT-family step costs what its backbone costs (Prompt-Rein as Prompt-DT on one GPT)."""
+        import json
+
+        bb = cfg.model.backbone
+        keys = ("kind", "n_layer", "n_head", "hidden", "lm", "n_layers_keep", "init", "finetune", "lora_r")
+        return json.dumps({k: getattr(bb, k) for k in keys}, sort_keys=True, default=str)
+
     def resolve(self, cfg: Config) -> Config:
         """``model.backbone.init_seed=None`` -> the training seed, and ``model.prompt_rtg`` /
         ``model.prompt_window`` ``auto`` -> the method's reference choice (:func:`lpdt.config.resolve_prompt_form`)."""
@@ -306,6 +314,10 @@ class MetaDTLearner(DTLearner):
     variant = "metadt"
     sections = ("metadt",)
     model_cls = MetaDT
+
+    def cost_key(self, cfg: Config) -> str | None:
+        """None: its world-model stage makes it cost more than its backbone alone."""
+        return None
 
     def label(self, cfg: Config) -> str:
         """``meta-dt``, ``meta-dt-zero-shot``, ``meta-dt-classifier``, ``lpdt-<lm>-<finetune>-<reg>-meta-dt``."""
