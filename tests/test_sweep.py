@@ -551,6 +551,33 @@ def test_list_estimates_a_method_with_no_finished_cell_from_its_backbone(tmp_pat
     assert by["rein"][0] == pytest.approx(0.5 * 4) and "same backbone (prompt-dt on point_robot)" in by["rein"][1]
 
 
+def test_list_estimates_from_finished_runs_beside_the_sweeps_cells(tmp_path, capsys):
+    """A sweep with no finished cell of its own is estimated from the finished runs in its study folder (another
+    sweep file of the same name, e.g. one family of a study): a run there whose method matches counts, moved
+    folders included; an unfinished or unreadable one does not."""
+    path = write_sweep(tmp_path, grid={"method": ["prompt-dt"], "train.seed": [0, 1]})
+    first = sw.load_sweep(path).cells
+    _fake_done(first[0])
+    (first[0].run_dir / "metrics.jsonl").write_text(json.dumps({"step": 4, "loss": 1.0, "steps_per_s": 2.0}) + "\n")
+    first[1].run_dir.mkdir(parents=True)  # stopped, no eval: not a basis
+    (first[1].run_dir / "config.yaml").write_text("{}")
+    (first[0].run_dir.parent / "junk").mkdir()
+    (first[0].run_dir.parent / "junk" / "eval").mkdir()
+    (first[0].run_dir.parent / "junk" / "eval" / "last.json").write_text("{}")  # no config: passed over
+    (tmp_path / "later").mkdir()
+    later = write_sweep(tmp_path / "later", grid={"method": ["prompt-dt"], "train.seed": [2]},
+                        overrides=[f"runs_dir={tmp_path}/runs", *TINY])
+    cells = sw.load_sweep(later).cells
+    states = {c.run_dir: sw.cell_state(c) for c in cells}
+    assert sw.estimate_costs(cells, states) == {cells[0].run_dir: None}
+    near = sw.neighbour_runs(cells)
+    assert [c.run_dir for c in near] == [first[0].run_dir] and near[0].method == "prompt-dt"
+    est = sw.estimate_costs(cells, states, near)[cells[0].run_dir]
+    assert est[0] == pytest.approx(0.5 * 4) and "1 finished prompt-dt cell(s) on point_robot" in est[1]
+    assert main(["sweep", "-c", str(later), "--list"]) == 0
+    assert "0 of 1 cells done; 1 left, estimated 0.0 process-hours for 1 of them" in capsys.readouterr().out
+
+
 def test_depth_probe_shares_round_twos_two_layer_cells_and_changes_only_the_depth():
     """configs/sweeps/cheetah_depth_cpu.yaml: its 2-layer cells are round two's LPDT-Classifier cells (same run
     folders, so the committed ones count as done); the 8- and 30-layer cells differ from them in the depth alone,

@@ -407,11 +407,11 @@ def main(argv: list[str] | None = None) -> int:
             sweep = load_sweep(args.config, args.overrides)
             if args.list:
                 from lpdt.report.compute import fmt_duration
-                from lpdt.sweep import estimate_costs
+                from lpdt.sweep import estimate_costs, neighbour_runs
 
                 cells = select_cells(sweep)
                 status = {c.run_dir: cell_status(c) for c in cells}
-                costs = estimate_costs(cells, {d: s for d, (s, _) in status.items()})
+                costs = estimate_costs(cells, {d: s for d, (s, _) in status.items()}, neighbour_runs(cells))
                 for c in cells:
                     state, why = status[c.run_dir]
                     est = costs.get(c.run_dir)

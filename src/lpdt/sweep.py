@@ -480,8 +480,34 @@ def measured_seconds(run: Path) -> tuple[float, float, float, int] | None:
     return t / max(prev, 1), stage_seconds(recs), ev, prev
 
 
-def estimate_costs(cells: list[Cell], states: dict[Path, str]) -> dict[Path, tuple[float, str] | None]:
-    """Seconds each not-done cell should take (training + evaluation), from the sweep's finished cells.
+def neighbour_runs(cells: list[Cell]) -> list[Cell]:
+    """Finished runs that are not cells of this sweep but sit in its cells' study folders (another sweep of
+    the same name, e.g. the Cheetah-dir CORRO cells beside a Cheetah-vel-only sweep), as cells, so that
+    :func:`estimate_costs` can draw on them. A folder whose config cannot be read is passed over."""
+    from lpdt.runs import read_run_config
+
+    mine = {c.run_dir.resolve() for c in cells}
+    out: list[Cell] = []
+    for study in sorted({c.run_dir.parent for c in cells}):
+        if not study.is_dir():
+            continue
+        for run in sorted(study.iterdir()):
+            if run.resolve() in mine or not (run / "eval" / "last.json").is_file():
+                continue
+            try:
+                cfg = read_run_config(run)
+            except (ConfigError, DataError, OSError, ValueError, TypeError, KeyError):
+                continue
+            if cfg.method:  # found where it is, whatever runs_dir it was trained under
+                cfg = dataclasses.replace(cfg, runs_dir=str(study), name=run.name)
+                out.append(Cell(method=cfg.method, values={}, config=cfg))
+    return out
+
+
+def estimate_costs(cells: list[Cell], states: dict[Path, str],
+                   neighbours: list[Cell] = ()) -> dict[Path, tuple[float, str] | None]:
+    """Seconds each not-done cell should take (training + evaluation), from the sweep's finished cells
+    and any finished ``neighbours`` (:func:`neighbour_runs`).
 
     A cell is estimated from the finished cells of its method and family, else from its method's cells on
     other families, else (a DT-family method with none finished, e.g. Prompt-Rein beside Prompt-DT) from the
@@ -496,8 +522,8 @@ def estimate_costs(cells: list[Cell], states: dict[Path, str]) -> dict[Path, tup
 
     done: dict[tuple[str, str], list[tuple[float, float, float]]] = {}
     by_backbone: dict[tuple[str, str], list[tuple[str, tuple[float, float, float]]]] = {}
-    for c in cells:
-        if states.get(c.run_dir) == "done" and (m := measured_seconds(c.run_dir)) is not None:
+    for c in [*cells, *neighbours]:
+        if (states.get(c.run_dir, "done") == "done" and (m := measured_seconds(c.run_dir)) is not None):
             batch, env_steps = _sizes(c.config)
             x = (m[0] / batch, m[1], m[2] / max(env_steps, 1))  # per sample-step, stages, per env step
             done.setdefault((c.method, c.config.family), []).append(x)
