@@ -1,7 +1,7 @@
 # CORRO (Yuan & Lu, ICML 2022), a context-based baseline of the paper's Table 1, on Cheetah-vel at CPU scale, on the
 # Cheetah study's data (configs/cpu/cheetah_vel_data.yaml: the collect keys below are that preset's).
-# PKU-RL/CORRO's Cheetah-vel values. The step count is an estimate until measured on these data
-# (benchmarks/context_rl_speed.py -c configs/cpu/cheetah_vel_corro.yaml).
+# PKU-RL/CORRO's Cheetah-vel values. The step count is sized by measurement on these data to about a Prompt-DT
+# cell's cost (benchmarks/context_rl_speed.py -c configs/cpu/cheetah_vel_corro.yaml; docs/results.md).
 #   lpdt collect -c configs/cpu/cheetah_vel_data.yaml
 #   lpdt train   -c configs/cpu/cheetah_vel_corro.yaml --eval
 family: cheetah_vel
@@ -39,7 +39,7 @@ model:
     batch_size: 256
 train:
   quality: expert
-  steps: 1000              # the reference: 200k (0.5 %); an estimate scaled from Cheetah-dir's rate by the batch
+  steps: 2000              # the reference: 200k (1 %); measured: 4.85 updates/s, ~440 s a cell with its stages
   log_every: 50
   ckpt_every: 500
   eval_every: 500

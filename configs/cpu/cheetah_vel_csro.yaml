@@ -1,7 +1,7 @@
 # CSRO (Gao et al., NeurIPS 2023), a context-based baseline of the paper's Table 1, on Cheetah-vel at CPU scale, on the
 # Cheetah study's data (configs/cpu/cheetah_vel_data.yaml: the collect keys below are that preset's).
-# MoreanP/CSRO's cheetah-vel.json values. The step count is an estimate until measured on these data
-# (benchmarks/context_rl_speed.py -c configs/cpu/cheetah_vel_csro.yaml).
+# MoreanP/CSRO's cheetah-vel.json values. The step count is sized by measurement on these data to about a Prompt-DT
+# cell's cost (benchmarks/context_rl_speed.py -c configs/cpu/cheetah_vel_csro.yaml; docs/results.md).
 #   lpdt collect -c configs/cpu/cheetah_vel_data.yaml
 #   lpdt train   -c configs/cpu/cheetah_vel_csro.yaml --eval
 family: cheetah_vel
@@ -39,7 +39,7 @@ model:
     context_batch: 100
 train:
   quality: expert
-  steps: 300               # the reference: 105k (0.3 %); an estimate scaled from Cheetah-dir's rate by the batch
+  steps: 500               # the reference: 105k (0.5 %); measured: 1.05 updates/s, ~480 s a cell
   log_every: 50
   ckpt_every: 500
   eval_every: 500

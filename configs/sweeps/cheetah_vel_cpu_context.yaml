@@ -1,14 +1,14 @@
 # The Cheetah-vel half of configs/sweeps/cheetah_dir_cpu_context.yaml (same runs folder and results folder).
 # Cheetah-vel's meta-batch is 16 of its training tasks (Cheetah-dir has 2), so an update costs more: the step
-# counts below are estimates scaled from the Cheetah-dir rates by the batch size, to be re-measured with
-# benchmarks/context_rl_speed.py on the Cheetah-vel data (configs/cpu/cheetah_vel_data.yaml) before the cells run.
+# counts below are measured on the Cheetah-vel data (benchmarks/context_rl_speed.py: CORRO 4.85 updates/s,
+# CSRO 1.05, one thread) to make a cell cost about a Prompt-DT cell (~470 s of training).
 #   SWEEP=configs/sweeps/cheetah_vel_cpu_context.yaml benchmarks/cheetah_study.sh
 extends: cheetah_cpu_r2.yaml
 name: cheetah-cpu-context
 methods:
-  corro: [model.backbone.kind=scratch, model.variant=corro, model.reg=none, train.steps=1000,
+  corro: [model.backbone.kind=scratch, model.variant=corro, model.reg=none, train.steps=2000,
           model.corro.cvae_steps=2000, model.corro.encoder_steps=2000]
-  csro: [model.backbone.kind=scratch, model.variant=csro, model.reg=none, train.steps=300]
+  csro: [model.backbone.kind=scratch, model.variant=csro, model.reg=none, train.steps=500]
 grid:
   family: [cheetah_vel]
   train.seed: [0, 1, 2]
