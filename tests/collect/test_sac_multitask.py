@@ -13,6 +13,7 @@ from lpdt.collect.sac_ensemble import train_ensemble
 from lpdt.collect.sac_multitask import MultiTaskSAC, task_vectors
 from lpdt.config import CollectConfig
 from lpdt.envs import get_family
+from lpdt.envs.base import TaskFamily
 from lpdt.errors import ConfigError
 
 
@@ -32,12 +33,34 @@ def test_task_vectors_are_the_task_parameters() -> None:
 
     class Words:
         name = "words"
+        sac_task_vector = TaskFamily.sac_task_vector  # the default: the parameters, flattened
 
         def task_params(self, t: int) -> dict:
             return {"task": "pick-place", "state": b"\x00"}
 
     with pytest.raises(ConfigError, match="backend=ensemble"):
         task_vectors(Words(), [0])
+
+
+def test_ant_dir_conditions_on_the_goal_direction_not_its_angle() -> None:
+    """Ant-dir's SAC input is (cos θ, sin θ): unit vectors, and two goals a hair either side of θ = 0 are neighbours
+    (as raw angles they would sit at the two ends of [0, 2π))."""
+    pytest.importorskip("mujoco")
+    ant = get_family("ant_dir")
+    z = task_vectors(ant, list(range(50)))
+    theta = np.array([ant.task_params(t)["angle"] for t in range(50)])
+    assert z.shape == (50, 2)
+    np.testing.assert_allclose(z, np.stack([np.cos(theta), np.sin(theta)], 1), atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(z, axis=1), 1.0, atol=1e-6)
+    from lpdt.envs.ant import AntDirFamily
+
+    class Wrap(AntDirFamily):
+        def seeded_task_params(self, t: int) -> dict:
+            return {"angle": [0.01, 2 * np.pi - 0.01][t]}
+
+    w = Wrap()
+    near_zero, near_two_pi = w.sac_task_vector(0), w.sac_task_vector(1)
+    assert np.linalg.norm(near_zero - near_two_pi) < 0.03
 
 
 def test_folded_per_task_actor_is_the_conditioned_network(fam) -> None:

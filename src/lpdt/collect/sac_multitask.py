@@ -37,16 +37,17 @@ from lpdt.errors import ConfigError
 
 
 def task_vectors(family: Any, task_ids: Sequence[int]) -> np.ndarray:
-    """``[T, z]`` float parameter vectors of the tasks (the values of ``task_params``, keys sorted, flattened).
+    """``[T, z]`` float vectors of the tasks (each family's ``sac_task_vector``: by default the values of
+    ``task_params``, keys sorted, flattened).
 
-    Cheetah-vel: the target velocity; Cheetah-dir: the direction; Point-robot: the goal.
-    Families whose parameters are not numbers (e.g. Meta-World's task states) are refused.
+    Cheetah-vel: the target velocity; Cheetah-dir: the direction; Point-robot and Reach: the goal; Ant-dir:
+    the goal direction's unit vector (cos θ, sin θ). Families whose parameters are not numbers are refused.
     """
     rows = []
     for t in task_ids:
         params = family.task_params(int(t))
         try:
-            row = np.concatenate([np.ravel(np.asarray(params[k], np.float32)) for k in sorted(params)])
+            row = np.asarray(family.sac_task_vector(int(t)), np.float32).ravel()
         except (TypeError, ValueError):
             raise ConfigError(
                 f"collect.backend=multitask conditions SAC on the task parameters, but {family.name} task {t} has "

@@ -127,3 +127,10 @@ class AntDirFamily(TaskFamily):
     def seeded_task_params(self, task_id: int) -> dict[str, Any]:
         """``{"angle": θ}`` in radians."""
         return {"angle": float(self._angles[int(task_id)])}
+
+    def sac_task_vector(self, task_id: int) -> np.ndarray:
+        """``(cos θ, sin θ)``: the goal direction as the multitask SAC's input. The angle itself would put two
+        nearly equal directions at θ ≈ 0 and θ ≈ 2π at the two ends of the input's range. (Meta-DT's per-task
+        SACs see no task input at all; this only matters for ``collect.backend=multitask``.)"""
+        theta = float(self.task_params(task_id)["angle"])
+        return np.array([np.cos(theta), np.sin(theta)], np.float32)

@@ -65,6 +65,14 @@ class TaskFamily(ABC):
             return copy.deepcopy(self._file_params[int(task_id)])
         return self.seeded_task_params(task_id)
 
+    def sac_task_vector(self, task_id: int) -> np.ndarray:
+        """The task as the task-conditioned SAC of ``collect.backend=multitask`` sees it: the values of
+        :meth:`task_params`, keys sorted, flattened (a velocity, a direction, a goal). A family whose raw
+        parameter is a poor input overrides it (Ant-dir: the goal's unit vector, not its angle). Raises
+        ``TypeError``/``ValueError`` for parameters that are not numbers."""
+        params = self.task_params(task_id)
+        return np.concatenate([np.ravel(np.asarray(params[k], np.float32)) for k in sorted(params)])
+
     def env_kwargs(self, task_id: int) -> dict[str, Any]:
         """Keyword arguments that fix the task in the env (its parameters; stored in the env's spec)."""
         return self.task_params(task_id)
