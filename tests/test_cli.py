@@ -1,5 +1,6 @@
 """The CLI end to end with tiny budgets: collect -> train -> resume -> eval -> report, and the demo."""
 
+import importlib.util
 import json
 
 import pytest
@@ -32,6 +33,12 @@ def test_whole_pipeline_through_the_cli(tmp_path, capsys):
     res = json.loads((run / "eval" / "last.json").read_text())
     assert res["tasks"] == [45, 46, 47, 48, 49] and len(res["seeds"]) == 2
     assert sorted(res["references"]["expert"]) == ["45", "46", "47", "48", "49"]  # from the collection's manifest
+    if importlib.util.find_spec("PIL") is not None:  # a short video run leaves the evaluation above as it was
+        before = (run / "eval" / "last.json").read_text()
+        assert main(["eval", str(run), "--video", str(tmp_path / "vid"), "eval.episodes=1", "eval.seeds=[0]"]) == 0
+        assert (run / "eval" / "last.json").read_text() == before
+        assert len(json.loads((run / "eval" / "last_video.json").read_text())["seeds"]) == 1
+        assert len(list((tmp_path / "vid").glob("*.gif"))) == 5
     capsys.readouterr()
     assert main(["report", "--runs-dir", str(tmp_path / "runs")]) == 0
     out = capsys.readouterr().out

@@ -157,7 +157,9 @@ def build_parser() -> argparse.ArgumentParser:
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run", nargs="?", help="run folder (runs/<name>)")
     p.add_argument("--video", metavar="DIR", help="also write one GIF per test task of an evaluation episode "
-                   "into DIR (MuJoCo off-screen: MUJOCO_GL=egl, set when unset; Point-robot: its 2-D path)")
+                   "into DIR (MuJoCo off-screen: MUJOCO_GL=egl, set when unset; Point-robot: its 2-D path); "
+                   "its results go to RUN/eval/<checkpoint>_video.json unless eval.label= names another file, "
+                   "so a short video run (eval.episodes=1) never replaces the run's evaluation")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
                    help="eval.* overrides, e.g. eval.episodes=5; device=...; data_dir=... where the run's data moved")
 
@@ -538,6 +540,8 @@ def _eval(run_dir: Path, overrides: list[str], video: str | None = None) -> None
     bad = [o for o in overrides if not o.startswith(("eval.", "device=", "data_dir="))]
     if bad:
         raise LpdtError(f"`lpdt eval` takes only eval.*, device= and data_dir= overrides, got {', '.join(bad)}")
+    if video is not None and not any(o.startswith("eval.label=") for o in overrides):
+        overrides = [*overrides, "eval.label=video"]  # a short video run never replaces the run's evaluation
     cfg = make_config(base=saved_run_config(read_saved_config(run_dir)),
                       overrides=overrides)
     from lpdt.data.layout import family_dir
