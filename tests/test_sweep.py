@@ -578,6 +578,36 @@ def test_list_estimates_from_finished_runs_beside_the_sweeps_cells(tmp_path, cap
     assert "0 of 1 cells done; 1 left, estimated 0.0 process-hours for 1 of them" in capsys.readouterr().out
 
 
+def test_list_estimates_from_another_studys_runs_of_the_same_method_family_and_backbone(tmp_path):
+    """Another study folder beside the sweep's (round one beside round two) lends its finished runs of the cell's
+    method, family and backbone, before the method's cells on other families; not a run on another backbone, and
+    nothing to a learner without a cost key (Meta-DT), which another study may have run at another size."""
+    import shutil
+
+    path = write_sweep(tmp_path, methods={"wide": ["model.backbone.kind=scratch", "model.backbone.hidden=36"]},
+                       grid={"method": ["prompt-dt", "wide", "meta-dt"], "train.seed": [0]})
+    old = sw.load_sweep(path).cells
+    for c in old:
+        _fake_done(c)
+        (c.run_dir / "metrics.jsonl").write_text(json.dumps({"step": 4, "loss": 1.0, "steps_per_s": 4.0}) + "\n")
+    (tmp_path / "runs" / "t").rename(tmp_path / "runs" / "round-one")
+    (tmp_path / "new").mkdir()
+    new = write_sweep(tmp_path / "new", name="t2", overrides=[f"runs_dir={tmp_path}/runs", *TINY],
+                      methods={"wide": ["model.backbone.kind=scratch", "model.backbone.hidden=48"]},
+                      grid={"method": ["prompt-dt", "wide", "meta-dt"], "train.seed": [1]})
+    cells = sw.load_sweep(new).cells
+    states = {c.run_dir: sw.cell_state(c) for c in cells}
+    sib = sw.neighbour_runs(cells, siblings=True)
+    assert sorted(c.method for c in sib) == ["meta-dt", "prompt-dt", "wide"]
+    assert sw.neighbour_runs(cells) == []
+    costs = sw.estimate_costs(cells, states, [], sib)
+    by = {c.method: costs[c.run_dir] for c in cells}
+    assert by["prompt-dt"][0] == pytest.approx(0.25 * 4) and "run(s) on point_robot in round-one" in by["prompt-dt"][1]
+    assert by["wide"] is None and by["meta-dt"] is None  # another width; no cost key
+    shutil.rmtree(tmp_path / "runs" / "round-one")
+    assert sw.neighbour_runs(cells, siblings=True) == []
+
+
 def test_depth_probe_shares_round_twos_two_layer_cells_and_changes_only_the_depth():
     """configs/sweeps/cheetah_depth_cpu.yaml: its 2-layer cells are round two's LPDT-Classifier cells (same run
     folders, so the committed ones count as done); the 8- and 30-layer cells differ from them in the depth alone,

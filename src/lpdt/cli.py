@@ -413,7 +413,8 @@ def main(argv: list[str] | None = None) -> int:
 
                 cells = select_cells(sweep)
                 status = {c.run_dir: cell_status(c) for c in cells}
-                costs = estimate_costs(cells, {d: s for d, (s, _) in status.items()}, neighbour_runs(cells))
+                costs = estimate_costs(cells, {d: s for d, (s, _) in status.items()}, neighbour_runs(cells),
+                                       neighbour_runs(cells, siblings=True))
                 for c in cells:
                     state, why = status[c.run_dir]
                     est = costs.get(c.run_dir)

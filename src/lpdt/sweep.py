@@ -480,15 +480,22 @@ def measured_seconds(run: Path) -> tuple[float, float, float, int] | None:
     return t / max(prev, 1), stage_seconds(recs), ev, prev
 
 
-def neighbour_runs(cells: list[Cell]) -> list[Cell]:
+def neighbour_runs(cells: list[Cell], siblings: bool = False) -> list[Cell]:
     """Finished runs that are not cells of this sweep but sit in its cells' study folders (another sweep of
     the same name, e.g. the Cheetah-dir CORRO cells beside a Cheetah-vel-only sweep), as cells, so that
-    :func:`estimate_costs` can draw on them. A folder whose config cannot be read is passed over."""
+    :func:`estimate_costs` can draw on them; ``siblings``: those of the *other* study folders beside them
+    instead (``results/cheetah-cpu/`` beside ``results/cheetah-cpu-r2/``). A folder whose config cannot be
+    read is passed over."""
+    from lpdt.report.cells import method_label
     from lpdt.runs import read_run_config
 
     mine = {c.run_dir.resolve() for c in cells}
+    studies = {c.run_dir.parent for c in cells}
+    if siblings:
+        studies = {s for p in {s.parent for s in studies} if p.is_dir() for s in p.iterdir()
+                   if s.is_dir()} - studies
     out: list[Cell] = []
-    for study in sorted({c.run_dir.parent for c in cells}):
+    for study in sorted(studies):
         if not study.is_dir():
             continue
         for run in sorted(study.iterdir()):
@@ -498,18 +505,32 @@ def neighbour_runs(cells: list[Cell]) -> list[Cell]:
                 cfg = read_run_config(run)
             except (ConfigError, DataError, OSError, ValueError, TypeError, KeyError):
                 continue
-            if cfg.method:  # found where it is, whatever runs_dir it was trained under
-                cfg = dataclasses.replace(cfg, runs_dir=str(study), name=run.name)
-                out.append(Cell(method=cfg.method, values={}, config=cfg))
+            # found where it is, whatever runs_dir it was trained under; a run made before runs stored their
+            # method is named as the report names it
+            cfg = dataclasses.replace(cfg, runs_dir=str(study), name=run.name)
+            out.append(Cell(method=method_label(cfg), values={}, config=cfg))
     return out
 
 
-def estimate_costs(cells: list[Cell], states: dict[Path, str],
-                   neighbours: list[Cell] = ()) -> dict[Path, tuple[float, str] | None]:
+def _per_sample(c: Cell) -> tuple[float, float, float] | None:
+    """A finished run's cost as ``(seconds per sample-step, seconds of its stages, seconds per eval env step)``."""
+    if (m := measured_seconds(c.run_dir)) is None:
+        return None
+    batch, env_steps = _sizes(c.config)
+    return m[0] / batch, m[1], m[2] / max(env_steps, 1)
+
+
+def estimate_costs(cells: list[Cell], states: dict[Path, str], neighbours: list[Cell] = (),
+                   siblings: list[Cell] = ()) -> dict[Path, tuple[float, str] | None]:
     """Seconds each not-done cell should take (training + evaluation), from the sweep's finished cells
     and any finished ``neighbours`` (:func:`neighbour_runs`).
 
-    A cell is estimated from the finished cells of its method and family, else from its method's cells on
+    A cell is estimated from the finished cells of its method and family, else from the finished runs of
+    other studies (``siblings``, :func:`neighbour_runs` with ``siblings=True``) of its method, family and
+    :meth:`~lpdt.learners.base.Learner.cost_key` — a learner without one takes none from there, since
+    another study may have run it at another size — (a step's cost need not grow in proportion to its batch
+    across families: an LPDT step with Cheetah-vel's 45 sequences costs ~1.2x one with Cheetah-dir's 16),
+    else from its method's cells on
     other families, else (a DT-family method with none finished, e.g. Prompt-Rein beside Prompt-DT) from the
     finished cells of other methods with the same :meth:`~lpdt.learners.base.Learner.cost_key` (the backbone),
     on its family first; each fallback is said. Their seconds per training sample
@@ -523,23 +544,29 @@ def estimate_costs(cells: list[Cell], states: dict[Path, str],
     done: dict[tuple[str, str], list[tuple[float, float, float]]] = {}
     by_backbone: dict[tuple[str, str], list[tuple[str, tuple[float, float, float]]]] = {}
     for c in [*cells, *neighbours]:
-        if (states.get(c.run_dir, "done") == "done" and (m := measured_seconds(c.run_dir)) is not None):
-            batch, env_steps = _sizes(c.config)
-            x = (m[0] / batch, m[1], m[2] / max(env_steps, 1))  # per sample-step, stages, per env step
+        if states.get(c.run_dir, "done") == "done" and (x := _per_sample(c)) is not None:
             done.setdefault((c.method, c.config.family), []).append(x)
             if (bk := get_learner(c.config).cost_key(c.config)) is not None:
                 by_backbone.setdefault((bk, c.config.family), []).append((c.method, x))
+    sib_x = {s.run_dir: (k, x) for s in siblings
+             if (k := get_learner(s.config).cost_key(s.config)) is not None and (x := _per_sample(s)) is not None}
     out: dict[Path, tuple[float, str] | None] = {}
     for c in cells:
         if states.get(c.run_dir) == "done":
             continue
         basis = done.get((c.method, c.config.family))
         where = f"{len(basis)} finished {c.method} cell(s) on {c.config.family}" if basis else ""
+        bk = get_learner(c.config).cost_key(c.config)
+        if not basis and bk is not None:
+            sib = [s for s in siblings if s.method == c.method and s.config.family == c.config.family
+                   and s.run_dir in sib_x and sib_x[s.run_dir][0] == bk]
+            basis = [sib_x[s.run_dir][1] for s in sib]
+            where = (f"{len(basis)} finished {c.method} run(s) on {c.config.family} in "
+                     f"{', '.join(sorted({s.run_dir.parent.name for s in sib}))}" if basis else "")
         if not basis:
             other = {f: v for (m, f), v in done.items() if m == c.method}
             basis = [x for v in other.values() for x in v]
             where = f"{len(basis)} finished {c.method} cell(s) on {', '.join(sorted(other))}, scaled" if basis else ""
-        bk = get_learner(c.config).cost_key(c.config)
         if not basis and bk is not None:
             fams = [c.config.family] if (bk, c.config.family) in by_backbone else \
                 sorted(f for (k, f) in by_backbone if k == bk)
