@@ -529,8 +529,8 @@ def estimate_costs(cells: list[Cell], states: dict[Path, str], neighbours: list[
     other studies (``siblings``, :func:`neighbour_runs` with ``siblings=True``) of its method, family and
     :meth:`~lpdt.learners.base.Learner.cost_key` — a learner without one takes none from there, since
     another study may have run it at another size — (a step's cost need not grow in proportion to its batch
-    across families: an LPDT step with Cheetah-vel's 45 sequences costs ~1.2x one with Cheetah-dir's 16),
-    else from its method's cells on
+    across families: in round one an LPDT step took 1.3-1.5 s with Cheetah-vel's 45 sequences and 0.4-1.2 s
+    with Cheetah-dir's 16), else from its method's cells on
     other families, else (a DT-family method with none finished, e.g. Prompt-Rein beside Prompt-DT) from the
     finished cells of other methods with the same :meth:`~lpdt.learners.base.Learner.cost_key` (the backbone),
     on its family first; each fallback is said. Their seconds per training sample
@@ -548,8 +548,7 @@ def estimate_costs(cells: list[Cell], states: dict[Path, str], neighbours: list[
             done.setdefault((c.method, c.config.family), []).append(x)
             if (bk := get_learner(c.config).cost_key(c.config)) is not None:
                 by_backbone.setdefault((bk, c.config.family), []).append((c.method, x))
-    sib_x = {s.run_dir: (k, x) for s in siblings
-             if (k := get_learner(s.config).cost_key(s.config)) is not None and (x := _per_sample(s)) is not None}
+    sib_x: dict[Path, tuple[str, tuple[float, float, float]]] | None = None  # read on first need
     out: dict[Path, tuple[float, str] | None] = {}
     for c in cells:
         if states.get(c.run_dir) == "done":
@@ -557,7 +556,10 @@ def estimate_costs(cells: list[Cell], states: dict[Path, str], neighbours: list[
         basis = done.get((c.method, c.config.family))
         where = f"{len(basis)} finished {c.method} cell(s) on {c.config.family}" if basis else ""
         bk = get_learner(c.config).cost_key(c.config)
-        if not basis and bk is not None:
+        if not basis and bk is not None and siblings:
+            if sib_x is None:
+                sib_x = {s.run_dir: (k, x) for s in siblings if (k := get_learner(s.config).cost_key(s.config))
+                         is not None and (x := _per_sample(s)) is not None}
             sib = [s for s in siblings if s.method == c.method and s.config.family == c.config.family
                    and s.run_dir in sib_x and sib_x[s.run_dir][0] == bk]
             basis = [sib_x[s.run_dir][1] for s in sib]
