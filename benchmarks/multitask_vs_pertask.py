@@ -37,16 +37,21 @@ class TenPercent:
 
 
 def summarise(fam: Any, tasks: list[int], eps: list[list[Any]]) -> dict[str, Any]:
-    """``{"returns": [...], "vel_err": [...] | None}``: per task (row of ``eps``), the mean return and on
-    Cheetah-vel the mean |v − v*| (:func:`lpdt.envs.cheetah.velocity_error`) of its episodes."""
+    """``{"returns": [...], "vel_err": [...] | None, "goal_velocity": [...] | None}``: per task (row of ``eps``),
+    the mean return, on Cheetah-vel the mean |v − v*| (:func:`lpdt.envs.cheetah.velocity_error`) and on Ant-dir
+    the mean velocity along the goal direction (:func:`lpdt.envs.ant_reward.goal_velocity`) of its episodes."""
     from lpdt.envs.cheetah import velocity_error
 
     rets = [float(np.mean([e.ret for e in row])) for row in eps]
-    err = None
+    err = goal = None
     if fam.name == "cheetah_vel":
         err = [float(np.mean([velocity_error(e.observations, e.last_observation, fam.task_params(t)["velocity"])
                               for e in row])) for t, row in zip(tasks, eps, strict=True)]
-    return {"returns": rets, "vel_err": err}
+    if fam.name == "ant_dir":
+        from lpdt.envs.ant_reward import goal_velocity
+
+        goal = [float(np.mean([goal_velocity(e.rewards, e.actions).mean() for e in row])) for row in eps]
+    return {"returns": rets, "vel_err": err, "goal_velocity": goal}
 
 
 def score(fam: Any, res: Any, rows: list[int], tasks: list[int], episodes: int) -> dict[int, dict[str, Any]]:
@@ -108,6 +113,8 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{path}: {len(train_on)} tasks x {args.steps} steps in {wall:.0f} s", flush=True)
         for s, r in sc.items():
             err = "" if r["vel_err"] is None else f"  mean |v-v*| {np.mean(r['vel_err']):.3f}"
+            if r["goal_velocity"] is not None:
+                err += f"  goal velocity {np.mean(r['goal_velocity']):.2f} m/s"
             print(f"  step {s}: return {np.mean(r['returns']):8.1f}  per task "
                   + " ".join(f"{x:.1f}" for x in r["returns"]) + err, flush=True)
     if args.json:

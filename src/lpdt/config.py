@@ -165,6 +165,13 @@ class CollectConfig(_Checked):
     task's SAC in one batched network in one process (the fast path, same algorithm);
     ``multitask``: one SAC over all tasks whose actor and critics take the task parameter
     as an input (shares experience across tasks; minibatches drawn across tasks; one job)."""
+    task_frame: bool = False
+    """``multitask`` only: the SAC sees each task's observations in that task's own frame (the family's
+    ``sac_obs_map``; Ant-dir: the world turned so that the goal direction is +x, which makes the 50
+    directions one task up to the starting heading). A deliberate option beyond the reference code
+    (per-task SAC, raw observations): it changes how the behaviour policy learns, not the data's format;
+    the saved per-task actors fold the map into their first layer, so rollouts and the datasets see the
+    raw observations (docs/fidelity.md)."""
     learning_starts: int = 200
     """Random-action steps per task before SAC updates start."""
     batch_size: int = 256

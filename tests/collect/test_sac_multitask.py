@@ -133,3 +133,54 @@ def test_multitask_backend_through_the_pipeline(tmp_path: Path) -> None:
                 assert not same, f"step {s}: tasks 2 and 5 have the same first-layer bias (no task input)"
             else:
                 assert same, f"step {s}: {k} differs between tasks 2 and 5: not one shared network"
+
+
+def test_task_frame_folds_into_each_task_actor(fam) -> None:
+    """With obs_maps the network sees obs @ A_t; the saved actor of task t takes the raw obs and acts the same
+    (first weight A_t @ W_s, exactly)."""
+    rng = np.random.default_rng(1)
+    z = task_vectors(fam, [0, 1])
+    maps = np.stack([np.linalg.qr(rng.normal(size=(fam.obs_dim, fam.obs_dim)))[0] for _ in range(2)]).astype(np.float32)
+    agent = MultiTaskSAC(z, fam.obs_dim, fam.act_dim, hidden=16, seed=0, obs_maps=maps)
+    pol = Policy(agent.actor_state(), *fam.action_bounds())
+    obs = rng.normal(size=(4, fam.obs_dim)).astype(np.float32)
+    low, high = fam.action_bounds()
+    for t in range(2):
+        x = torch.cat([torch.as_tensor(obs @ maps[t]), torch.as_tensor(z[t]).expand(4, -1)], -1)[None]
+        with torch.no_grad():
+            mu, _ = agent.actor_forward(x)
+        want = low + 0.5 * (np.tanh(mu[0].numpy()) + 1) * (high - low)
+        np.testing.assert_allclose(pol.act(obs, t, deterministic=True), want, atol=1e-5)
+    agent.add(torch.as_tensor(obs[:2]), torch.zeros(2, fam.act_dim), torch.zeros(2), torch.as_tensor(obs[:2]),
+              torch.zeros(2))
+    o, *_ = agent.sample_batch()  # replay keeps raw obs; batches see each row's own task frame
+    raw = o[0, :, : fam.obs_dim].numpy()
+    task = np.where(np.isclose(o[0, :, fam.obs_dim:].numpy(), z[1]).all(1), 1, 0)
+    np.testing.assert_allclose(raw, np.stack([obs[t] @ maps[t] for t in task]), atol=1e-5)
+    with pytest.raises(ConfigError, match="one map per task"):
+        MultiTaskSAC(z, fam.obs_dim, fam.act_dim, obs_maps=maps[:1])
+
+
+def test_task_frame_through_train_ensemble_and_its_checks(tmp_path: Path) -> None:
+    """Ant-dir with collect.task_frame: the saved actors differ by the tasks' frames only,
+    W_t = A_t @ W_s, so W_46 = A_46 @ A_0^T @ W_0; bad combinations are refused before anything runs."""
+    pytest.importorskip("mujoco")
+    from lpdt.collect.pipeline import _validate
+    from lpdt.config import make_config
+
+    ant = get_family("ant_dir")
+    cfg = CollectConfig(learning_starts=10, batch_size=16, hidden=8, checkpoint_every=20, task_frame=True)
+    res = train_ensemble(ant, [0, 46], 20, cfg, seed=0, keep_episodes=0, multitask=True)
+    w = res.actor[20]["l0.weight"].double().numpy()  # [2, 27, 8]
+    a0, a46 = ant.sac_obs_map(0), ant.sac_obs_map(46)
+    np.testing.assert_allclose(w[1], a46 @ a0.T @ w[0], atol=1e-5)
+    assert not np.allclose(w[0], w[1], atol=1e-3)
+    with pytest.raises(ConfigError, match="backend=multitask"):
+        _validate(make_config(overrides=["family=ant_dir", "collect.task_frame=true"]), ant)
+    with pytest.raises(ConfigError, match="defines no task frame"):
+        _validate(make_config(overrides=["family=point_robot", "collect.backend=multitask", "collect.task_frame=true"]),
+                  get_family("point_robot"))
+    from lpdt.collect.jobs import fingerprint
+
+    assert "task_frame" not in fingerprint({"task_frame": False, "episodes": 3}, 10)  # old data stay valid
+    assert fingerprint({"task_frame": True, "episodes": 3}, 10)["task_frame"] is True

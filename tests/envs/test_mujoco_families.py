@@ -210,3 +210,61 @@ def test_ant_goal_velocity_from_rewards_and_actions_matches_the_env() -> None:
     got = goal_velocity(np.array(rews, np.float32), np.array(acts, np.float32))
     assert got.shape == (25,) and np.allclose(got, fwd, atol=1e-4)
     assert not np.allclose(got, np.array(rews) - 1.0, atol=1e-3)  # the control cost is added back
+
+
+def _quat_mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Hamilton product of two (w, x, y, z) quaternions, written out (independent of goal_frame_matrix)."""
+    a1, b1, c1, d1 = p
+    a2, b2, c2, d2 = q
+    return np.array([a1 * a2 - b1 * b2 - c1 * c2 - d1 * d2, a1 * b2 + b1 * a2 + c1 * d2 - d1 * c2,
+                     a1 * c2 - b1 * d2 + c1 * a2 + d1 * b2, a1 * d2 + b1 * c2 - c1 * b2 + d1 * a2])
+
+
+def test_ant_goal_frame_puts_the_goal_along_x() -> None:
+    """obs @ A(θ): a torso heading θ has the identity orientation, a velocity along the goal is (|v|, 0), and the
+    map is a rotation (orthogonal), so nothing of the observation is lost."""
+    from lpdt.envs.ant_reward import goal_frame_matrix
+
+    fam = get_family("ant_dir")
+    for t in (0, 17, 46):
+        theta = fam.task_params(t)["angle"]
+        a = fam.sac_obs_map(t)
+        np.testing.assert_array_equal(a, goal_frame_matrix(theta))
+        np.testing.assert_allclose(a @ a.T, np.eye(27), atol=1e-12)
+        obs = np.random.default_rng(t).normal(size=27)
+        obs[1:5] = [np.cos(theta / 2), 0.0, 0.0, np.sin(theta / 2)]  # heading θ
+        obs[13:15] = 2.5 * np.array([np.cos(theta), np.sin(theta)])  # 2.5 m/s along the goal
+        out = obs @ a
+        np.testing.assert_allclose(out[1:5], [1.0, 0.0, 0.0, 0.0], atol=1e-12)
+        np.testing.assert_allclose(out[13:15], [2.5, 0.0], atol=1e-12)
+        keep = np.r_[0, 5:13, 15:27]
+        np.testing.assert_array_equal(out[keep], obs[keep])
+    assert get_family("cheetah_vel").sac_obs_map(0) is None  # the default: no frame
+
+
+def test_ant_goal_frame_is_a_symmetry_of_the_dynamics() -> None:
+    """The same ant turned by φ about the vertical and driven by the same actions: its observations, seen in the
+    frame turned by φ, are the unturned ant's, step after step (MuJoCo: a free joint's linear velocity is in the
+    world frame, its angular velocity in the body's, as the map assumes)."""
+    from lpdt.envs.ant_reward import goal_frame_matrix
+
+    fam = get_family("ant_dir")
+    phi = 1.1
+    e0, e1 = fam.make_env(3).unwrapped, fam.make_env(3).unwrapped
+    e0.reset(seed=3)
+    e1.reset(seed=3)
+    qpos, qvel = e0.data.qpos.copy(), e0.data.qvel.copy()
+    rot = np.array([[np.cos(phi), -np.sin(phi)], [np.sin(phi), np.cos(phi)]])
+    qpos[0:2], qvel[0:2] = rot @ qpos[0:2], rot @ qvel[0:2]
+    qpos[3:7] = _quat_mul(np.array([np.cos(phi / 2), 0.0, 0.0, np.sin(phi / 2)]), qpos[3:7])
+    e1.set_state(qpos, qvel)
+    a_phi = goal_frame_matrix(phi)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        act = rng.uniform(-1.0, 1.0, size=8)
+        o0, *_ = e0.step(act)
+        o1, *_ = e1.step(act)
+        assert np.abs(o1 - o0).max() > 0.1  # the raw observations differ ...
+        np.testing.assert_allclose(o1 @ a_phi, o0, atol=1e-8)  # ... the turned frame's are the same
+    e0.close()
+    e1.close()

@@ -44,6 +44,13 @@ def _validate(cfg: Config, fam: Any) -> list[int]:
             fam.check_task(t)
         except ValueError as e:
             raise ConfigError(f"collect.tasks: {e}") from None
+    if c.task_frame:
+        if c.backend != "multitask":
+            raise ConfigError(f"collect.task_frame=true needs collect.backend=multitask (got {c.backend!r}): only the "
+                              "task-conditioned SAC shares one network across the tasks' frames")
+        if fam.sac_obs_map(tasks[0]) is None:
+            raise ConfigError(f"collect.task_frame=true: {fam.name} defines no task frame (TaskFamily.sac_obs_map); "
+                              "set collect.task_frame=false")
     return list(dict.fromkeys(tasks))
 
 

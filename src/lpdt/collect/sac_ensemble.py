@@ -234,8 +234,8 @@ def train_ensemble(
     called with the number of env steps (per task) done since its last call.
 
     ``multitask=True`` trains one task-conditioned SAC over all the tasks instead
-    (:class:`lpdt.collect.sac_multitask.MultiTaskSAC`); the loop is the same: every step, each
-    task's env takes one action, then one gradient step.
+    (:class:`lpdt.collect.sac_multitask.MultiTaskSAC`; ``cfg.task_frame``: in each task's own frame);
+    the loop is the same: every step, each task's env takes one action, then one gradient step.
     """
     task_ids = [int(t) for t in task_ids]
     n = len(task_ids)
@@ -244,8 +244,12 @@ def train_ensemble(
     if multitask:
         from lpdt.collect.sac_multitask import MultiTaskSAC, task_vectors
 
+        maps = None
+        if getattr(cfg, "task_frame", False):  # each task's observations in its own frame (family.sac_obs_map)
+            maps = np.stack([np.asarray(family.sac_obs_map(t), np.float32) for t in task_ids])
         agent: Any = MultiTaskSAC(task_vectors(family, task_ids), family.obs_dim, family.act_dim, cfg.hidden, cfg.lr,
-                                  cfg.gamma, cfg.tau, cfg.ent_coef, cfg.batch_size, capacity, seed, device)
+                                  cfg.gamma, cfg.tau, cfg.ent_coef, cfg.batch_size, capacity, seed, device,
+                                  obs_maps=maps)
     else:
         agent = EnsembleSAC(n, family.obs_dim, family.act_dim, cfg.hidden, cfg.lr, cfg.gamma, cfg.tau, cfg.ent_coef,
                             cfg.batch_size, capacity, seed, device)

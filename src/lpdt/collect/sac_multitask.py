@@ -10,6 +10,8 @@ entropy coefficient, twin critics, Polyak targets, one gradient step per environ
 with three differences:
 
 - inputs are ``[s, z_t]``: the observation and the task's parameter vector (``task_vectors``);
+  with ``collect.task_frame``, ``[s @ A_t, z_t]``: the observation in the task's own frame
+  (``obs_maps``, the family's ``sac_obs_map``; replay keeps the raw observations);
 - replay keeps one row per task (``[T, capacity, ...]``, as the ensemble), and each
   minibatch of ``batch_size`` transitions is drawn uniformly *across* tasks and positions;
 - every step all T tasks' envs act once, and the agent then takes one gradient step, so
@@ -18,7 +20,8 @@ with three differences:
 Checkpoints keep lpdt's per-task actor format (``ACTOR_KEYS``, plain two-layer MLPs), so
 scoring, medium/expert picks and rollouts are unchanged: the task input enters only the
 first layer, ``[s, z] @ W + b = s @ W_s + (b + z @ W_z)``, so task ``t``'s actor is the
-shared network with the bias ``b + z_t @ W_z`` folded in — the same function, exactly.
+shared network with the bias ``b + z_t @ W_z`` folded in — the same function, exactly. A task frame
+folds the same way: ``(s @ A_t) @ W_s = s @ (A_t @ W_s)``, so task ``t``'s first weight is ``A_t @ W_s``.
 
 Resume caveat: a collection that stopped after some tasks' checkpoint files were written
 retrains the rest together as a smaller multitask set (their own network).
@@ -80,6 +83,7 @@ class MultiTaskSAC(EnsembleSAC):
         capacity: int = 1_000_000,
         seed: int = 0,
         device: str | torch.device = "cpu",
+        obs_maps: np.ndarray | None = None,
     ) -> None:
         torch.nn.Module.__init__(self)
         self.n_tasks, self.z_dim = int(z.shape[0]), int(z.shape[1])
@@ -88,9 +92,18 @@ class MultiTaskSAC(EnsembleSAC):
         self.env_obs_dim = obs_dim
         self.register_buffer("z", torch.as_tensor(z, dtype=torch.float32, device=self.device))  # [T, z]
         self._build_replay(self.n_tasks, capacity, obs_dim)
+        maps = None  # [T, obs, obs]: obs @ A_t is task t's frame
+        if obs_maps is not None:
+            maps = torch.as_tensor(np.asarray(obs_maps), dtype=torch.float32, device=self.device)
+            if maps.shape != (self.n_tasks, obs_dim, obs_dim):
+                raise ConfigError(f"obs_maps must be [{self.n_tasks}, {obs_dim}, {obs_dim}] (one map per task), "
+                                  f"got {list(maps.shape)}")
+        self.register_buffer("obs_maps", maps)
 
     def _with_task(self, obs: torch.Tensor, tasks: torch.Tensor) -> torch.Tensor:
-        """``[..., obs]`` and task rows ``[...]`` -> ``[..., obs + z]``."""
+        """``[..., obs]`` and task rows ``[...]`` -> ``[..., obs + z]`` (obs in each task's frame, if any)."""
+        if self.obs_maps is not None:
+            obs = torch.einsum("...i,...ij->...j", obs, self.obs_maps[tasks])
         return torch.cat([obs, self.z[tasks]], -1)
 
     @torch.no_grad()
@@ -115,6 +128,9 @@ class MultiTaskSAC(EnsembleSAC):
         d = self.env_obs_dim
         bias0 = shared["l0.bias"][0] + self.z.detach().cpu() @ w0[d:]  # [T, h]
         out = {k: v.expand(self.n_tasks, *v.shape[1:]).clone() for k, v in shared.items()}
-        out["l0.weight"] = w0[:d].expand(self.n_tasks, d, w0.shape[1]).clone()
+        if self.obs_maps is None:
+            out["l0.weight"] = w0[:d].expand(self.n_tasks, d, w0.shape[1]).clone()
+        else:  # (s @ A_t) @ W_s = s @ (A_t @ W_s)
+            out["l0.weight"] = (self.obs_maps.detach().cpu() @ w0[:d]).contiguous()
         out["l0.bias"] = bias0.contiguous()
         return out

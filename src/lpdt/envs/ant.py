@@ -36,6 +36,7 @@ from lpdt.envs.ant_reward import (  # noqa: F401 - the task's constants, re-expo
     OBS_DIM,
     SURVIVE_REWARD,
     ant_angles,
+    goal_frame_matrix,
     goal_velocity,
 )
 from lpdt.envs.base import TaskFamily
@@ -134,3 +135,7 @@ class AntDirFamily(TaskFamily):
         SACs see no task input at all; this only matters for ``collect.backend=multitask``.)"""
         theta = float(self.task_params(task_id)["angle"])
         return np.array([np.cos(theta), np.sin(theta)], np.float32)
+
+    def sac_obs_map(self, task_id: int) -> np.ndarray:
+        """The goal's frame (:func:`lpdt.envs.ant_reward.goal_frame_matrix`): ``obs @ A`` sees the goal along +x."""
+        return goal_frame_matrix(float(self.task_params(task_id)["angle"]))

@@ -73,6 +73,13 @@ class TaskFamily(ABC):
         params = self.task_params(task_id)
         return np.concatenate([np.ravel(np.asarray(params[k], np.float32)) for k in sorted(params)])
 
+    def sac_obs_map(self, task_id: int) -> np.ndarray | None:
+        """``A [obs_dim, obs_dim]`` such that ``obs @ A`` is the observation in the task's own frame, or None
+        (the default: the family has none). ``collect.task_frame`` makes the multitask SAC see every task's
+        observations that way; a family whose tasks are one task seen from different frames defines it
+        (Ant-dir: the world turned so that the goal direction is +x)."""
+        return None
+
     def env_kwargs(self, task_id: int) -> dict[str, Any]:
         """Keyword arguments that fix the task in the env (its parameters; stored in the env's spec)."""
         return self.task_params(task_id)
