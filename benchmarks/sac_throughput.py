@@ -2,6 +2,8 @@
 
     .venv/bin/python benchmarks/sac_throughput.py                          # Cheetah-vel, the defaults below
     .venv/bin/python benchmarks/sac_throughput.py --tasks 5 25 50 --threads 1 2 --precision highest medium
+    .venv/bin/python benchmarks/sac_throughput.py --family ant_dir --backends multitask --tasks 50 --threads 1 2 \
+        --precision highest --hidden 256 --batch-size 256 --overlap off on    # collect.overlap_updates side by side
 
 Measured, all on the same family in one process (so machine load affects every row alike):
 
@@ -9,7 +11,8 @@ Measured, all on the same family in one process (so machine load affects every r
 2. the task-batched ensemble (``collect.backend=ensemble``) with T tasks, env steps/s summed over tasks;
 3. the task-conditioned SAC (``collect.backend=multitask``) over T tasks, env steps/s summed over tasks;
 
-each timed after ``--learning-starts`` random steps, at every ``--threads`` × ``--precision``
+each timed after ``--learning-starts`` random steps, at every ``--threads`` × ``--precision`` × ``--overlap``
+(``collect.overlap_updates``: the gradient step in a second thread while the envs step)
 (``collect.matmul_precision``: ``medium`` lets matmuls use bfloat16 where the CPU has it, e.g.
 AMX). Then a profile of one ensemble step with T tasks, split into its parts (each timed alone
 on the same agent): acting (actor forward + sampling, numpy <-> torch), stepping the T envs
@@ -118,6 +121,10 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--sb3-steps", type=int, default=600)
     p.add_argument("--learning-starts", type=int, default=300)
     p.add_argument("--hidden", type=int, default=128, help="collect.hidden (SB3 uses the same width)")
+    p.add_argument("--batch-size", type=int, default=256, help="collect.batch_size")
+    p.add_argument("--backends", nargs="+", default=["ensemble", "multitask"], choices=["ensemble", "multitask"])
+    p.add_argument("--overlap", nargs="+", default=["off"], choices=["off", "on"],
+                   help="collect.overlap_updates settings to time (each row once per setting)")
     p.add_argument("--profile-tasks", type=int, default=50)
     p.add_argument("--json", type=Path, help="write the figures here")
     args = p.parse_args(argv)
@@ -128,32 +135,36 @@ def main(argv: list[str] | None = None) -> None:
 
     worker_setup()
     fam = get_family(args.family)
-    cfg = dataclasses.replace(CollectConfig(), learning_starts=args.learning_starts, hidden=args.hidden)
+    cfg = dataclasses.replace(CollectConfig(), learning_starts=args.learning_starts, hidden=args.hidden,
+                              batch_size=args.batch_size)
     rows: list[dict[str, Any]] = []
     torch.set_num_threads(1)
     sb3 = rate(fam, cfg, "sb3", fam.all_tasks[:1], args.sb3_steps, 0)
-    rows.append({"backend": "sb3", "tasks": 1, "threads": 1, "precision": "highest", "steps_s": sb3})
+    rows.append({"backend": "sb3", "tasks": 1, "threads": 1, "precision": "highest", "overlap": "off",
+                 "steps_s": sb3})
     print(f"sb3: {sb3:.0f} env-steps/s", flush=True)
     for threads in args.threads:
         torch.set_num_threads(threads)
         for prec in args.precision:
             with matmul_precision(prec):
-                for backend in ("ensemble", "multitask"):
+                for backend in args.backends:
                     for t in args.tasks:
-                        r = rate(fam, cfg, backend, fam.all_tasks[:t], args.steps, 0)
-                        rows.append({"backend": backend, "tasks": t, "threads": threads, "precision": prec,
-                                     "steps_s": r})
-                        print(f"{backend} T={t} threads={threads} {prec}: {r:.0f} env-steps/s ({r / sb3:.1f}x SB3)",
-                              flush=True)
+                        for ov in args.overlap:
+                            c = dataclasses.replace(cfg, overlap_updates=ov == "on")
+                            r = rate(fam, c, backend, fam.all_tasks[:t], args.steps, 0)
+                            rows.append({"backend": backend, "tasks": t, "threads": threads, "precision": prec,
+                                         "overlap": ov, "steps_s": r})
+                            print(f"{backend} T={t} threads={threads} {prec} overlap {ov}: {r:.0f} env-steps/s "
+                                  f"({r / sb3:.1f}x SB3)", flush=True)
     torch.set_num_threads(max(args.threads))
     with matmul_precision(args.precision[-1]):
         prof = profile(fam, cfg, fam.all_tasks[: args.profile_tasks], 50, 0)
     print()
-    print("| backend | tasks | torch threads | matmul precision | env-steps/s (all tasks) | × SB3 |")
-    print("|---|---:|---:|---|---:|---:|")
+    print("| backend | tasks | torch threads | matmul precision | overlap | env-steps/s (all tasks) | × SB3 |")
+    print("|---|---:|---:|---|---|---:|---:|")
     for r in rows:
-        print(f"| {r['backend']} | {r['tasks']} | {r['threads']} | {r['precision']} | {r['steps_s']:,.0f} "
-              f"| {r['steps_s'] / sb3:.1f} |")
+        print(f"| {r['backend']} | {r['tasks']} | {r['threads']} | {r['precision']} | {r['overlap']} "
+              f"| {r['steps_s']:,.0f} | {r['steps_s'] / sb3:.1f} |")
     total = sum(prof.values())
     print(f"\nensemble step, T={args.profile_tasks}, threads={max(args.threads)}, {args.precision[-1]}: "
           f"{total:.1f} ms = " + ", ".join(f"{k} {v:.1f} ms ({100 * v / total:.0f}%)" for k, v in prof.items()))

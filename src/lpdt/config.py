@@ -172,6 +172,11 @@ class CollectConfig(_Checked):
     (per-task SAC, raw observations): it changes how the behaviour policy learns, not the data's format;
     the saved per-task actors fold the map into their first layer, so rollouts and the datasets see the
     raw observations (docs/fidelity.md)."""
+    overlap_updates: bool = False
+    """``ensemble``/``multitask``: run each gradient step in a second thread while the envs step (MuJoCo
+    and torch release the GIL), on the transitions up to the previous env step, one later than the
+    plain loop. Faster where env steps are costly (Ant); seeded runs still repeat exactly, but not
+    bit-equal to ``false`` (benchmarks/sac_throughput.py --overlap measures it)."""
     learning_starts: int = 200
     """Random-action steps per task before SAC updates start."""
     batch_size: int = 256

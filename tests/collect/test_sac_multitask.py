@@ -184,3 +184,29 @@ def test_task_frame_through_train_ensemble_and_its_checks(tmp_path: Path) -> Non
 
     assert "task_frame" not in fingerprint({"task_frame": False, "episodes": 3}, 10)  # old data stay valid
     assert fingerprint({"task_frame": True, "episodes": 3}, 10)["task_frame"] is True
+
+
+def test_overlapped_updates_repeat_exactly_and_still_learn(fam) -> None:
+    """collect.overlap_updates: the gradient step runs beside the env steps on the previous step's replay, so
+    the result differs from the plain loop's, but a seeded run repeats bit for bit and still learns."""
+    from lpdt.collect.pipeline import _validate
+    from lpdt.config import make_config
+
+    tasks = [0, 1, 2, 3]
+    base = CollectConfig(learning_starts=100, batch_size=256, checkpoint_every=1600)
+    over = CollectConfig(learning_starts=100, batch_size=256, checkpoint_every=1600, overlap_updates=True)
+    a = train_ensemble(fam, tasks, 1600, over, seed=0, keep_episodes=0, multitask=True)
+    b = train_ensemble(fam, tasks, 1600, over, seed=0, keep_episodes=0, multitask=True)
+    plain = train_ensemble(fam, tasks, 1600, base, seed=0, keep_episodes=0, multitask=True)
+    for k in a.actor[1600]:
+        assert torch.equal(a.actor[1600][k], b.actor[1600][k]), k
+    assert not torch.equal(a.actor[1600]["l1.weight"], plain.actor[1600]["l1.weight"])
+    trained = rollout(Policy(a.actor[1600], a.low, a.high), fam, tasks, 2, False, [1, 2, 3, 4])
+    goals = np.array([fam.task_params(t)["goal"] for t in tasks])
+    final = np.array([row[0].last_observation for row in trained])
+    assert np.mean(np.linalg.norm(final - goals, axis=1)) < 0.3
+    ens = train_ensemble(fam, [0, 1], 300, over, seed=0, keep_episodes=0)  # the per-task ensemble takes it too
+    assert ens.steps == [300]
+    with pytest.raises(ConfigError, match="overlap_updates=true needs"):
+        _validate(make_config(overrides=["family=point_robot", "collect.backend=sb3", "collect.overlap_updates=true"]),
+                  fam)

@@ -39,7 +39,7 @@ _PURPOSE = {"eval": 1, "medium": 2, "expert": 3, "mixed-medium": 4, "mixed-exper
 
 #: keys added after data had been written with this format, and the value all that data was made
 #: with: at that value a key is left out of the fingerprint, so earlier datasets and checkpoints stay valid
-ADDED_KEYS: dict[str, Any] = {"rollout_noise": 1.0, "task_frame": False}
+ADDED_KEYS: dict[str, Any] = {"rollout_noise": 1.0, "task_frame": False, "overlap_updates": False}
 #: fingerprint keys that change only the rollouts, not SAC training: not part of a checkpoint's fingerprint
 ROLLOUT_ONLY_KEYS = ("rollout_noise",)
 

@@ -44,6 +44,9 @@ def _validate(cfg: Config, fam: Any) -> list[int]:
             fam.check_task(t)
         except ValueError as e:
             raise ConfigError(f"collect.tasks: {e}") from None
+    if c.overlap_updates and c.backend == "sb3":
+        raise ConfigError("collect.overlap_updates=true needs collect.backend=ensemble or multitask (lpdt's own SAC "
+                          "loop); Stable-Baselines3 runs its own")
     if c.task_frame:
         if c.backend != "multitask":
             raise ConfigError(f"collect.task_frame=true needs collect.backend=multitask (got {c.backend!r}): only the "

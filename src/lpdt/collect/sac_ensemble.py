@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -236,6 +237,9 @@ def train_ensemble(
     ``multitask=True`` trains one task-conditioned SAC over all the tasks instead
     (:class:`lpdt.collect.sac_multitask.MultiTaskSAC`; ``cfg.task_frame``: in each task's own frame);
     the loop is the same: every step, each task's env takes one action, then one gradient step.
+    ``cfg.overlap_updates``: that gradient step runs in a second thread while the envs step, on the
+    transitions up to the previous step (one transition later than in the plain loop; the same
+    random draws in the same order, so a seeded run repeats).
     """
     task_ids = [int(t) for t in task_ids]
     n = len(task_ids)
@@ -254,6 +258,8 @@ def train_ensemble(
         agent = EnsembleSAC(n, family.obs_dim, family.act_dim, cfg.hidden, cfg.lr, cfg.gamma, cfg.tau, cfg.ent_coef,
                             cfg.batch_size, capacity, seed, device)
     dev = agent.device
+    overlap = bool(getattr(cfg, "overlap_updates", False))
+    pool = ThreadPoolExecutor(1, thread_name_prefix="sac-update") if overlap else None
     rng = np.random.default_rng([seed, 0xACE])
     envs = [family.make_env(t) for t in task_ids]
     obs = np.stack([e.reset(seed=int(rng.integers(2**31 - 1)))[0] for e in envs]).astype(np.float32)  # [T, obs]
@@ -268,6 +274,10 @@ def train_ensemble(
         else:
             a = agent.act(torch.as_tensor(obs, device=dev)).cpu().numpy()  # [T, act]
         env_a = (shift + scale * a).astype(np.float32)
+        # overlap: this round's gradient step runs in a thread while the envs step (MuJoCo and torch release the
+        # GIL); it sees the transitions up to the last round. Acting stays before it, so the random draws keep
+        # one order (act, update, act, ...) and a seeded run repeats exactly.
+        pending_update = pool.submit(agent.update) if pool is not None and step > cfg.learning_starts else None
         nxt = np.empty_like(obs)  # true next states (before any reset) [T, obs]
         rew = np.empty(n, np.float32)
         term = np.zeros(n, np.float32)
@@ -286,9 +296,11 @@ def train_ensemble(
                                            last_observation=np.asarray(o2, np.float32), terminated=bool(te)))
                 cur[i] = [[], [], []]
                 new_obs[i] = env.reset()[0]
+        if pending_update is not None:
+            pending_update.result()  # re-raises what the update raised
         agent.add(*(torch.as_tensor(x, device=dev) for x in (obs, a, rew, nxt, term)))
         obs = new_obs
-        if step > cfg.learning_starts:
+        if step > cfg.learning_starts and pool is None:
             agent.update()
         if step % cfg.checkpoint_every == 0 or step == steps:
             actor[step] = agent.actor_state()
@@ -296,6 +308,8 @@ def train_ensemble(
         if progress is not None and (pending >= 10 or step == steps):
             progress(pending)
             pending = 0
+    if pool is not None:
+        pool.shutdown()
     for env in envs:
         env.close()
     episodes = {t: list(k) for t, k in zip(task_ids, kept, strict=True)}
