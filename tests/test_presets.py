@@ -31,6 +31,7 @@ PRESET_MODELS = {
     "cpu/cheetah_dir.yaml": ("dt", "none", "scratch", 20, 5, 0.001, 50, 16),
     "cpu/cheetah_dir_corro.yaml": ("corro", "none", "scratch", 20, 5, 0.0001, 3_000, 16),
     "cpu/cheetah_dir_csro.yaml": ("csro", "none", "scratch", 20, 5, 0.0001, 1_000, 16),
+    "cpu/ant_dir_data.yaml": ("dt", "none", "scratch", 20, 5, 0.0001, 50_000, 16),
     "cpu/cheetah_dir_data.yaml": ("dt", "none", "scratch", 20, 5, 0.0001, 50_000, 16),
     "cpu/cheetah_vel.yaml": ("dt", "none", "scratch", 20, 5, 0.001, 50, 16),
     "cpu/cheetah_vel_corro.yaml": ("corro", "none", "scratch", 20, 5, 0.0001, 2_000, 16),
