@@ -1,6 +1,7 @@
 # CPU data preset for Ant-dir (Table 1's third column): expert + prompt sets for all 50 goal directions
-# (train 0-44, test 45-49, 200-step episodes), sized for 60 minutes wall on 2 cores (measured:
-# docs/results.md, "Ant-dir data").
+# (train 0-44, test 45-49, 200-step episodes), sized for 60 minutes wall on 2 cores (measured 57 min;
+# docs/results.md, "Ant-dir data"). Its expert data return 557 on the test directions, short of a 600 bar;
+# the checkpoints themselves score 595-670 with their mean action.
 # SAC: one task-conditioned SAC over the 50 directions (collect.backend=multitask, as for Cheetah-vel and
 # Reach), seeing each task in its own frame (collect.task_frame: the world turned so that the goal points
 # along +x, which makes the 50 directions one task up to the ant's starting heading; the saved per-task

@@ -297,7 +297,11 @@ def train_ensemble(
                 cur[i] = [[], [], []]
                 new_obs[i] = env.reset()[0]
         if pending_update is not None:
-            pending_update.result()  # re-raises what the update raised
+            try:
+                pending_update.result()  # re-raises what the update raised
+            except BaseException:
+                pool.shutdown(wait=False)
+                raise
         agent.add(*(torch.as_tensor(x, device=dev) for x in (obs, a, rew, nxt, term)))
         obs = new_obs
         if step > cfg.learning_starts and pool is None:
