@@ -70,6 +70,8 @@ PRESET_MODELS = {
     "paper/point_robot_csro.yaml": ("csro", "none", "scratch", 20, 5, 0.0001, 65_000, 16),
     "paper/point_robot_metadt.yaml": ("metadt", "none", "scratch", 20, 5, 0.0001, 100_000, 16),
     "paper/reach.yaml": ("dt", "classifier", "gpt2/pretrained/lora", 20, 5, 0.0001, 50_000, 16),
+    "paper/reach_corro.yaml": ("corro", "none", "scratch", 20, 5, 0.0001, 200_000, 16),
+    "paper/reach_csro.yaml": ("csro", "none", "scratch", 20, 5, 0.0001, 105_000, 16),
     "paper/reach_metadt.yaml": ("metadt", "none", "scratch", 20, 5, 1e-07, 300_000, 16),
 }
 
@@ -129,12 +131,14 @@ def test_metadt_paper_presets_are_metadts_own_settings(family: str) -> None:
 CORRO_PAPER = {  # PKU-RL/CORRO: SAC hidden, CVAE hidden / latent (offline_rl_config, relabel_model_config)
     "point_robot": ((64, 64), 64, 5), "cheetah_vel": ((256, 256), 64, 5), "cheetah_dir": ((256, 256), 64, 5),
     "ant_dir": ((256, 256), 128, 64),
+    "reach": ((256, 256), 64, 5),  # no Meta-World config: its Cheetah-vel values
 }
 CSRO_PAPER = {  # MoreanP/CSRO configs/*.json: CLUB weight, BRAC, alpha_0, reward scale, gamma, context, tasks, steps
     "point_robot": (25, False, 500, 100, 0.9, 1024, 16, 65_000),
     "cheetah_vel": (10, True, 50, 5, 0.99, 100, 16, 105_000),
     "cheetah_dir": (10, True, 50, 5, 0.99, 100, 16, 105_000),  # no Cheetah-dir config: its Cheetah-vel values
     "ant_dir": (50, True, 500, 5, 0.99, 512, 10, 210_000),  # no Ant-dir config: its Ant-goal values
+    "reach": (10, True, 50, 5, 0.99, 100, 16, 105_000),  # no Meta-World config: its Cheetah-vel values
 }
 
 

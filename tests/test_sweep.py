@@ -135,6 +135,60 @@ def test_extends_takes_the_other_files_keys_under_its_own(tmp_path):
         sw.load_sweep(child)
 
 
+def test_a_method_with_its_own_preset_per_family(tmp_path):
+    """methods.NAME: {preset: FILE, overrides: [...]}: that method's cells start from FILE ({family} = the cell's
+    family) in place of the sweep's base; the other methods keep the base; the precedence after it is unchanged;
+    a malformed entry or a missing preset is one clear error."""
+    for fam, steps in (("point_robot", 7), ("cheetah_vel", 9)):
+        (tmp_path / f"{fam}_special.yaml").write_text(yaml.safe_dump(
+            {"family": fam, "train": {"steps": steps, "lr": 0.5}, "model": {"context_len": 3}}))
+    (tmp_path / "base.yaml").write_text(yaml.safe_dump({"train": {"lr": 0.25}}))
+    path = write_sweep(tmp_path, base="base.yaml",
+                       methods={"special": {"preset": "{family}_special.yaml", "overrides": ["model.reg=classifier"]}},
+                       grid={"method": ["prompt-dt", "special"], "family": ["point_robot", "cheetah_vel"]})
+    s = sw.load_sweep(path)
+    by = {(c.method, c.config.family): c.config for c in s.cells}
+    # the sweep's overrides come after the preset (train.steps=4 from TINY), the preset's other keys stay
+    assert by[("special", "point_robot")].train.lr == 0.5 and by[("special", "cheetah_vel")].train.lr == 0.5
+    assert by[("special", "cheetah_vel")].model.context_len == 4  # TINY's override wins over the preset's 3
+    assert by[("special", "point_robot")].model.reg == "classifier"
+    assert by[("prompt-dt", "point_robot")].train.lr == 0.25 and by[("prompt-dt", "cheetah_vel")].model.reg == "none"
+    no_tiny = write_sweep(tmp_path, base="base.yaml", overrides=[f"runs_dir={tmp_path}/runs"],
+                          methods={"special": {"preset": "{family}_special.yaml"}},
+                          grid={"method": ["special"], "family": ["point_robot", "cheetah_vel"]})
+    assert [c.config.train.steps for c in sw.load_sweep(no_tiny).cells] == [7, 9]
+    for bad, msg in (({"preset": "{family}_special.yaml", "extra": 1}, "list of overrides or"),
+                     ({"overrides": ["model.reg=none"]}, "list of overrides or"),
+                     ({"preset": "{family}_missing.yaml"}, "not found")):
+        path = write_sweep(tmp_path, methods={"special": bad}, grid={"method": ["special"]})
+        with pytest.raises(ConfigError, match=msg):
+            sw.load_sweep(path)
+
+
+def test_table1_paper_runs_each_baseline_at_its_own_paper_preset():
+    """configs/sweeps/table1_paper.yaml: the seven methods (and LPDT-Rein) on the five families; Meta-DT, CORRO
+    and CSRO at configs/paper/<family>_{metadt,corro,csro}.yaml, whose values differ per family."""
+    from lpdt.config import make_config
+
+    t = sw.load_sweep(ROOT / "configs" / "sweeps" / "table1_paper.yaml")
+    fams = ["point_robot", "cheetah_vel", "cheetah_dir", "ant_dir", "reach"]
+    assert set(t.families) == set(fams)
+    want = {"prompt-dt", "prompt-rein", "corro", "csro", "meta-dt", "lpdt-classifier", "lpdt-infonce", "lpdt-rein"}
+    for fam in fams:
+        mine = [c for c in t.cells if c.config.family == fam]
+        assert {c.method for c in mine} == want and len(mine) == 3 * len(want), fam
+        for m, variant in (("meta-dt", "metadt"), ("corro", "corro"), ("csro", "csro")):
+            cfg = next(c.config for c in mine if c.method == m)
+            ref = make_config(ROOT / "configs" / "paper" / f"{fam}_{variant}.yaml")
+            assert cfg.model.variant == variant and cfg.train.steps == ref.train.steps, (fam, m)
+            assert cfg.train.lr == ref.train.lr and cfg.collect == ref.collect, (fam, m)
+            if variant != "metadt":
+                assert getattr(cfg.model, variant) == getattr(ref.model, variant), (fam, m)
+        assert next(c.config for c in mine if c.method == "meta-dt").eval.target == "dataset_max"
+    lr = {c.config.family: c.config.train.lr for c in t.cells if c.method == "meta-dt"}
+    assert len(set(lr.values())) > 1  # Meta-DT's learning rate is per family
+
+
 def test_cli_lists_cells(tmp_path, capsys):
     assert main(["sweep", "-c", str(write_sweep(tmp_path)), "--list"]) == 0
     *lines, total = capsys.readouterr().out.strip().splitlines()
@@ -718,20 +772,20 @@ def test_a_sweep_of_sweeps_runs_cells_of_one_config_in_two_studies_apart(tmp_pat
 
 
 def test_table1_cpu_is_the_union_of_the_family_studies():
-    """configs/sweeps/table1_cpu.yaml: Table 1's seven methods at ratio 1.0, expert data, 3 seeds, on the three
-    families with CPU data presets; every cell is a cell of its family's study sweep (so committed ones are
+    """configs/sweeps/table1_cpu.yaml: Table 1's seven methods at ratio 1.0, expert data, 3 seeds, on all five
+    families; every cell is a cell of its family's study sweep (so committed ones are
     done), and the cells committed under results/ are those the studies ran."""
     sweeps = ROOT / "configs" / "sweeps"
     t = sw.load_sweep(sweeps / "table1_cpu.yaml")
     assert {c.config.train.ratio for c in t.cells} == {1.0} and {c.config.train.quality for c in t.cells} == {"expert"}
     methods = {"prompt-dt", "prompt-rein", "corro", "csro", "meta-dt", "lpdt-classifier", "lpdt-infonce"}
-    assert t.families == ["point_robot", "cheetah_dir", "cheetah_vel", "reach"] and t.collect
-    for fam in ("point_robot", "cheetah_dir", "cheetah_vel", "reach"):
+    fams = ["point_robot", "cheetah_dir", "cheetah_vel", "ant_dir", "reach"]
+    assert t.families == fams and t.collect
+    for fam in fams:
         mine = [c for c in t.cells if c.config.family == fam]
-        want = methods - ({"corro", "csro"} if fam == "reach" else set())  # Reach's context budgets: not yet
-        assert {c.method for c in mine} == want, fam
+        assert {c.method for c in mine} == methods, fam
         assert all(c.collect for c in mine), fam
-        for m in want:
+        for m in methods:
             assert sorted(c.config.train.seed for c in mine if c.method == m) == [0, 1, 2], (fam, m)
     r2 = {c.run_dir for c in sw.load_sweep(sweeps / "cheetah_cpu_r2.yaml").cells}
     dt_cheetah = [c for c in t.cells if c.config.family.startswith("cheetah")
@@ -742,6 +796,16 @@ def test_table1_cpu_is_the_union_of_the_family_studies():
     lpdt = [c for c in t.cells if c.method.startswith("lpdt")]
     assert {(c.config.model.backbone.n_layers_keep, c.config.model.backbone.lora_r) for c in lpdt} == {(2, 64)}
     assert {c.config.eval.target for c in t.cells if c.method == "meta-dt"} == {"dataset_max"}
+    # Ant-dir: its CPU data preset's data, every method at each test direction's best offline return, CORRO and
+    # CSRO at their references' Ant values
+    ant = [c for c in t.cells if c.config.family == "ant_dir"]
+    assert {c.config.data_dir for c in ant} == {"data/cpu-study"}
+    assert {c.config.collect.task_frame for c in ant} == {True} and {c.config.train.batch_per_task for c in ant} == {1}
+    assert {c.config.eval.target for c in ant} == {"dataset_max"}
+    corro = next(c.config.model.corro for c in ant if c.method == "corro")
+    assert (corro.cvae_hidden, corro.cvae_latent) == (128, 64)
+    csro = next(c.config.model.csro for c in ant if c.method == "csro")
+    assert (csro.club_weight, csro.penalty_init, csro.context_batch, csro.meta_batch) == (50, 500, 512, 10)
 
 
 def test_report_of_a_sweep_reads_exactly_its_cells(tmp_path, capsys):

@@ -4,7 +4,10 @@
 # (warm-up 200, lr 1e-3), batch 1 x 15 training goals, 20 episodes x 3 eval seeds on the 5 test goals,
 # 3 training seeds; LPDT = SmolLM2-135M's first 2 layers, LoRA r 64 (round two's path); Meta-DT with a
 # 2,000-step world model, the first 20 % of its steps without a prompt, at each test goal's best offline return.
-# CORRO and CSRO join when their Reach budgets are measured.
+# CORRO and CSRO: neither reference has a Meta-World config, so both run at their Cheetah-vel values (the
+# defaults of model.corro / model.csro) and Cheetah-vel's step counts (CORRO 2,000 updates + 2,000 CVAE + 2,000
+# encoder steps; CSRO 500), measured on these data at one torch thread beside a training cell
+# (benchmarks/context_rl_speed.py: CORRO 5.45 updates/s, ~390 s a cell; CSRO 0.97, ~510 s; docs/results.md).
 #   lpdt sweep -c configs/sweeps/reach_cpu_table1.yaml --list runs_dir=results
 #   OMP_NUM_THREADS=1 lpdt sweep -c configs/sweeps/reach_cpu_table1.yaml sweep.executor=serial "sweep.only=method=prompt-dt"
 name: reach-cpu-table1
@@ -31,8 +34,11 @@ methods:
   lpdt-infonce: [model.backbone.kind=pretrained, model.backbone.lm=smollm2-135m, model.backbone.n_layers_keep=2,
                  model.backbone.init=pretrained, model.backbone.finetune=lora, model.backbone.lora_r=64,
                  model.backbone.lora_alpha=128, model.reg=infonce]
+  corro: [model.backbone.kind=scratch, model.variant=corro, model.reg=none, train.steps=2000,
+          model.corro.cvae_steps=2000, model.corro.encoder_steps=2000]
+  csro: [model.backbone.kind=scratch, model.variant=csro, model.reg=none, train.steps=500]
 grid:
   family: [reach]
   train.seed: [0, 1, 2]
-  method: [prompt-dt, prompt-rein, meta-dt, lpdt-classifier, lpdt-infonce]
+  method: [prompt-dt, prompt-rein, corro, csro, meta-dt, lpdt-classifier, lpdt-infonce]
 sweep: {executor: process, workers: 2}

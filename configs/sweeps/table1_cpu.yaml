@@ -4,8 +4,7 @@
 # sweeps: each cell keeps the name and runs folder of its own study, so every cell already finished there
 # (or committed under results/<study>/) counts as done, and only the rest is trained. CORRO and CSRO keep
 # their studies' budgets (their updates are not a DT's steps).
-# Meta-World Reach has its DT-family methods (its CORRO/CSRO budgets are not measured yet); Ant-dir is not in
-# it yet: its CPU data preset must reach the expert bar first.
+# Ant-dir and Meta-World Reach have their own Table 1 sweeps (every method, one file each).
 #   lpdt sweep  -c configs/sweeps/table1_cpu.yaml --list runs_dir=results    # done / left, estimated cost
 #   OMP_NUM_THREADS=1 lpdt sweep -c configs/sweeps/table1_cpu.yaml sweep.executor=serial "sweep.only=family=point_robot"
 #   lpdt report --sweep configs/sweeps/table1_cpu.yaml runs_dir=results --table 1   # the committed cells
@@ -17,5 +16,6 @@ include:
   - cheetah_cpu_rein.yaml                                         # Prompt-Rein
   - {sweep: cheetah_dir_cpu_context.yaml, only: "train.ratio=1.0"} # CORRO, CSRO
   - {sweep: cheetah_vel_cpu_context.yaml, only: "train.ratio=1.0"}
-  - reach_cpu_table1.yaml                                         # Prompt-DT, Prompt-Rein, Meta-DT, LPDT x 2
+  - ant_dir_cpu_table1.yaml                                       # all seven
+  - reach_cpu_table1.yaml                                         # all seven
 sweep: {executor: process, workers: 2}

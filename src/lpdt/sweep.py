@@ -7,6 +7,9 @@ A sweep file (YAML, ``configs/sweeps/``)::
     overrides: [train.steps=2000]    # applied to every cell
     methods:                         # optional: extra or replaced methods (name -> overrides)
       lpdt-classifier: [model.backbone.kind=pretrained, model.backbone.lm=smollm2-135m, ...]
+      corro:                         # or a method with its own preset per family, in place of ``base``
+        preset: ../paper/{family}_corro.yaml
+        overrides: [train.eval_every=5000]
     grid:                            # every combination is one cell
       method: [prompt-dt, lpdt-classifier]   # names from lpdt.methods or from ``methods:``
       family: [point_robot]
@@ -29,10 +32,13 @@ A sweep of sweeps (a table spanning studies, e.g. ``configs/sweeps/table1_cpu.ya
 its cells are the included sweeps' cells, each with the name and runs folder its own sweep gives it (see
 :func:`_union_sweep`); ``lpdt report --sweep FILE`` reports exactly those cells.
 
-A cell's config is: defaults ← ``base`` ← ``overrides`` ← ``family_overrides`` ← the method's
-overrides ← the grid values ← the command line's ``KEY=VALUE`` (``sweep.*`` keys set the sweep
-itself). Each cell trains and then evaluates (``eval.*``). Re-running a sweep skips finished cells
-(their eval file exists), resumes stopped ones from their last checkpoint, and refuses a cell whose
+A cell's config is: defaults ← ``base`` (or its method's ``preset``) ← ``overrides`` ←
+``family_overrides`` ← the method's overrides ← the grid values ← the command line's ``KEY=VALUE``
+(``sweep.*`` keys set the sweep itself). A method's ``preset`` (``{family}`` in it is the cell's family)
+is for methods whose reference settings differ per family and live in presets (Meta-DT's learning rates,
+CORRO's and CSRO's stage sizes), so a table at the paper's scale runs each at its own preset. Each cell
+trains and then evaluates (``eval.*``). Re-running a sweep skips finished cells (their eval file exists),
+resumes stopped ones from their last checkpoint, and refuses a cell whose
 saved config differs from the one the sweep now asks for (naming the keys), since mixing them
 would report one config's results under another's name. Where data and runs live (:data:`PATH_KEYS`) is
 not part of that comparison, and a command line's ``data_dir=``/``runs_dir=`` renames no cell (a cell's
@@ -220,6 +226,18 @@ def _resolve_base(base: str | None, sweep_file: Path) -> str | None:
                       "beside the sweep file)")
 
 
+def _method_entry(v: Any, where: str) -> tuple[list[str], str | None]:
+    """A ``methods:`` entry: a list of overrides, or ``{preset: FILE, overrides: [...]}`` (the method's own
+    preset in place of the sweep's ``base``; ``{family}`` in FILE is the cell's family)."""
+    if isinstance(v, dict):
+        bad = sorted(set(v) - {"preset", "overrides"})
+        if bad or not isinstance(v.get("preset"), str) or not v["preset"]:
+            raise ConfigError(f"{where} must be a list of overrides or {{preset: FILE, overrides: [...]}} "
+                              f"(FILE may name {{family}}), got {v!r}")
+        return [str(o) for o in _as_list(v.get("overrides") or [], f"{where}.overrides")], v["preset"]
+    return [str(o) for o in _as_list(v, where)], None
+
+
 def _fmt(v: Any) -> str:
     return str(v).replace("/", "-")
 
@@ -270,8 +288,12 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None, _including:
     options = _options({**(spec.get("sweep") or {}), **sweep_over})
     base = _resolve_base(spec.get("base"), path)
     common = [str(o) for o in _as_list(spec.get("overrides") or [], "overrides")]
-    methods = {**METHODS, **{k: [str(o) for o in _as_list(v, f"methods.{k}")]
-                             for k, v in (spec.get("methods") or {}).items()}}
+    methods: dict[str, list[str]] = dict(METHODS)
+    method_preset: dict[str, str] = {}
+    for k, v in (spec.get("methods") or {}).items():
+        methods[k], preset = _method_entry(v, f"sweep {path}: methods.{k}")
+        if preset is not None:
+            method_preset[k] = preset
     fam_over = {k: [str(o) for o in _as_list(v, f"family_overrides.{k}")]
                 for k, v in (spec.get("family_overrides") or {}).items()}
     grid = spec.get("grid") or {}
@@ -290,10 +312,13 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None, _including:
         fam = v.get("family") or (load_yaml(base).get("family") if base else None) or Config().family
         ov = common + fam_over.get(str(fam), []) + methods[method] + grid_over + cell_over
         try:
-            cfg = make_config(base, ov)
+            cell_base = (_resolve_base(method_preset[method].replace("{family}", str(fam)), path)
+                         if method in method_preset else base)
+            cfg = make_config(cell_base, ov)
         except ConfigError as e:
             raise ConfigError(f"sweep {path}, cell {method} {v}: {e}") from None
-        id_cfg = cfg if cell_over_id == cell_over else make_config(base, ov[: len(ov) - len(cell_over)] + cell_over_id)
+        id_cfg = (cfg if cell_over_id == cell_over
+                  else make_config(cell_base, ov[: len(ov) - len(cell_over)] + cell_over_id))
         t = cfg.train
         cell_name = (f"{method}_{_fmt(cfg.family)}_{t.quality}-r{t.ratio}_{config_hash(id_cfg)}_s{t.seed}")
         cfg = config_from_dict({**to_dict(cfg), "name": cell_name, "method": method,
