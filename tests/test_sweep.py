@@ -138,7 +138,7 @@ def test_extends_takes_the_other_files_keys_under_its_own(tmp_path):
 def test_a_method_with_its_own_preset_per_family(tmp_path):
     """methods.NAME: {preset: FILE, overrides: [...]}: that method's cells start from FILE ({family} = the cell's
     family) in place of the sweep's base; the other methods keep the base; the precedence after it is unchanged;
-    a malformed entry or a missing preset is one clear error."""
+    a known method keeps its overrides; a malformed entry or a missing preset is one clear error."""
     for fam, steps in (("point_robot", 7), ("cheetah_vel", 9)):
         (tmp_path / f"{fam}_special.yaml").write_text(yaml.safe_dump(
             {"family": fam, "train": {"steps": steps, "lr": 0.5}, "model": {"context_len": 3}}))
@@ -157,6 +157,12 @@ def test_a_method_with_its_own_preset_per_family(tmp_path):
                           methods={"special": {"preset": "{family}_special.yaml"}},
                           grid={"method": ["special"], "family": ["point_robot", "cheetah_vel"]})
     assert [c.config.train.steps for c in sw.load_sweep(no_tiny).cells] == [7, 9]
+    # a known method's name keeps its own overrides (lpdt.methods), the entry's come after them
+    known = write_sweep(tmp_path, base="base.yaml", methods={"prompt-rein": {"preset": "{family}_special.yaml",
+                                                                             "overrides": ["model.reg=classifier"]}},
+                        grid={"method": ["prompt-rein"], "family": ["point_robot"]})
+    (cell,) = sw.load_sweep(known).cells
+    assert (cell.config.model.variant, cell.config.model.reg, cell.config.train.lr) == ("reinformer", "classifier", 0.5)
     for bad, msg in (({"preset": "{family}_special.yaml", "extra": 1}, "list of overrides or"),
                      ({"overrides": ["model.reg=none"]}, "list of overrides or"),
                      ({"preset": "{family}_missing.yaml"}, "not found")):

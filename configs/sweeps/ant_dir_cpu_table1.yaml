@@ -5,8 +5,8 @@
 # first 2 layers, LoRA r 64 (round two's path); Meta-DT with a 2,000-step world model, the first 20 % of its
 # steps without a prompt.
 # Every method is evaluated at each test direction's best offline return (eval.target=dataset_max, Meta-DT's
-# target): the CPU data return ~600 where the paper's reach ~1,500 (the family's target), and conditioning a
-# DT three times above everything it saw would measure the mismatch, not the method. `lpdt eval RUN
+# target): the CPU data return ~560 (best episodes 680-790) where the paper's reach ~1,500 (the family's
+# target), and conditioning a DT far above everything it saw would measure the mismatch, not the method. `lpdt eval RUN
 # eval.target=1500 eval.label=target1500` evaluates a finished cell at the family's target as well.
 # CORRO and CSRO at their references' Ant values (PKU-RL/CORRO's Ant-dir CVAE 128 / latent 64; MoreanP/CSRO
 # has no Ant-dir, its Ant-goal values: CLUB 50, BRAC alpha_0 500, context 512, meta-batch 10) and Cheetah-vel's
@@ -14,7 +14,10 @@
 # measured on these data at one torch thread beside a training cell (benchmarks/context_rl_speed.py: CORRO 4.86
 # updates/s, ~440 s a cell; CSRO 1.30, ~390 s; docs/results.md).
 #   lpdt sweep -c configs/sweeps/ant_dir_cpu_table1.yaml --list runs_dir=results
+# It extends reach_cpu_table1.yaml for its methods only (the CPU LPDT of every Table 1 family); its own name,
+# base, overrides and grid replace Reach's, and its CORRO/CSRO entries Reach's.
 #   OMP_NUM_THREADS=1 lpdt sweep -c configs/sweeps/ant_dir_cpu_table1.yaml sweep.executor=serial "sweep.only=method=prompt-dt"
+extends: reach_cpu_table1.yaml
 name: ant-dir-cpu-table1
 base: ../cpu/ant_dir_data.yaml
 collect: true
@@ -33,13 +36,7 @@ overrides:
   - eval.target=dataset_max
   - model.metadt.wm_steps=2000
   - model.metadt.no_prompt_steps=400
-methods:
-  lpdt-classifier: [model.backbone.kind=pretrained, model.backbone.lm=smollm2-135m, model.backbone.n_layers_keep=2,
-                    model.backbone.init=pretrained, model.backbone.finetune=lora, model.backbone.lora_r=64,
-                    model.backbone.lora_alpha=128, model.reg=classifier]
-  lpdt-infonce: [model.backbone.kind=pretrained, model.backbone.lm=smollm2-135m, model.backbone.n_layers_keep=2,
-                 model.backbone.init=pretrained, model.backbone.finetune=lora, model.backbone.lora_r=64,
-                 model.backbone.lora_alpha=128, model.reg=infonce]
+methods:   # lpdt-classifier, lpdt-infonce: Reach's (SmolLM2's first 2 layers, LoRA r 64)
   corro: [model.backbone.kind=scratch, model.variant=corro, model.reg=none, model.corro.cvae_hidden=128,
           model.corro.cvae_latent=64, train.steps=2000, model.corro.cvae_steps=2000,
           model.corro.encoder_steps=2000]

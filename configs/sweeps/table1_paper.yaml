@@ -16,17 +16,11 @@ methods:
   lpdt-rein: [model.backbone.kind=pretrained, model.backbone.lm=gpt2, model.backbone.finetune=lora,
               model.variant=reinformer, model.reg=classifier]
   # the baselines whose reference settings differ per family run at their own paper presets (Meta-DT's
-  # learning rate, steps and world model; CORRO's and CSRO's stage sizes and weights)
-  meta-dt:
-    preset: ../paper/{family}_metadt.yaml
-    overrides: [model.backbone.kind=scratch, model.variant=metadt, model.reg=none,
-                model.metadt.prompt=complementary, eval.target=dataset_max]
-  corro:
-    preset: ../paper/{family}_corro.yaml
-    overrides: [model.backbone.kind=scratch, model.variant=corro, model.reg=none]
-  csro:
-    preset: ../paper/{family}_csro.yaml
-    overrides: [model.backbone.kind=scratch, model.variant=csro, model.reg=none]
+  # learning rate, steps and world model; CORRO's and CSRO's stage sizes and weights), each with its named
+  # method's overrides (lpdt.methods)
+  meta-dt: {preset: "../paper/{family}_metadt.yaml"}
+  corro: {preset: "../paper/{family}_corro.yaml"}
+  csro: {preset: "../paper/{family}_csro.yaml"}
 family_overrides:   # each family's paper preset settings that differ from point_robot's
   cheetah_vel: [collect.learning_starts=2000, collect.checkpoint_every=10000, collect.checkpoint_eval_episodes=5]
   cheetah_dir: [collect.learning_starts=10000, collect.checkpoint_every=10000, collect.checkpoint_eval_episodes=5]

@@ -8,7 +8,7 @@ A sweep file (YAML, ``configs/sweeps/``)::
     methods:                         # optional: extra or replaced methods (name -> overrides)
       lpdt-classifier: [model.backbone.kind=pretrained, model.backbone.lm=smollm2-135m, ...]
       corro:                         # or a method with its own preset per family, in place of ``base``
-        preset: ../paper/{family}_corro.yaml
+        preset: ../paper/{family}_corro.yaml   # (a known method keeps its overrides; these come after them)
         overrides: [train.eval_every=5000]
     grid:                            # every combination is one cell
       method: [prompt-dt, lpdt-classifier]   # names from lpdt.methods or from ``methods:``
@@ -226,15 +226,18 @@ def _resolve_base(base: str | None, sweep_file: Path) -> str | None:
                       "beside the sweep file)")
 
 
-def _method_entry(v: Any, where: str) -> tuple[list[str], str | None]:
-    """A ``methods:`` entry: a list of overrides, or ``{preset: FILE, overrides: [...]}`` (the method's own
-    preset in place of the sweep's ``base``; ``{family}`` in FILE is the cell's family)."""
+def _method_entry(name: str, v: Any, where: str) -> tuple[list[str], str | None]:
+    """A ``methods:`` entry: a list of overrides (replacing a known method's), or ``{preset: FILE,
+    overrides: [...]}``: the method's own preset in place of the sweep's ``base`` (``{family}`` in FILE is
+    the cell's family), with a known method's overrides (:data:`lpdt.methods.METHODS`) kept and the
+    entry's own after them, so ``meta-dt: {preset: ../paper/{family}_metadt.yaml}`` is Meta-DT there."""
     if isinstance(v, dict):
         bad = sorted(set(v) - {"preset", "overrides"})
         if bad or not isinstance(v.get("preset"), str) or not v["preset"]:
             raise ConfigError(f"{where} must be a list of overrides or {{preset: FILE, overrides: [...]}} "
                               f"(FILE may name {{family}}), got {v!r}")
-        return [str(o) for o in _as_list(v.get("overrides") or [], f"{where}.overrides")], v["preset"]
+        own = [str(o) for o in _as_list(v.get("overrides") or [], f"{where}.overrides")]
+        return list(METHODS.get(name, [])) + own, v["preset"]
     return [str(o) for o in _as_list(v, where)], None
 
 
@@ -291,7 +294,7 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None, _including:
     methods: dict[str, list[str]] = dict(METHODS)
     method_preset: dict[str, str] = {}
     for k, v in (spec.get("methods") or {}).items():
-        methods[k], preset = _method_entry(v, f"sweep {path}: methods.{k}")
+        methods[k], preset = _method_entry(k, v, f"sweep {path}: methods.{k}")
         if preset is not None:
             method_preset[k] = preset
     fam_over = {k: [str(o) for o in _as_list(v, f"family_overrides.{k}")]
