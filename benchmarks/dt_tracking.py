@@ -26,21 +26,27 @@ import numpy as np
 
 
 class Recorder:
-    """A policy that passes everything through and keeps the observations it was given (``[T, N, obs]``)."""
+    """A policy that passes everything through and keeps what it saw and did: ``obs``, ``actions`` (one
+    ``[N, dim]`` array per step) and ``rewards`` (one ``[N]`` array per step; an ended env's are 0)."""
 
     def __init__(self, inner: Any) -> None:
         self.inner = inner
         self.obs: list[np.ndarray] = []
+        self.actions: list[np.ndarray] = []
+        self.rewards: list[np.ndarray] = []
 
     def reset(self, n: int) -> None:
-        self.obs = []
+        self.obs, self.actions, self.rewards = [], [], []
         self.inner.reset(n)
 
     def act(self, obs: np.ndarray, t: int) -> np.ndarray:
         self.obs.append(np.array(obs, copy=True))
-        return self.inner.act(obs, t)
+        action = self.inner.act(obs, t)
+        self.actions.append(np.array(action, copy=True))
+        return action
 
     def observe(self, rewards: np.ndarray) -> None:
+        self.rewards.append(np.array(rewards, copy=True))
         self.inner.observe(rewards)
 
 
@@ -53,22 +59,21 @@ def speeds(obs: np.ndarray, targets: np.ndarray, dt: float) -> tuple[np.ndarray,
     return v.mean(0), err
 
 
-def measure(run: str, checkpoint: str, overrides: list[str], data_dir: str | None) -> dict[str, Any]:
-    """``{"run", "tasks", "target_velocity", "velocity", "vel_err", "return", "score", "eval_file"}``, per task."""
+def recorded_eval(run: str, checkpoint: str, overrides: list[str], data_dir: str | None,
+                  ) -> tuple[dict[str, Any], list[Recorder], Any, Any]:
+    """Evaluate ``run``'s checkpoint as ``lpdt eval RUN eval.KEY=VALUE`` would, each seed's policy recorded:
+    ``(result, recorders (one per eval seed), family, eval config)``. Only ``eval.*`` overrides are taken."""
     import yaml
 
     from lpdt.config import make_config
     from lpdt.envs import family_from_config
-    from lpdt.eval.evaluate import evaluate_model, result_label
+    from lpdt.eval.evaluate import evaluate_model
     from lpdt.train.loop import load_run
 
     bad = [o for o in overrides if not o.startswith("eval.")]
     if bad:
         raise SystemExit(f"only eval.* overrides are taken, got {', '.join(bad)}")
     model, cfg, info = load_run(run, checkpoint, device="cpu")
-    fam = family_from_config(cfg)
-    if fam.name != "cheetah_vel":
-        raise SystemExit(f"{run}: family {fam.name!r}; this benchmark measures cheetah_vel runs only")
     # the run's own eval settings with the overrides on top, as `lpdt eval RUN eval.KEY=VALUE` reads them
     base = yaml.safe_load((Path(run) / "config.yaml").read_text())
     ecfg = make_config(base=base, overrides=[*overrides, f"eval.checkpoint={checkpoint}"]).eval
@@ -79,6 +84,29 @@ def measure(run: str, checkpoint: str, overrides: list[str], data_dir: str | Non
         return recs[-1]
 
     res = evaluate_model(model, cfg, info, ecfg, data_dir, "cpu", run_label=run, wrap_policy=wrap)
+    return res, recs, family_from_config(cfg), ecfg
+
+
+def eval_file_check(run: str, ecfg: Any, res: dict[str, Any]) -> dict[str, Any] | None:
+    """``{"path", "score", "matches"}`` against the eval file ``lpdt eval`` wrote for the same checkpoint,
+    episodes, target and seeds (None when there is none): recording must change no return."""
+    from lpdt.eval.evaluate import result_label
+
+    saved = Path(run) / "eval" / f"{result_label(ecfg, res)}.json"  # the file `lpdt eval` would have written
+    if not saved.is_file():
+        return None
+    old = json.loads(saved.read_text())
+    if (old["episodes"], old["target"], [s["seed"] for s in old["seeds"]]) != (ecfg.episodes, res["target"],
+                                                                                 list(ecfg.seeds)):
+        return None
+    return {"path": str(saved), "score": old["mean"], "matches": bool(np.isclose(old["mean"], res["mean"]))}
+
+
+def measure(run: str, checkpoint: str, overrides: list[str], data_dir: str | None) -> dict[str, Any]:
+    """``{"run", "tasks", "target_velocity", "velocity", "vel_err", "return", "score", "eval_file"}``, per task."""
+    res, recs, fam, ecfg = recorded_eval(run, checkpoint, overrides, data_dir)
+    if fam.name != "cheetah_vel":
+        raise SystemExit(f"{run}: family {fam.name!r}; this benchmark measures cheetah_vel runs only")
     tasks = res["tasks"]
     targets = np.repeat([fam.task_params(t)["velocity"] for t in tasks], ecfg.episodes)  # env i: task i // episodes
     env = fam.make_env(tasks[0])
@@ -88,18 +116,20 @@ def measure(run: str, checkpoint: str, overrides: list[str], data_dir: str | Non
     v = np.stack([p[0] for p in per]).reshape(len(per), len(tasks), ecfg.episodes).mean((0, 2))
     e = np.stack([p[1] for p in per]).reshape(len(per), len(tasks), ecfg.episodes).mean((0, 2))
     rets = [float(np.mean([s["per_task"][t] for s in res["seeds"]])) for t in tasks]
-    out = {"run": Path(run).name, "checkpoint": checkpoint, "tasks": tasks, "episodes": ecfg.episodes,
-           "seeds": list(ecfg.seeds), "target": res["target"],
-           "target_velocity": [float(fam.task_params(t)["velocity"]) for t in tasks],
-           "velocity": v.tolist(), "vel_err": e.tolist(), "return": rets, "score": res["mean"], "eval_file": None}
-    saved = Path(run) / "eval" / f"{result_label(ecfg, res)}.json"  # the file `lpdt eval` would have written
-    if saved.is_file():
-        old = json.loads(saved.read_text())
-        if (old["episodes"], old["target"], [s["seed"] for s in old["seeds"]]) == (ecfg.episodes, res["target"],
-                                                                                    list(ecfg.seeds)):
-            out["eval_file"] = {"path": str(saved), "score": old["mean"], "matches": bool(np.isclose(old["mean"],
-                                                                                                      res["mean"]))}
-    return out
+    return {"run": Path(run).name, "checkpoint": checkpoint, "tasks": tasks, "episodes": ecfg.episodes,
+            "seeds": list(ecfg.seeds), "target": res["target"],
+            "target_velocity": [float(fam.task_params(t)["velocity"]) for t in tasks],
+            "velocity": v.tolist(), "vel_err": e.tolist(), "return": rets, "score": res["mean"],
+            "eval_file": eval_file_check(run, ecfg, res)}
+
+
+def print_checks(results: list[dict[str, Any]]) -> None:
+    """One line per result with an ``eval_file``: its score matches the eval file's, or differs."""
+    for r in results:
+        ef = r["eval_file"]
+        if ef is not None:
+            state = "matches" if ef["matches"] else f"DIFFERS from ({ef['score']:.3f} vs {r['score']:.3f})"
+            print(f"{r['run']}: {state} {ef['path']}")
 
 
 def table(results: list[dict[str, Any]]) -> str:
@@ -127,11 +157,7 @@ def main(argv: list[str] | None = None) -> None:
     overrides = [a for a in args.items if "=" in a]
     results = [measure(r, args.checkpoint, overrides, args.data_dir) for r in runs]
     print(table(results))
-    for r in results:
-        ef = r["eval_file"]
-        if ef is not None:
-            state = "matches" if ef["matches"] else f"DIFFERS from ({ef['score']:.3f} vs {r['score']:.3f})"
-            print(f"{r['run']}: {state} {ef['path']}")
+    print_checks(results)
     if args.json:
         from lpdt.utils import atomic_write_json
 

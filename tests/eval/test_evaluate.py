@@ -1,4 +1,5 @@
-"""evaluate_model's policy wrapper, and benchmarks/dt_tracking.py's velocity from recorded observations."""
+"""evaluate_model's policy wrapper, benchmarks/dt_tracking.py's velocity from recorded observations and
+benchmarks/ant_control.py's split of an Ant-dir return."""
 
 from __future__ import annotations
 
@@ -28,6 +29,14 @@ def _tracking():
     return mod
 
 
+def _ant_control(monkeypatch):
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))  # it imports dt_tracking as a sibling script
+    spec = importlib.util.spec_from_file_location("ant_control", ROOT / "benchmarks" / "ant_control.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 @pytest.fixture
 def tiny_run(tmp_path, fake_data, monkeypatch):
     monkeypatch.setattr(evaluate, "load_prompts", fake_data.load_prompts)
@@ -50,10 +59,14 @@ def test_a_pass_through_wrapper_changes_nothing_and_sees_every_step(tiny_run):
     assert wrapped["mean"] == plain["mean"] and wrapped["timing"]["fast"] == plain["timing"]["fast"] is True
     fam = get_family("point_robot")
     assert len(recs) == 2  # one per eval seed
-    for r in recs:
+    for r, seed in zip(recs, wrapped["seeds"], strict=True):
         obs = np.stack(r.obs)
-        assert obs.shape == (fam.max_episode_steps, len(fam.test_tasks) * 2, 2)
+        n = len(fam.test_tasks) * 2
+        assert obs.shape == (fam.max_episode_steps, n, 2)
         np.testing.assert_allclose(obs[0], 0.0)  # point_robot starts at the origin
+        assert np.stack(r.actions).shape == (fam.max_episode_steps, n, 2)
+        returns = np.stack(r.rewards).sum(0).reshape(len(fam.test_tasks), 2).mean(1)  # [tasks]
+        np.testing.assert_allclose(returns, [seed["per_task"][t] for t in fam.test_tasks], rtol=1e-5)
 
 
 def test_the_wrapped_policy_is_the_one_rolled_out(tiny_run):
@@ -97,3 +110,19 @@ def test_dataset_max_conditions_each_test_task_on_its_best_offline_return(tiny_r
     np.testing.assert_allclose(seen[0].rtg[:, 0], per_env / info.rtg_scale, rtol=1e-6)
     fixed = evaluate.evaluate_model(model, cfg, info, make_config(overrides=["eval.episodes=2", "eval.seeds=[0]"]).eval)
     assert fixed["target"] == fam.eval_target and "targets" not in fixed
+
+
+def test_ant_control_splits_a_return_into_progress_control_cost_and_survival(monkeypatch):
+    mod = _ant_control(monkeypatch)
+    T = 200
+    a = np.zeros((T, 2, 8))
+    a[:, 0] = 0.5  # env 0: ||a||^2 = 2 every step, control cost 0.5 * 2 * 200 = 200
+    a[:, 1, 0] = 1.0  # env 1: one saturated entry of 8, ||a||^2 = 1, control cost 100
+    v = np.stack([np.full(T, 1.5), np.linspace(-1.0, 1.0, T)], axis=1)  # progress along the goal [T, 2]
+    r = v - 0.5 * np.sum(np.square(a), axis=2) + 1.0
+    out = mod.split(a, r)
+    assert out["forward"] == pytest.approx((1.5 * T + 0.0) / 2)
+    assert out["ctrl_cost"] == pytest.approx((200 + 100) / 2)
+    assert out["return"] == pytest.approx(out["forward"] - out["ctrl_cost"] + T)
+    assert out["sq_action"] == pytest.approx(1.5)
+    assert out["saturated"] == pytest.approx(1 / 16)
