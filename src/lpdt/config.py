@@ -69,7 +69,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
 _RANGES: dict[str, str] = {
     **{f"collect.{k}": ">=1" for k in ("sac_steps", "batch_size", "hidden", "checkpoint_every",
                                         "checkpoint_eval_episodes", "episodes", "prompt_episodes", "workers",
-                                        "buffer_size")},
+                                        "buffer_size", "max_envs")},
     **{f"collect.{k}": ">=0" for k in ("learning_starts", "ent_coef", "seed", "tasks", "rollout_noise")},
     **{f"collect.{k}": "[0,1]" for k in ("gamma", "medium_fraction", "mixed_expert_share")},
     "collect.lr": ">0", "collect.tau": "(0,1]",
@@ -211,6 +211,14 @@ class CollectConfig(_Checked):
     beyond the reference code: at a fixed entropy coefficient the sampling noise alone costs
     Cheetah-vel's expert data 0.12–0.16 m/s of velocity tracking (docs/results.md). Only the
     rollouts change, so SAC checkpoints are reused when this is all that differs."""
+    max_envs: int = 128
+    """Most envs one collection job holds open while it scores checkpoints and rolls out data. A
+    rollout steps whole tasks together (all of a task's episodes at once), so it runs in groups of
+    tasks of at most this many episodes (one task when a task alone has more), closing a group's
+    envs before the next. The data do not depend on it (a task's episodes, seeds and noise are the
+    same in any group; tested), so it is not part of the data fingerprint. It bounds memory: a
+    Meta-World env holds ~21 MiB, so Reach's 20 tasks x 50 episodes at once peaked at 22.5 GB
+    resident; MuJoCo locomotion envs ~1 MiB (docs/results.md, "Meta-World Reach data")."""
     qualities: tuple[str, ...] = ("medium", "expert", "mixed")
     """Dataset qualities to write; any of medium, expert, mixed, replay."""
     tasks: tuple[int, ...] | None = None

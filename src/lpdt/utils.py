@@ -26,6 +26,26 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+def release_freed_memory() -> None:
+    """Linux/glibc: hand the heap's free pages back to the OS (``malloc_trim(0)``); elsewhere nothing.
+
+    Closed Meta-World envs (~21 MiB each) leave their memory free inside the heap, where glibc keeps
+    it (and collection workers raise its trim threshold on purpose, ``lpdt.collect.jobs``): a
+    rollout that closes one group of envs and opens the next would otherwise climb to the
+    high-water mark of every group (measured: Reach collection, docs/results.md).
+    """
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
 def resolve_device(name: str) -> torch.device:
     """``auto`` -> CUDA when available, else CPU; ``cuda`` without a GPU is a clear error."""
     from lpdt.errors import ConfigError

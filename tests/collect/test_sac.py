@@ -267,3 +267,70 @@ def test_rollout_records_whether_an_episode_ever_succeeded(fam) -> None:
     eps = rollout(pol, Fam(), [3], 6, True, [0])[0]
     assert [e.success for e in eps] == [bool(e.seed % 2) for e in eps] and len({e.success for e in eps}) == 2
     assert all(e.success is None for e in rollout(pol, fam, [3], 2, True, [0])[0])
+
+
+class _CountingFamily:
+    """A family whose envs count how many are open at once (make_env opens, close closes)."""
+
+    def __init__(self, fam) -> None:
+        self.fam, self.open, self.peak, self.made = fam, 0, 0, 0
+
+    def __getattr__(self, k):
+        return getattr(self.fam, k)
+
+    def make_env(self, t):
+        env, outer = self.fam.make_env(t), self
+        outer.open += 1
+        outer.made += 1
+        outer.peak = max(outer.peak, outer.open)
+        inner_close = env.close
+
+        def close() -> None:
+            outer.open -= 1
+            inner_close()
+
+        env.close = close
+        return env
+
+
+def _same_episodes(a, b) -> None:
+    assert [len(row) for row in a] == [len(row) for row in b]
+    for ra, rb in zip(a, b, strict=True):
+        for ea, eb in zip(ra, rb, strict=True):
+            assert (ea.seed, ea.task_id, ea.terminated) == (eb.seed, eb.task_id, eb.terminated)
+            for k in ("observations", "actions", "rewards", "last_observation"):
+                assert np.array_equal(getattr(ea, k), getattr(eb, k)), k
+
+
+@pytest.mark.parametrize("family", ["cheetah_vel", "reach"])
+def test_max_envs_bounds_the_open_envs_and_leaves_every_episode_as_it_was(family: str) -> None:
+    """Rows run in groups of at most max_envs episodes; evicted envs are closed and made again, and each
+    task's episodes (seeds, noise, observations) are bit-identical to one batch of every task at once."""
+    fam = get_family(family)
+    # a task may repeat (its rows get their own envs); Meta-World's 500-step episodes: fewer rows
+    tasks, n_eps = ([0, 1, 1, 2], 3) if family == "cheetah_vel" else ([0, 1, 1], 1)
+    pol = Policy.stack([Policy(EnsembleSAC(1, fam.obs_dim, fam.act_dim, hidden=16, seed=s).actor_state(),
+                               *fam.action_bounds()) for s in range(len(tasks))])
+    runs = {}
+    for cap in (None, n_eps):
+        counting, envs = _CountingFamily(fam), {}
+        seeds = list(range(len(tasks)))
+        first = rollout(pol, counting, tasks, 1, True, [s + 5 for s in seeds], envs, max_envs=cap)  # as in scoring
+        second = rollout(pol, counting, tasks, n_eps, False, seeds, envs, noise_scale=0.5, max_envs=cap)
+        runs[cap] = (first, second, counting, envs)
+    (f0, s0, c0, _), (f1, s1, c1, envs1) = runs[None], runs[n_eps]
+    _same_episodes(f0, f1)
+    _same_episodes(s0, s1)
+    assert c0.peak == len(tasks) * n_eps  # uncapped: every row's episodes at once
+    assert c1.peak <= n_eps and c1.open < c1.made  # capped: a row at a time, envs closed to make room
+    assert c1.open == sum(len(p) for p in envs1.values()) <= n_eps  # the cache holds what is open, no more
+
+
+def test_max_envs_is_checked_and_not_part_of_the_data_fingerprint() -> None:
+    from lpdt.collect.jobs import fingerprint
+    from lpdt.config import to_dict
+    from lpdt.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="max_envs"):
+        CollectConfig(max_envs=0)
+    assert fingerprint(to_dict(CollectConfig(max_envs=8)), 100) == fingerprint(to_dict(CollectConfig()), 100)

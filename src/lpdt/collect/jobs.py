@@ -33,7 +33,7 @@ from lpdt.data.storage import PROMPT, Episode, family_dir, write_task_dataset
 from lpdt.errors import DataError
 
 #: CollectConfig keys that do not change a task's data (resume ignores them)
-NON_DATA_KEYS = ("tasks", "workers", "executor", "qualities", "references")
+NON_DATA_KEYS = ("tasks", "workers", "executor", "qualities", "references", "max_envs")
 _PURPOSE = {"eval": 1, "medium": 2, "expert": 3, "mixed-medium": 4, "mixed-expert": 5, PROMPT: 6, "train": 7}
 
 
@@ -198,13 +198,13 @@ def _train(cfg: Any, fam: Any, tasks: list[int], steps: int, fp: dict[str, Any],
 
 def _roll(fam: Any, cks: dict[int, TaskCheckpoints], choice: dict[int, int], tasks: list[int], n: int,
           purpose: str, seed: int, envs: dict, deterministic: bool = False,
-          noise_scale: float = 1.0) -> dict[int, list[Episode]]:
-    """``n`` episodes per task from the chosen checkpoint step of each task."""
+          noise_scale: float = 1.0, max_envs: int | None = None) -> dict[int, list[Episode]]:
+    """``n`` episodes per task from the chosen checkpoint step of each task (at most ``max_envs`` envs open)."""
     if n <= 0 or not tasks:
         return {t: [] for t in tasks}
     pol = Policy.stack([cks[t].policy(choice[t]) for t in tasks])
     seeds = [task_seed(seed, t, purpose) for t in tasks]
-    out = rollout(pol, fam, tasks, n, deterministic, seeds, envs, noise_scale=noise_scale)
+    out = rollout(pol, fam, tasks, n, deterministic, seeds, envs, noise_scale=noise_scale, max_envs=max_envs)
     return dict(zip(tasks, out, strict=True))
 
 
@@ -232,7 +232,7 @@ def train_sac(cfg: Any, fam: Any, tasks: list[int], steps: int, fp: dict[str, An
 
 
 def score_checkpoints(fam: Any, cks: dict[int, TaskCheckpoints], tasks: list[int], episodes: int, seed: int,
-                      envs: dict[int, list[Any]]) -> dict[int, dict[int, float]]:
+                      envs: dict[int, list[Any]], max_envs: int | None = None) -> dict[int, dict[int, float]]:
     """Stage 2: ``{task: {step: mean return}}`` of every checkpoint, from ``episodes`` deterministic episodes.
 
     All tasks that have a checkpoint at a step are rolled out together; a task's reset seeds are
@@ -241,7 +241,7 @@ def score_checkpoints(fam: Any, cks: dict[int, TaskCheckpoints], tasks: list[int
     scores: dict[int, dict[int, float]] = {t: {} for t in tasks}
     for s in sorted({s for t in tasks for s in cks[t].steps}):
         rows = [t for t in tasks if s in cks[t].actor]
-        eps = _roll(fam, cks, {t: s for t in rows}, rows, episodes, "eval", seed, envs, True)
+        eps = _roll(fam, cks, {t: s for t in rows}, rows, episodes, "eval", seed, envs, True, max_envs=max_envs)
         for t in rows:
             scores[t][s] = float(np.mean([e.ret for e in eps[t]]))
     return scores
@@ -271,18 +271,18 @@ def roll_out(fam: Any, cks: dict[int, TaskCheckpoints], med: dict[int, int], exp
     ``c.rollout_noise``); mixed: fresh episodes of both, interleaved by :func:`mixed_order`;
     replay: the last kept training episodes.
     """
-    z = float(c.rollout_noise)
+    kw = {"noise_scale": float(c.rollout_noise), "max_envs": c.max_envs}
     want = {q: [t for t in tasks if q in needed.get(t, [])] for q in ("medium", "expert", "mixed", "replay", PROMPT)}
     n = c.episodes
     order = mixed_order(n, c.mixed_expert_share)
     n_exp = int(order.sum())
     got: dict[str, dict[int, list[Episode]]] = {
-        "medium": _roll(fam, cks, med, want["medium"], n, "medium", c.seed, envs, noise_scale=z),
-        "expert": _roll(fam, cks, exp, want["expert"], n, "expert", c.seed, envs, noise_scale=z),
-        PROMPT: _roll(fam, cks, exp, want[PROMPT], c.prompt_episodes, PROMPT, c.seed, envs, noise_scale=z),
+        "medium": _roll(fam, cks, med, want["medium"], n, "medium", c.seed, envs, **kw),
+        "expert": _roll(fam, cks, exp, want["expert"], n, "expert", c.seed, envs, **kw),
+        PROMPT: _roll(fam, cks, exp, want[PROMPT], c.prompt_episodes, PROMPT, c.seed, envs, **kw),
     }
-    mix_m = _roll(fam, cks, med, want["mixed"], n - n_exp, "mixed-medium", c.seed, envs, noise_scale=z)
-    mix_e = _roll(fam, cks, exp, want["mixed"], n_exp, "mixed-expert", c.seed, envs, noise_scale=z)
+    mix_m = _roll(fam, cks, med, want["mixed"], n - n_exp, "mixed-medium", c.seed, envs, **kw)
+    mix_e = _roll(fam, cks, exp, want["mixed"], n_exp, "mixed-expert", c.seed, envs, **kw)
     got["mixed"] = {}
     for t in want["mixed"]:
         it_m, it_e = iter(mix_m[t]), iter(mix_e[t])
@@ -354,7 +354,7 @@ def run_job(
     cks = train_sac(cfg, fam, tasks, steps, fp, needed, progress)
     envs: dict[int, list[Any]] = {}
     try:
-        scores = score_checkpoints(fam, cks, tasks, c.checkpoint_eval_episodes, c.seed, envs)
+        scores = score_checkpoints(fam, cks, tasks, c.checkpoint_eval_episodes, c.seed, envs, c.max_envs)
         med, exp = choose_medium_expert(scores, c.medium_fraction)
         got = roll_out(fam, cks, med, exp, tasks, needed, c, envs)
     finally:

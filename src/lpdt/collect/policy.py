@@ -24,7 +24,7 @@ import torch
 
 from lpdt.data.storage import Episode
 from lpdt.errors import DataError
-from lpdt.utils import atomic_path
+from lpdt.utils import atomic_path, release_freed_memory
 
 ACTOR_KEYS = ("l0.weight", "l0.bias", "l1.weight", "l1.bias", "mu.weight", "mu.bias", "log_std.weight", "log_std.bias")
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
@@ -209,25 +209,77 @@ def rollout(
     seeds: Sequence[int],
     envs: dict[int, list[Any]] | None = None,
     noise_scale: float = 1.0,
+    max_envs: int | None = None,
 ) -> list[list[Episode]]:
-    """``n_episodes`` episodes of each policy row ``r`` on task ``task_ids[r]``, all stepped together.
+    """``n_episodes`` episodes of each policy row ``r`` on task ``task_ids[r]``, stepped together.
 
     Row ``r`` draws its env reset seeds and action noise from ``seeds[r]`` only, so a task's
     episodes do not depend on which other tasks share the batch. ``envs`` caches env
     instances per task between calls. Stochastic actions are ``tanh(mu + noise_scale * std * z)``
     (1: the policy as it is; the same draws ``z`` for every scale). Returns ``[row][episode]``.
+
+    ``max_envs`` bounds the envs open at once (memory: a Meta-World env holds ~21 MiB): the rows
+    run in groups of whole rows of at most ``max_envs`` episodes (one row when a row alone has
+    more), and cached envs of tasks outside the group are closed to make room. A row's episodes
+    are the same in any grouping: its seeds, noise and policy row are its own, and an env's
+    episode depends only on its reset seed (tested).
     """
     assert len(task_ids) == policy.n_rows == len(seeds)
     envs = {} if envs is None else envs
-    rows = len(task_ids)
     rngs = [np.random.default_rng([int(s), 0x5EED]) for s in seeds]
-    slots: list[tuple[int, Any]] = []  # (row, env) for each of rows * n_episodes episodes
+    out: list[list[Episode]] = [[] for _ in task_ids]
+    for group in _row_groups(len(task_ids), n_episodes, max_envs):
+        if max_envs is not None:
+            _make_room(envs, [int(task_ids[r]) for r in group], n_episodes, max_envs)
+        for r, eps in zip(group, _rollout_rows(policy, family, task_ids, group, n_episodes, deterministic, rngs,
+                                               envs, noise_scale), strict=True):
+            out[r] = eps
+    return out
+
+
+def _row_groups(rows: int, n_episodes: int, max_envs: int | None) -> list[list[int]]:
+    """Consecutive rows in groups of at most ``max_envs`` episodes (at least one row each)."""
+    per = rows if max_envs is None else max(1, max_envs // max(1, n_episodes))
+    return [list(range(i, min(rows, i + per))) for i in range(0, rows, per)]
+
+
+def _make_room(envs: dict[int, list[Any]], tasks: list[int], n_episodes: int, max_envs: int) -> None:
+    """Close cached envs of tasks outside ``tasks`` (oldest first) until the group's envs fit ``max_envs``."""
+    need: dict[int, int] = {}
+    for t in tasks:
+        need[t] = need.get(t, 0) + n_episodes
+    new = sum(max(0, k - len(envs.get(t, []))) for t, k in need.items())
+    closed = False
+    for t in [t for t in envs if t not in need]:
+        if sum(len(p) for p in envs.values()) + new <= max_envs:
+            break
+        for env in envs.pop(t):
+            env.close()
+        closed = True
+    if closed:
+        release_freed_memory()
+
+
+def _rollout_rows(
+    policy: Policy,
+    family: Any,
+    task_ids: Sequence[int],
+    group: list[int],
+    n_episodes: int,
+    deterministic: bool,
+    rngs: list[np.random.Generator],
+    envs: dict[int, list[Any]],
+    noise_scale: float,
+) -> list[list[Episode]]:
+    """The episodes of the policy rows ``group`` (see :func:`rollout`), all stepped together."""
+    slots: list[tuple[int, Any]] = []  # (row, env) for each of len(group) * n_episodes episodes
     used: dict[int, int] = {}  # envs of a task already given to earlier rows (a task may repeat)
-    for r, t in enumerate(task_ids):
-        pool, start = envs.setdefault(int(t), []), used.get(int(t), 0)
-        used[int(t)] = start + n_episodes
+    for r in group:
+        t = int(task_ids[r])
+        pool, start = envs.setdefault(t, []), used.get(t, 0)
+        used[t] = start + n_episodes
         while len(pool) < start + n_episodes:
-            pool.append(family.make_env(int(t)))
+            pool.append(family.make_env(t))
         slots.extend((r, pool[start + e]) for e in range(n_episodes))
     n = len(slots)
     row_of = np.array([r for r, _ in slots], np.int64)
@@ -261,11 +313,11 @@ def rollout(
             obs[i] = o2
             if te or tr:
                 done[i], term[i], last[i] = True, bool(te), np.asarray(o2, np.float32)
-    out: list[list[Episode]] = [[] for _ in range(rows)]
+    out: dict[int, list[Episode]] = {r: [] for r in group}
     for i in range(n):
         r = int(row_of[i])
         out[r].append(Episode(np.asarray(buf_o[i], np.float32), np.asarray(buf_a[i], np.float32),
                               np.asarray(buf_r[i], np.float32), int(task_ids[r]),
                               last_observation=last[i], terminated=bool(term[i]), seed=ep_seeds[i],
                               success=success[i]))
-    return out
+    return [out[r] for r in group]
