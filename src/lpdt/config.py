@@ -214,8 +214,8 @@ class CollectConfig(_Checked):
     max_envs: int = 128
     """Most envs one collection job holds open while it scores checkpoints and rolls out data. A
     rollout steps whole tasks together (all of a task's episodes at once), so it runs in groups of
-    tasks of at most this many episodes (one task when a task alone has more), closing a group's
-    envs before the next. The data do not depend on it (a task's episodes, seeds and noise are the
+    tasks of at most this many episodes (one task when a task alone has more), closing cached envs
+    of other tasks to make room. The data do not depend on it (a task's episodes, seeds and noise are the
     same in any group; tested), so it is not part of the data fingerprint. It bounds memory: a
     Meta-World env holds ~21 MiB, so Reach's 20 tasks x 50 episodes at once peaked at 22.5 GB
     resident; MuJoCo locomotion envs ~1 MiB (docs/results.md, "Meta-World Reach data")."""

@@ -26,6 +26,20 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+def glibc() -> Any:
+    """The C library as a ``ctypes`` handle on Linux/glibc (for ``mallopt``, ``malloc_trim``); else None."""
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        import ctypes
+
+        return ctypes.CDLL("libc.so.6")
+    except OSError:
+        return None
+
+
 def release_freed_memory() -> None:
     """Linux/glibc: hand the heap's free pages back to the OS (``malloc_trim(0)``); elsewhere nothing.
 
@@ -34,16 +48,9 @@ def release_freed_memory() -> None:
     rollout that closes one group of envs and opens the next would otherwise climb to the
     high-water mark of every group (measured: Reach collection, docs/results.md).
     """
-    import sys
-
-    if not sys.platform.startswith("linux"):
-        return
-    try:
-        import ctypes
-
-        ctypes.CDLL("libc.so.6").malloc_trim(0)
-    except (OSError, AttributeError):
-        pass
+    libc = glibc()
+    if libc is not None and hasattr(libc, "malloc_trim"):
+        libc.malloc_trim(0)
 
 
 def resolve_device(name: str) -> torch.device:

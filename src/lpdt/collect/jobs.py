@@ -31,6 +31,7 @@ import torch
 from lpdt.collect.policy import Policy, TaskCheckpoints, load_task_checkpoints, rollout, save_task_checkpoints
 from lpdt.data.storage import PROMPT, Episode, family_dir, write_task_dataset
 from lpdt.errors import DataError
+from lpdt.utils import glibc
 
 #: CollectConfig keys that do not change a task's data (resume ignores them)
 NON_DATA_KEYS = ("tasks", "workers", "executor", "qualities", "references", "max_envs")
@@ -108,18 +109,13 @@ def _tune_malloc() -> None:
     mmap'ed and unmapped each time, so every step pays fresh page faults (~10% of the time).
     Only called in collection worker processes.
     """
-    if not sys.platform.startswith("linux"):
+    libc = glibc()
+    if libc is None or not hasattr(libc, "mallopt"):
         return
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL("libc.so.6")
-        m_trim_threshold, m_top_pad, m_mmap_threshold = -1, -2, -3
-        libc.mallopt(m_mmap_threshold, 1 << 30)
-        libc.mallopt(m_trim_threshold, 1 << 30)
-        libc.mallopt(m_top_pad, 64 << 20)
-    except (OSError, AttributeError):
-        pass
+    m_trim_threshold, m_top_pad, m_mmap_threshold = -1, -2, -3
+    libc.mallopt(m_mmap_threshold, 1 << 30)
+    libc.mallopt(m_trim_threshold, 1 << 30)
+    libc.mallopt(m_top_pad, 64 << 20)
 
 
 def _say(line: str) -> None:

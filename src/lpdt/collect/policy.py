@@ -248,15 +248,18 @@ def _make_room(envs: dict[int, list[Any]], tasks: list[int], n_episodes: int, ma
     need: dict[int, int] = {}
     for t in tasks:
         need[t] = need.get(t, 0) + n_episodes
-    new = sum(max(0, k - len(envs.get(t, []))) for t, k in need.items())
-    closed = False
-    for t in [t for t in envs if t not in need]:
-        if sum(len(p) for p in envs.values()) + new <= max_envs:
+    total = sum(len(p) for p in envs.values()) + sum(max(0, k - len(envs.get(t, []))) for t, k in need.items())
+    evict = []
+    for t in envs:  # insertion order: the oldest tasks first
+        if total <= max_envs:
             break
+        if t not in need:
+            evict.append(t)
+            total -= len(envs[t])
+    for t in evict:
         for env in envs.pop(t):
             env.close()
-        closed = True
-    if closed:
+    if evict:
         release_freed_memory()
 
 
