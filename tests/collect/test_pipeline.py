@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -248,3 +249,53 @@ def test_medium_and_expert_from_one_checkpoint_is_warned(tmp_path: Path, capsys:
     collect(tiny(tmp_path / "b", "collect.tasks=[5]", "collect.qualities=[expert]",
                  "collect.sac_steps=20", "collect.checkpoint_every=20"), progress=False)
     assert "warning" not in capsys.readouterr().err  # no medium data: nothing to warn about
+
+
+def test_two_collections_of_one_folder_take_turns(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Two collections of the same family folder at once (two sweeps side by side): the second waits on the
+    folder's lock while the first trains, then resumes from what the first wrote -- it trains nothing and
+    writes nothing twice. Without the lock both would train every task into the same files."""
+    import threading
+
+    import lpdt.collect.jobs as jobs
+    import lpdt.collect.pipeline as pipeline
+
+    said: list[str] = []
+    real_print = print
+    monkeypatch.setattr(pipeline, "print", lambda *a, **k: (said.append(" ".join(map(str, a))),
+                                                             real_print(*a, **k))[1], raising=False)
+    waiting = lambda: any("another collection is writing" in s for s in said)  # noqa: E731
+    trained: list[int] = []
+    started = threading.Event()
+    real_train = jobs._train
+
+    def train_once_the_other_waits(c, fam, tasks, *a):
+        trained.extend(int(t) for t in tasks)
+        started.set()
+        for _ in range(200):  # hold the lock until the second collection is seen waiting on it (<= 10 s)
+            if waiting():
+                break
+            time.sleep(0.05)
+        return real_train(c, fam, tasks, *a)
+
+    monkeypatch.setattr(jobs, "_train", train_once_the_other_waits)
+    cfg = tiny(tmp_path)
+    errors: list[BaseException] = []
+
+    def first() -> None:
+        try:
+            collect(cfg, progress=False)
+        except BaseException as e:  # noqa: BLE001 - re-raised in the test's thread below
+            errors.append(e)
+
+    a = threading.Thread(target=first)
+    a.start()
+    assert started.wait(60)
+    collect(cfg, progress=False)  # the second: blocks on the lock until the first is done
+    a.join(60)
+    assert not errors and not a.is_alive()
+    assert sorted(trained) == [0, 1, 46]  # each task trained once, by the first collection
+    assert waiting()
+    assert any("skipping 3 finished task(s) 0-1, 46" in s for s in said)
+    st.verify_checksums(tmp_path, FAM)
+    assert (st.family_dir(tmp_path, FAM) / pipeline.LOCK_FILE).read_text().startswith("pid ")

@@ -13,13 +13,22 @@ together, split into ``workers`` chunks (one chunk when ``executor=serial``); wi
 Resume: a task whose wanted datasets all exist (complete: they are renamed into place only
 when written) is skipped; a task with SAC checkpoints but missing datasets is only rolled
 out again. Existing data made with different settings is an error, not silently mixed.
+
+One collection per family folder at a time: ``collect`` holds an exclusive lock on
+``<data_dir>/<family>/.collect.lock`` while it trains, rolls out and writes the manifest. A second
+collection of the same folder (two sweeps started side by side, a sweep beside ``lpdt collect``)
+waits for the first, then resumes from what it wrote: usually nothing is left to do.
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
 import shutil
+import socket
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -88,10 +97,47 @@ def _pending(cfg: Config, fam: Any, tasks: list[int], fp: dict[str, Any]) -> dic
     return needed
 
 
+LOCK_FILE = ".collect.lock"
+
+
+@contextlib.contextmanager
+def family_lock(fdir: Path) -> Iterator[None]:
+    """Hold the exclusive collection lock of one family folder (``fcntl.flock``) for the block.
+
+    Blocks while another process (or another open of the file) holds it, after saying who holds it. Written
+    by hand because the lock guards a whole pipeline (SAC checkpoints, datasets, the manifest), not one file,
+    and the standard library's ``fcntl.flock`` is all it needs; the kernel drops the lock when its holder
+    dies, so an interrupted collection never leaves a stale one. Where ``fcntl`` is missing (Windows) there
+    is no lock: run one collection of a folder at a time there. On a shared network folder it locks only as
+    far as that file system honours ``flock``.
+    """
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows
+        yield
+        return
+    fdir.mkdir(parents=True, exist_ok=True)
+    with open(fdir / LOCK_FILE, "a+") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            holder = f.read().strip() or "another process"
+            print(f"another collection is writing {fdir} ({holder}); waiting for it to finish, then resuming "
+                  "from what it wrote", flush=True)
+            fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            f.seek(0)
+            f.truncate()
+            f.write(f"pid {os.getpid()} on {socket.gethostname()}, since {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+            f.flush()
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
 def collect(cfg: Config, progress: bool = True) -> Path:
     """Collect (or finish collecting) the datasets of ``cfg.family``; returns the family's data dir."""
-    from tqdm.auto import tqdm
-
     from lpdt.config import to_dict
     from lpdt.envs import family_from_config
 
@@ -108,6 +154,18 @@ def collect(cfg: Config, progress: bool = True) -> Path:
     print(f"collect {fam.name}: {len(tasks)} tasks, {steps} SAC steps per task ({rel}), backend {c.backend}, "
           f"executor {c.executor}", flush=True)
     fp = fingerprint(to_dict(c), steps)
+    fdir = family_dir(cfg.data_dir, fam.name)
+    with family_lock(fdir):  # what is pending is read under the lock: a collection that waited resumes
+        return _collect_locked(cfg, fam, tasks, steps, fp, progress)
+
+
+def _collect_locked(cfg: Config, fam: Any, tasks: list[int], steps: int, fp: dict[str, Any], progress: bool) -> Path:
+    """The body of :func:`collect`, run while it holds the family folder's lock."""
+    from tqdm.auto import tqdm
+
+    from lpdt.config import to_dict
+
+    c = cfg.collect
     needed = _pending(cfg, fam, tasks, fp)
     skipped = [t for t in tasks if t not in needed]
     if skipped:
