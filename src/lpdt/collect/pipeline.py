@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from lpdt.collect.jobs import fingerprint, run_job, settings_diff, worker_setup
-from lpdt.config import Config
+from lpdt.config import Config, to_dict
 from lpdt.data.references import REFERENCE_EPISODES, REFERENCE_SEEDS, reference_returns
 from lpdt.data.storage import PROMPT, TMP_PREFIX, dataset_info, family_dir, write_manifest
 from lpdt.errors import ConfigError, DataError
@@ -68,7 +68,6 @@ def _validate(cfg: Config, fam: Any) -> list[int]:
 
 def _pending(cfg: Config, fam: Any, tasks: list[int], fp: dict[str, Any]) -> dict[int, list[str]]:
     """Datasets still missing per task; existing ones made with other settings are an error."""
-    from lpdt.config import to_dict
     from lpdt.envs.tasks_file import same_params
 
     needed: dict[int, list[str]] = {}
@@ -138,7 +137,6 @@ def family_lock(fdir: Path) -> Iterator[None]:
 
 def collect(cfg: Config, progress: bool = True) -> Path:
     """Collect (or finish collecting) the datasets of ``cfg.family``; returns the family's data dir."""
-    from lpdt.config import to_dict
     from lpdt.envs import family_from_config
 
     try:
@@ -162,8 +160,6 @@ def collect(cfg: Config, progress: bool = True) -> Path:
 def _collect_locked(cfg: Config, fam: Any, tasks: list[int], steps: int, fp: dict[str, Any], progress: bool) -> Path:
     """The body of :func:`collect`, run while it holds the family folder's lock."""
     from tqdm.auto import tqdm
-
-    from lpdt.config import to_dict
 
     c = cfg.collect
     needed = _pending(cfg, fam, tasks, fp)
