@@ -53,9 +53,18 @@ class RunInfo:
     """Task id (str) -> parameters of every task of the family at training time (empty in old runs)."""
     tasks_file: dict[str, str] | None = None
     """``{"path", "sha256"}`` of the task-parameter file (``family_tasks``), None for seeded tasks."""
+    data_digests: list[str] = field(default_factory=list)
+    """:func:`lpdt.data.storage.episodes_digest` of the training episodes and prompt sets, once per dataset the
+    run trained on, in order: one entry for a run that trained on one dataset throughout, a second when it was
+    resumed on data that differ (collected again, e.g. on another CPU type); :data:`UNKNOWN_DATA` first when it
+    was resumed from a run.json older than this field; empty in such older runs."""
 
     def to_json(self) -> dict[str, Any]:
         return dict(self.__dict__)
+
+
+UNKNOWN_DATA = "unknown"
+"""``RunInfo.data_digests`` entry of the data a run trained on before runs recorded their data's digest."""
 
 
 #: keys that do not change what a run learns: left out of the config hash of default run names

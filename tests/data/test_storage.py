@@ -269,3 +269,35 @@ def test_the_record_keeps_the_best_return_and_dataset_max_reads_it(tmp_path: Pat
     meta.write_text(json.dumps(data))
     assert "max_return" not in st.dataset_info(tmp_path, FAM, 4, "expert")
     assert dataset_max_returns(str(tmp_path), fam, "expert", [4]) == {4: pytest.approx(best[4])}
+
+
+def test_episodes_digest_tells_data_apart_float_for_float():
+    """The digest a run records of its data: equal for equal episodes (a copy, another key order), different
+    when one reward moves by one float32 ulp, an episode is dropped, its end flag or final observation differs."""
+    base = {t: make_episodes(t, 3, seed=t) for t in (0, 1)}
+
+    def copy(eps):
+        return {t: [st.Episode(e.observations.copy(), e.actions.copy(), e.rewards.copy(), e.task_id,
+                               last_observation=None if e.last_observation is None else e.last_observation.copy(),
+                               terminated=e.terminated) for e in es] for t, es in eps.items()}
+
+    d = st.episodes_digest(base)
+    assert len(d) == 64 and st.episodes_digest(copy(base)) == d
+    assert st.episodes_digest({1: base[1], 0: base[0]}) == d  # task order of the mapping
+    moved = copy(base)
+    moved[1][2].rewards[5] = np.nextafter(moved[1][2].rewards[5], np.float32(np.inf))
+    dropped = {0: base[0], 1: base[1][:2]}
+    ended = copy(base)
+    ended[0][0].terminated = not ended[0][0].terminated
+    last = copy(base)
+    last[0][1].last_observation = np.zeros(2, np.float32)
+    swapped = {0: base[1], 1: base[0]}  # the same episodes under other task ids
+    others = [st.episodes_digest(x) for x in (moved, dropped, ended, last, swapped)]
+    assert d not in others and len(set(others)) == len(others)
+    # the training data and the prompt sets are hashed as two sets: moving an episode between them shows
+    assert st.episodes_digest(base, {0: []}) != st.episodes_digest({0: [], 1: base[1]}, {0: base[0]})
+    # float64 arrays of the same values hash as the float32 the sampler reads
+    as64 = copy(base)
+    for e in (e for es in as64.values() for e in es):
+        e.observations = e.observations.astype(np.float64)
+    assert st.episodes_digest(as64) == d

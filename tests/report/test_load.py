@@ -76,3 +76,41 @@ def test_cli_lists_skipped_files_and_fails_only_when_nothing_is_reportable(
     assert rep["bootstrap"] == {"reps": 50, "seed": 0, "level": 0.95, "method": "percentile"}
     assert main(["report", "--runs-dir", str(tmp_path), "--target", "nonsense"]) == 2
     assert "FAMILY=SCORE" in capsys.readouterr().err
+
+
+def _set_digests(run: Path, train: list[str] | None = None, prompt: str | None = None) -> None:
+    if train is not None:
+        (run / "run.json").write_text(json.dumps({"data_digests": train}))
+    if prompt is not None:
+        ev = json.loads((run / "eval" / "last.json").read_text())
+        ev["prompt_digest"] = prompt
+        (run / "eval" / "last.json").write_text(json.dumps(ev))
+
+
+def test_runs_on_data_collected_again_get_a_note_naming_them(tmp_path: Path) -> None:
+    a, b = "a" * 64, "b" * 64
+    _set_digests(make_run(tmp_path, "pdt0", {"45": -8.0}, seed=0), [a], "p" * 64)
+    _set_digests(make_run(tmp_path, "pdt1", {"45": -8.0}, seed=1), [a], "p" * 64)
+    _set_digests(make_run(tmp_path, "lpdt0", {"45": -9.0}, seed=2), [b], "q" * 64)
+    _set_digests(make_run(tmp_path, "resumed", {"45": -9.0}, seed=3), [a, b], "p" * 64)
+    make_run(tmp_path, "old", {"45": -9.0}, seed=4)  # no record: left out of the comparison
+    _set_digests(make_run(tmp_path, "other_ratio", {"45": -9.0}, "train.ratio=0.5"), ["c" * 64])
+    notes = load_runs([tmp_path]).notes
+    train = [n for n in notes if "trained on 2 different collections" in n]
+    assert len(train) == 1 and "aaaaaaaa: 2 run(s) (pdt0, pdt1)" in train[0]
+    assert "bbbbbbbb: 2 run(s) (lpdt0, resumed)" in train[0] and "ratio 1.0" in train[0]
+    assert "old" not in train[0] and "other_ratio" not in train[0]  # another ratio reads other data
+    resumed = [n for n in notes if n.startswith("run resumed trained on 2 different datasets")]
+    assert len(resumed) == 1 and "aaaaaaaa -> bbbbbbbb" in resumed[0]
+    prompts = [n for n in notes if "evaluated with 2 different collections" in n]
+    assert len(prompts) == 1 and "qqqqqqqq: 1 run(s) (lpdt0)" in prompts[0]
+    assert "pppppppp: 3 run(s) (pdt0, pdt1, resumed)" in prompts[0]
+
+
+def test_runs_on_one_collection_get_no_data_note(tmp_path: Path) -> None:
+    a = "a" * 64
+    _set_digests(make_run(tmp_path, "pdt0", {"45": -8.0}, seed=0), [a], "p" * 64)
+    _set_digests(make_run(tmp_path, "lpdt0", {"45": -9.0}, seed=1), ["unknown", a], "p" * 64)  # resumed old run
+    make_run(tmp_path, "old", {"45": -9.0}, seed=2)
+    (tmp_path / "old" / "run.json").write_text("{not json")  # unreadable: no digest, no error
+    assert not [n for n in load_runs([tmp_path]).notes if "collection" in n or "datasets" in n]

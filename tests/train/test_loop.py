@@ -329,6 +329,32 @@ def test_wandb_offline_logs_config_and_metrics(tmp_path, fake_data, monkeypatch)
     assert b"action_mse" in stream and b"grad_norm" in stream  # the metrics
 
 
+def test_run_json_records_its_data_and_a_resume_on_other_data(tmp_path, fake_data, capsys):
+    """run.json names the data a run learnt from (the digest of its training episodes and prompt sets); a resume
+    on the same data keeps the one entry, a resume on data collected again adds one and warns, a resume of a run
+    older than the record puts "unknown" first."""
+    from lpdt.data.storage import episodes_digest
+    from lpdt.runs import UNKNOWN_DATA, read_run_info
+
+    run = loop.train(tiny_cfg(tmp_path, "train.steps=3"), progress=False)
+    want = episodes_digest({t: fake_data.by_quality["expert"][t] for t in range(45)},
+                           {t: fake_data.prompts[t] for t in range(45)})
+    assert read_run_info(run).data_digests == [want]
+    loop.train(loop.resume_config(run, ["train.steps=4"]), resume=True, progress=False)
+    assert read_run_info(run).data_digests == [want]
+    assert "differ" not in capsys.readouterr().err
+    fake_data.by_quality["expert"][7][0].rewards[3] += 1e-3  # collected again: one reward differs
+    loop.train(loop.resume_config(run, ["train.steps=5"]), resume=True, progress=False)
+    got = read_run_info(run).data_digests
+    assert got[0] == want and len(got) == 2 and got[1] != want
+    assert "resuming" in (err := capsys.readouterr().err) and "data that differ" in err and want[:12] in err
+    info = json.loads((run / "run.json").read_text())
+    del info["data_digests"]  # a run.json from before the record
+    (run / "run.json").write_text(json.dumps(info))
+    loop.train(loop.resume_config(run, ["train.steps=6"]), resume=True, progress=False)
+    assert read_run_info(run).data_digests == [UNKNOWN_DATA, got[1]]
+
+
 def test_resume_refuses_a_run_whose_checkpoints_are_gone(tmp_path, fake_data):
     """A run whose checkpoints/ was deleted would restart at step 0 and overwrite its log: refused, log intact."""
     import shutil

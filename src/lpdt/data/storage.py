@@ -28,7 +28,7 @@ import shutil
 import tempfile
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -381,6 +381,37 @@ def load_episodes(
 def load_prompts(data_dir: str | Path, family: TaskFamily | str, tasks: Sequence[int]) -> dict[int, list[Episode]]:
     """The prompt sets (expert episodes kept apart from training data) of ``tasks`` (see :func:`load_episodes`)."""
     return load_episodes(data_dir, family, PROMPT, tasks)
+
+
+def episodes_digest(*sets: Mapping[int, Sequence[Episode]]) -> str:
+    """sha256 (hex) of the episodes a run trains on, float for float: task ids, and each episode's observations,
+    actions, rewards, final observation and end flag, in task and episode order, for each set in turn.
+
+    Two collections from one preset agree bit for bit only on one CPU type (the Reach data collected again on
+    an Intel VM chose other SAC checkpoints on 9 of 20 goals than the AMD collection), and a data folder can be
+    collected again after a run trained on it. So a run records this digest of what it loaded
+    (``RunInfo.data_digests``), and ``lpdt report`` says when runs compared side by side learnt from different
+    data. The order of the mapping's keys does not matter (tasks are sorted).
+    """
+    import hashlib
+
+    h = hashlib.sha256()
+    for episodes in sets:
+        h.update(b"set")
+        for t in sorted(int(k) for k in episodes):
+            eps = episodes[t]
+            h.update(f"task {t} {len(eps)}".encode())
+            for e in eps:
+                for name, arr in (("o", e.observations), ("a", e.actions), ("r", e.rewards),
+                                  ("l", e.last_observation)):
+                    if arr is None:
+                        h.update(f"{name}-".encode())
+                        continue
+                    a = np.ascontiguousarray(arr, dtype="<f4")  # as the sampler reads them
+                    h.update(f"{name}{a.shape}".encode())
+                    h.update(a.tobytes())
+                h.update(b"T" if e.terminated else b"F")
+    return h.hexdigest()
 
 
 # --------------------------------------------------------------------------- manifest

@@ -17,7 +17,9 @@ expert-data returns (:func:`lpdt.data.references.reference_returns`, ``{"random"
 "expert": {task: float}}``; None with a ``references_note`` when the data cannot give them), so
 normalised scores need only the eval file; and ``timing`` — the wall time of each seed's batched
 rollout (``rollout_s``, one trajectory per task × episode, prompt selection excluded), the batch
-size, the device and whether the exact fast path ran (``fast``, ``eval.fast``).
+size, the device and whether the exact fast path ran (``fast``, ``eval.fast``); and ``prompt_digest`` —
+:func:`lpdt.data.storage.episodes_digest` of the test tasks' prompt sets it drew from (run.json's
+``data_digests`` are the training data's), so the report can tell runs evaluated on prompts collected again.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ import torch
 from lpdt.config import Config, EvalConfig
 from lpdt.data.references import reference_returns
 from lpdt.data.sampler import StateNorm
-from lpdt.data.storage import check_task_params, load_episodes, load_prompts
+from lpdt.data.storage import check_task_params, episodes_digest, load_episodes, load_prompts
 from lpdt.envs import family_from_config, get_family
 from lpdt.envs.base import TaskFamily
 from lpdt.envs.tasks_file import first_mismatch
@@ -162,6 +164,7 @@ def evaluate_model(
         "variant": cfg.model.variant, "prompt": ecfg.prompt,
         **({"method": cfg.method} if cfg.method else {}),
         "seeds": per_seed, "mean": float(np.mean(scores)), "std": float(np.std(scores)),
+        "prompt_digest": episodes_digest(prompts),  # the test tasks' prompt sets drawn from (cf. run.json's data)
         # selection budget: online episodes spent before the evaluation, over all seeds and per task and seed
         "online_episodes_used": int(sum(s["online_episodes_used"] for s in per_seed)),
         "online_episodes_per_task": ecfg.select_candidates * ecfg.select_episodes if ecfg.prompt == "select" else 0,

@@ -21,7 +21,7 @@ import yaml
 from lpdt.config import Config, config_from_dict, parse_yaml, saved_run_config, to_dict
 from lpdt.errors import DataError, LpdtError
 from lpdt.report.stats import task_means
-from lpdt.runs import PARAMS_FILE, read_metrics
+from lpdt.runs import PARAMS_FILE, UNKNOWN_DATA, read_metrics
 
 
 @dataclass
@@ -41,6 +41,8 @@ class RunRecord:
     """Mean of ``per_task`` (the run's score)."""
     metrics: list[dict[str, Any]] = field(default_factory=list)
     params: dict[str, Any] | None = None
+    data_digests: list[str] = field(default_factory=list)
+    """run.json's ``data_digests`` (the data it trained on; empty when run.json predates them or is unreadable)."""
 
     @property
     def train_seed(self) -> int:
@@ -160,8 +162,56 @@ def load_run(run_dir: Path, checkpoint: str = "last") -> tuple[RunRecord, list[s
         name=run_dir.name, path=run_dir, eval_path=ev_path, cfg=cfg, eval=data, per_task=per_task,
         score=float(sum(per_task.values()) / len(per_task)),
         metrics=_read_metrics(run_dir / "metrics.jsonl", notes), params=_read_params(run_dir / PARAMS_FILE, notes),
+        data_digests=_read_digests(run_dir / "run.json"),
     )
     return rec, notes
+
+
+def _read_digests(path: Path) -> list[str]:
+    """``data_digests`` of a run.json; [] when it has none or cannot be read (the report does not need it)."""
+    try:
+        got = _read_json(path).get("data_digests") if path.is_file() else None
+    except (ValueError, AttributeError):
+        return []
+    return [str(d) for d in got] if isinstance(got, list) else []
+
+
+def data_notes(records: Sequence[RunRecord]) -> list[str]:
+    """Notes on runs that learnt from different data where the report compares them as if on the same.
+
+    Runs with the same family, ``data_dir``, ``train.quality`` and ``train.ratio`` read the same datasets by
+    name; when their recorded digests (:func:`lpdt.data.storage.episodes_digest`) differ, the data were collected
+    again between them (on another CPU type the same preset gives float-different episodes), and one note names
+    each digest's runs; so for the test tasks' prompt sets of their eval files (``prompt_digest``). A run resumed
+    on other data than it started on gets a note of its own. Runs without a digest (older than it) are left out
+    of the comparison.
+    """
+    notes: list[str] = []
+    train: dict[tuple[Any, ...], dict[str, list[str]]] = {}
+    prompts: dict[tuple[Any, ...], dict[str, list[str]]] = {}
+    for r in records:
+        known = [d for d in r.data_digests if d != UNKNOWN_DATA]
+        if len(set(known)) > 1:
+            notes.append(f"run {r.name} trained on {len(set(known))} different datasets: it was resumed on data "
+                         f"collected again ({' -> '.join(d[:8] for d in known)})")
+        if known:
+            key = (r.cfg.family, str(r.cfg.data_dir), f"{r.cfg.train.quality} data, ratio {r.cfg.train.ratio}")
+            train.setdefault(key, {}).setdefault(known[-1], []).append(r.name)
+        if isinstance(r.eval.get("prompt_digest"), str):
+            key = (r.eval.get("family", r.cfg.family), str(r.cfg.data_dir), "test tasks' prompt sets")
+            prompts.setdefault(key, {}).setdefault(r.eval["prompt_digest"], []).append(r.name)
+    for what, groups in (("trained on", train), ("were evaluated with", prompts)):
+        for (family, data_dir, which), by_digest in groups.items():
+            if len(by_digest) < 2:
+                continue
+            parts = []
+            for digest, names in sorted(by_digest.items(), key=lambda kv: (-len(kv[1]), kv[0])):
+                shown = ", ".join(sorted(names)[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
+                parts.append(f"{digest[:8]}: {len(names)} run(s) ({shown})")
+            notes.append(f"{family} ({which}, {data_dir}): its runs {what} {len(by_digest)} different collections "
+                         f"of the same datasets -- {'; '.join(parts)}; the data were collected again between them "
+                         "(e.g. on another CPU type), so their scores differ by the data too")
+    return notes
 
 
 def _run_dirs(root: Path) -> list[Path]:
@@ -200,7 +250,7 @@ def load_runs(runs_dirs: Sequence[str | Path], checkpoint: str = "last") -> Load
                 continue
             runs.append(rec)
             notes.extend(run_notes)
-    return Loaded(runs, skipped, notes)
+    return Loaded(runs, skipped, [*notes, *data_notes(runs)])
 
 
 def flat_config(cfg: Config) -> dict[str, Any]:

@@ -28,7 +28,7 @@ from tqdm.auto import tqdm
 from lpdt import runs
 from lpdt.config import Config, config_from_dict, replace, saved_run_config, to_dict
 from lpdt.data.sampler import StateNorm
-from lpdt.data.storage import check_task_params, load_episodes, load_prompts
+from lpdt.data.storage import check_task_params, episodes_digest, load_episodes, load_prompts
 from lpdt.envs import family_from_config
 from lpdt.errors import ConfigError, DataError, MissingDependency
 from lpdt.learners import TrainingData, get_learner
@@ -123,8 +123,29 @@ def make_sampler(cfg: Config) -> tuple[BatchSampler, RunInfo]:
         train_tasks=list(data.tasks), rtg_scale=fam.rtg_scale, action_high=[float(x) for x in high],
         norm=data.norm.to_dict(), action_low=[float(x) for x in low],
         task_params={str(t): fam.task_params(t) for t in fam.all_tasks}, tasks_file=fam.tasks_source(),
+        data_digests=[episodes_digest(data.episodes, data.prompts)],
     )
     return sampler, info
+
+
+def _data_history(run_dir: Path, info: RunInfo, data_dir: str) -> list[str]:
+    """``data_digests`` of a resumed run: its run.json's list, with this start's digest added when it differs
+    from the last (a warning says so: the steps to come learn from other data than the steps before), after
+    :data:`~lpdt.runs.UNKNOWN_DATA` when run.json had no list (older, missing or damaged)."""
+    try:
+        before = list(runs.read_run_info(run_dir).data_digests)
+    except DataError:  # no or damaged run.json (rewritten below): what the steps so far learnt from is unknown
+        before = []
+    now = info.data_digests[-1]
+    if not before:
+        return [runs.UNKNOWN_DATA, now]
+    if before[-1] == now:
+        return before
+    print(f"warning: resuming {run_dir} on data that differ from those it trained on so far (digest {before[-1][:12]} "
+          f"-> {now[:12]}): the datasets in {data_dir} were collected again since (another CPU type "
+          "collects float-different data from the same preset). Its run.json records both; `lpdt report` notes it",
+          file=sys.stderr, flush=True)
+    return [*before, now]
 
 
 def resume_config(run_dir: str | Path, overrides: list[str] | None = None) -> Config:
@@ -263,6 +284,8 @@ def fit(cfg: Config, resume: bool = False, progress: bool = True) -> tuple[Path,
     _truncate_metrics(run_dir / "metrics.jsonl", start)
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    if resume and (start > 0 or _stage_dirs(run_dir)):  # steps (or a stage) already trained, maybe on other data
+        info.data_digests = _data_history(run_dir, info, cfg.data_dir)
     atomic_write_json(run_dir / "run.json", info.to_json())
     write_params(run_dir, learner.param_counts(model), device)
     learner.prepare(cfg, model, sampler, run_dir, device, progress)  # stages before the main one, resumable
