@@ -103,3 +103,33 @@ def test_cheetah_study_finds_meta_dt_evaluations_at_dataset_max(tmp_path: Path) 
     grep = [subprocess.run(["grep", "-q", pattern, str(tmp_path / f)]).returncode for f in ("max.json", "fixed.json")]
     assert grep == [0, 1]
     assert "*_cheetah_dir_*) t=700" in script and "*_cheetah_vel_*) t=0" in script
+
+
+def test_record_data_digests_writes_what_training_and_eval_would_have(tmp_path: Path, fake_data, monkeypatch) -> None:
+    """A run from before the record: its digests written from the data (equal to a new run's), once."""
+    import importlib.util
+    import json
+
+    import lpdt.train.loop as loop
+    from lpdt.config import make_config
+    from lpdt.runs import read_run_info
+
+    spec = importlib.util.spec_from_file_location("rdd", ROOT / "scripts" / "record_data_digests.py")
+    rdd = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(rdd)
+    monkeypatch.setattr(rdd, "load_prompts", fake_data.load_prompts)
+    cfg = make_config(overrides=[f"runs_dir={tmp_path}", "name=r", "train.steps=1", "train.batch_per_task=1",
+                                 "train.warmup_steps=0", "model.backbone.n_layer=1", "model.backbone.hidden=24",
+                                 "model.backbone.n_head=3", "model.context_len=4", "model.prompt_len=2"])
+    run = loop.train(cfg, progress=False)
+    want = read_run_info(run).data_digests
+    info = json.loads((run / "run.json").read_text())
+    del info["data_digests"]
+    (run / "run.json").write_text(json.dumps(info))
+    (run / "eval").mkdir()
+    (run / "eval" / "last.json").write_text(json.dumps({"run": "r", "tasks": [45, 46]}))
+    lines = rdd.record(run)
+    assert len(lines) == 2 and read_run_info(run).data_digests == want
+    ev = json.loads((run / "eval" / "last.json").read_text())
+    assert ev["prompt_digest"] == loop.episodes_digest({45: fake_data.prompts[45], 46: fake_data.prompts[46]})
+    assert rdd.record(run) == []  # recorded: left as it is
