@@ -80,7 +80,11 @@ def test_cli_lists_skipped_files_and_fails_only_when_nothing_is_reportable(
 
 def _set_digests(run: Path, train: list[str] | None = None, prompt: str | None = None) -> None:
     if train is not None:
-        (run / "run.json").write_text(json.dumps({"data_digests": train}))
+        from lpdt.runs import RunInfo
+
+        info = RunInfo(family="point_robot", obs_dim=2, act_dim=2, max_timestep=20, train_tasks=[0], rtg_scale=10.0,
+                       action_high=[0.1, 0.1], norm={"mean": [0.0, 0.0], "std": [1.0, 1.0]}, data_digests=train)
+        (run / "run.json").write_text(json.dumps(info.to_json()))
     if prompt is not None:
         ev = json.loads((run / "eval" / "last.json").read_text())
         ev["prompt_digest"] = prompt

@@ -22,6 +22,7 @@ into place only when complete, so a reader never sees a half-written dataset.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -393,8 +394,6 @@ def episodes_digest(*sets: Mapping[int, Sequence[Episode]]) -> str:
     (``RunInfo.data_digests``), and ``lpdt report`` says when runs compared side by side learnt from different
     data. The order of the mapping's keys does not matter (tasks are sorted).
     """
-    import hashlib
-
     h = hashlib.sha256()
     for episodes in sets:
         h.update(b"set")

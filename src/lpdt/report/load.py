@@ -21,7 +21,7 @@ import yaml
 from lpdt.config import Config, config_from_dict, parse_yaml, saved_run_config, to_dict
 from lpdt.errors import DataError, LpdtError
 from lpdt.report.stats import task_means
-from lpdt.runs import PARAMS_FILE, UNKNOWN_DATA, read_metrics
+from lpdt.runs import PARAMS_FILE, UNKNOWN_DATA, read_metrics, read_run_info
 
 
 @dataclass
@@ -162,18 +162,18 @@ def load_run(run_dir: Path, checkpoint: str = "last") -> tuple[RunRecord, list[s
         name=run_dir.name, path=run_dir, eval_path=ev_path, cfg=cfg, eval=data, per_task=per_task,
         score=float(sum(per_task.values()) / len(per_task)),
         metrics=_read_metrics(run_dir / "metrics.jsonl", notes), params=_read_params(run_dir / PARAMS_FILE, notes),
-        data_digests=_read_digests(run_dir / "run.json"),
+        data_digests=_read_digests(run_dir),
     )
     return rec, notes
 
 
-def _read_digests(path: Path) -> list[str]:
-    """``data_digests`` of a run.json; [] when it has none or cannot be read (the report does not need it)."""
+def _read_digests(run_dir: Path) -> list[str]:
+    """``data_digests`` of a run's run.json (:func:`lpdt.runs.read_run_info`); [] when it has none or cannot be
+    read (the report needs it only for :func:`data_notes`)."""
     try:
-        got = _read_json(path).get("data_digests") if path.is_file() else None
-    except (ValueError, AttributeError):
+        return [str(d) for d in read_run_info(run_dir).data_digests]
+    except DataError:
         return []
-    return [str(d) for d in got] if isinstance(got, list) else []
 
 
 def data_notes(records: Sequence[RunRecord]) -> list[str]:
