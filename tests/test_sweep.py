@@ -297,15 +297,21 @@ def test_every_committed_run_is_a_done_cell_of_its_sweep(tmp_path, monkeypatch):
     for f in sorted((ROOT / "configs" / "sweeps").glob("*.yaml")):
         s = sw.load_sweep(f)
         by_name[s.name].extend(s.cells)
-    monkeypatch.chdir(tmp_path)
-    studies = [d for d in sorted((ROOT / "results").iterdir()) if any(d.glob("*/config.yaml"))]
+    results = ROOT / "results"
+    # a study is results/<name>/, or results/<group>/<name>/ for cells run again apart from the table (the
+    # Prompt-DT controls on another machine's collection, results/intel-data/): both are cells of sweep <name>
+    studies = [d for d in sorted([*results.iterdir(), *results.glob("*/*")])
+               if d.is_dir() and any(d.glob("*/config.yaml"))]
     assert {"smoke", "cheetah-cpu", "cheetah-cpu-r2", "cheetah-cpu-context"} <= {d.name for d in studies}
-    for d in studies:
+    for i, d in enumerate(studies):
+        here = tmp_path / str(i)  # one run folder per study: a control shares its cell's name with the table's
+        here.mkdir()
+        monkeypatch.chdir(here)
         committed = {r.parent.name for r in d.glob("*/config.yaml")}
         cells = {c.run_dir.name: c for c in by_name.get(d.name, [])}
         assert committed <= set(cells), (d.name, sorted(committed - set(cells))[:3])
         mine = [cells[n] for n in sorted(committed)]
-        assert _restore_committed(mine, d.name) == len(committed)
+        assert _restore_committed(mine, str(d.relative_to(results))) == len(committed)
         assert [sw.cell_state(c) for c in mine] == ["done"] * len(mine), d.name
 
 
