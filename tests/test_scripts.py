@@ -133,3 +133,33 @@ def test_record_data_digests_writes_what_training_and_eval_would_have(tmp_path: 
     ev = json.loads((run / "eval" / "last.json").read_text())
     assert ev["prompt_digest"] == loop.episodes_digest({45: fake_data.prompts[45], 46: fake_data.prompts[46]})
     assert rdd.record(run) == []  # recorded: left as it is
+
+
+def test_table1_cost_adds_up_a_cells_parts_and_the_committed_table(tmp_path: Path) -> None:
+    """benchmarks/table1_cost.py: one run's seconds by part from its files (hand-computed), and on the committed
+    Table 1 every cell costed once, the table's totals the sums of its rows."""
+    import importlib.util
+    import json
+
+    spec = importlib.util.spec_from_file_location("table1_cost", ROOT / "benchmarks" / "table1_cost.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    run = tmp_path / "r"
+    (run / "eval").mkdir(parents=True)
+    recs = [{"step": 50, "steps_per_s": 1.0}, {"step": 50, "eval_return": 3.0, "eval_s": 7.0},
+            {"step": 100, "steps_per_s": 2.0}, {"step": 0, "wm_train_s": 11.0},
+            {"step": 100, "eval_return": 4.0, "eval_s": 5.0}]
+    (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    (run / "eval" / "last.json").write_text(json.dumps({"timing": {"rollout_s": [10.0, 20.0, 30.0]}}))
+    assert mod.cell_seconds(run) == pytest.approx({"train": 75.0, "stages": 11.0, "checks": 12.0, "eval": 60.0})
+    (run / "metrics.jsonl").write_text(json.dumps({"step": 1, "eval_return": 0.0}) + "\n")
+    assert mod.cell_seconds(run) is None  # no throughput records: not costed
+
+    res = mod.sweep_costs(str(ROOT / "configs" / "sweeps" / "table1_cpu.yaml"), [f"runs_dir={ROOT / 'results'}"])
+    assert res["cells_costed"] + res["cells_left"] == 105 and res["cells_costed"] >= 100
+    assert res["total_hours"] == pytest.approx(sum(r["hours"] for r in res["rows"]))
+    for r in res["rows"]:
+        assert r["hours"] == pytest.approx(sum(r["parts_hours"].values())) and r["hours"] > 0
+    table = mod.markdown(res)
+    assert table.splitlines()[0].startswith("| method | ant_dir | cheetah_dir")
+    assert f"| {res['total_hours']:.2f} |" in table
