@@ -822,7 +822,8 @@ def test_table1_cpu_is_the_union_of_the_family_studies():
 
 def test_report_of_a_sweep_reads_exactly_its_cells(tmp_path, capsys):
     """lpdt report --sweep FILE runs_dir=results: the committed cells of that sweep, not the other runs in the same
-    folders (the depth probe's, ratio 0.1's); how many cells have not run is said on stderr."""
+    folders (the depth probe's, ratio 0.1's); how many cells have not run is said on stderr (and nothing when
+    every cell is done)."""
     from lpdt.cli import _sweep_run_dirs
 
     sweep = ROOT / "configs" / "sweeps" / "table1_cpu.yaml"
@@ -831,7 +832,14 @@ def test_report_of_a_sweep_reads_exactly_its_cells(tmp_path, capsys):
     assert not any("-l8_" in d or "-l30_" in d for d in found)
     cells = {str(c.run_dir) for c in sw.load_sweep(sweep, [f"runs_dir={ROOT / 'results'}"]).cells}
     assert set(found) <= cells
-    assert "cells of sweep table1-cpu are not done" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert ("cells of sweep table1-cpu are not done" in err) == (len(found) < len(cells))
+    # a runs folder holding one study of the table: its cells found, the others counted as not done
+    (tmp_path / "part").mkdir()
+    (tmp_path / "part" / "ant-dir-cpu-table1").symlink_to(ROOT / "results" / "ant-dir-cpu-table1")
+    part = _sweep_run_dirs(str(sweep), [str(tmp_path / "part")])
+    assert part and all("/ant-dir-cpu-table1/" in d for d in part) and len(part) == 21
+    assert f"{len(cells) - 21} of the {len(cells)} cells of sweep table1-cpu are not done" in capsys.readouterr().err
     assert main(["report", "--sweep", str(sweep), f"runs_dir={ROOT / 'results'}", "--table", "1"]) == 0
     out = capsys.readouterr().out
     table = out.split("**Table 1: return on the test tasks", 1)[1].split("\n\n", 2)[1]
