@@ -157,6 +157,7 @@ def test_table1_cost_adds_up_a_cells_parts_and_the_committed_table(tmp_path: Pat
 
     res = mod.sweep_costs(str(ROOT / "configs" / "sweeps" / "table1_cpu.yaml"), [f"runs_dir={ROOT / 'results'}"])
     assert res["cells_costed"] + res["cells_left"] == 105 and res["cells_costed"] >= 100
+    assert res["cells_left"] == 0 and res["cells_costed"] == 105  # the committed table is complete, every cell costed
     assert res["total_hours"] == pytest.approx(sum(r["hours"] for r in res["rows"]))
     for r in res["rows"]:
         assert r["hours"] == pytest.approx(sum(r["parts_hours"].values())) and r["hours"] > 0
