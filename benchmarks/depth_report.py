@@ -13,7 +13,7 @@ bootstrap CI (lpdt.report.stats, the report's own), the final training action MS
 :func:`lpdt.sweep.measured_seconds`; the machine and load it ran under). Cells that have not run are
 listed, not guessed. The plots: return
 against the number of pre-trained layers beside Prompt-DT's band (its CI) and the random-init control; the
-training loss and the step time against depth.
+training loss and the step time against depth, the control beside them.
 
 Why a script and not ``lpdt report``: the report groups runs into cells by config; the depth axis is one key
 of those configs (``model.backbone.n_layers_keep``), and a curve over it with a baseline band is particular
@@ -164,6 +164,11 @@ def plots(rep: dict[str, Any], out: Path) -> list[Path]:
             a1.plot([q["layers"] for q in curve], [q["action_mse"] for q in curve], style, label=f"ratio {ratio:g}")
         if curve and all("s_per_step" in q for q in curve):
             a2.plot([q["layers"] for q in curve], [q["s_per_step"] for q in curve], style, label=f"ratio {ratio:g}")
+        for q in (q for q in pts if q["ratio"] == ratio and q["method"].startswith("random-init")):
+            for ax, key in ((a1, "action_mse"), (a2, "s_per_step")):  # the control beside the curve, as above
+                if key in q:
+                    ax.plot([q["layers"]], [q[key]], "s", color="C3", fillstyle="full" if ratio == 1.0 else "none",
+                            label=f"random-init, {q['layers']} layers, ratio {ratio:g}")
     for ax, lab in ((a1, "final training action MSE"), (a2, "seconds per training step (logged)")):
         ax.set_xscale("log")
         ax.set_xlim(1.6, 38)
