@@ -96,17 +96,22 @@ def collect(runs_dir: str | None) -> dict[str, Any]:
 
 
 def markdown(rep: dict[str, Any]) -> str:
+    """The table; a one-seed value is written bare ("840.6 (one seed)"): a std of 0 and a CI of one point would
+    read as a spread measured, not as no spread measurable."""
     lines = ["| ratio | method | SmolLM2 layers | seeds | return, target 700 (mean ± std [95% CI]) | target 1500 "
              "| final action MSE | s / step |", "|---|---|---:|---|---|---|---|---:|"]
     for p in rep["points"]:
-        r15 = f"{p['return_1500']:.1f} ± {p['std_1500']:.1f}" if "return_1500" in p else "–"
-        mse = f"{p['action_mse']:.4f} ± {p['action_mse_std']:.4f}" if "action_mse" in p else "–"
+        one = len(p["seeds"]) == 1
+        ret = (f"{p['return']:.1f} (one seed)" if one
+               else f"{p['return']:.1f} ± {p['std']:.1f} [{p['ci'][0]:.1f}, {p['ci'][1]:.1f}]")
+        r15 = "–" if "return_1500" not in p else (
+            f"{p['return_1500']:.1f}" if p["seeds_1500"] == 1 else f"{p['return_1500']:.1f} ± {p['std_1500']:.1f}")
+        mse = "–" if "action_mse" not in p else (
+            f"{p['action_mse']:.4f}" if one else f"{p['action_mse']:.4f} ± {p['action_mse_std']:.4f}")
         sps = f"{p['s_per_step']:.2f}" if "s_per_step" in p else "–"
         layers = "–" if p["layers"] is None else str(p["layers"])
         seeds = f"{len(p['seeds'])} ({', '.join(map(str, p['seeds']))})"
-        lines.append(f"| {p['ratio']:g} | {p['method']} | {layers} | {seeds}"
-                     f" | {p['return']:.1f} ± {p['std']:.1f} [{p['ci'][0]:.1f}, {p['ci'][1]:.1f}] | {r15} | {mse} "
-                     f"| {sps} |")
+        lines.append(f"| {p['ratio']:g} | {p['method']} | {layers} | {seeds} | {ret} | {r15} | {mse} | {sps} |")
     lines.append("")
     lines.append(f"Cells not run yet: {len(rep['missing'])}" + (" (" + ", ".join(Path(m).name for m in rep["missing"])
                                                               + ")" if rep["missing"] else ""))

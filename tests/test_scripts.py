@@ -89,6 +89,26 @@ def test_depth_report_reads_the_probe_cells_and_prompt_dts_band(tmp_path: Path) 
     assert all(p.stat().st_size > 5000 for p in written)
 
 
+def test_depth_report_writes_a_one_seed_point_without_a_spread() -> None:
+    """A point with one training seed has no std and no CI to report: the table writes its value bare, never
+    "± 0.0 [x, x]", and a point with three seeds keeps its mean ± std [CI]."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("depth_report", ROOT / "benchmarks" / "depth_report.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+
+    def point(seeds: list[int], ret: float, std: float) -> dict:
+        return {"method": "lpdt-classifier-l8", "ratio": 1.0, "layers": 8, "seeds": seeds, "return": ret, "std": std,
+                "ci": [ret - std, ret + std], "return_1500": ret - 100, "std_1500": std, "seeds_1500": len(seeds),
+                "action_mse": 0.12, "action_mse_std": std / 1000, "s_per_step": 2.71}
+
+    table = mod.markdown({"points": [point([0], 840.6, 0.0), point([0, 1, 2], 621.9, 136.3)], "missing": []})
+    one, three = table.splitlines()[2], table.splitlines()[3]
+    assert "| 840.6 (one seed) | 740.6 | 0.1200 | 2.71 |" in one and "±" not in one
+    assert "| 621.9 ± 136.3 [485.6, 758.2] | 521.9 ± 136.3 | 0.1200 ± 0.1363 |" in three
+
+
 def test_cheetah_study_finds_meta_dt_evaluations_at_dataset_max(tmp_path: Path) -> None:
     """The study script re-evaluates a Meta-DT cell at the study's fixed target when its eval file says
     ``"target": "dataset_max"``: the pattern it greps for is what lpdt's eval writer writes (and not a number)."""
