@@ -46,16 +46,20 @@ def test_a_failing_job_raises(executor):
 
 
 def pid_after_rendezvous(folder: str, n: int, progress=None) -> int:
-    """A job: marks itself started in ``folder``, waits (up to 30 s) until ``n`` jobs have, returns its pid.
+    """A job: marks itself started in ``folder``, waits (up to 120 s) until ``n`` jobs have, returns its pid.
 
-    Jobs run one after another in a single process would each wait out the 30 s alone and
-    return the same pid; ``n`` concurrent workers each return their own.
+    Jobs run one after another in a single process would each wait out the 120 s alone and
+    return the same pid; ``n`` concurrent workers each return their own. The wait is long because
+    each worker is a fresh interpreter (a spawned pool process, a Ray worker) that imports this
+    module before it takes a job: on a loaded 2-core machine the second can start many seconds
+    after the first, and a first worker that gave up by then would take the second job too (a
+    false failure). A passing run waits only until both have started.
     """
     import pathlib
 
     mine = pathlib.Path(folder) / f"{os.getpid()}-{time.monotonic_ns()}"
     mine.touch()
-    deadline = time.time() + 30
+    deadline = time.time() + 120
     while len(list(pathlib.Path(folder).iterdir())) < n and time.time() < deadline:
         time.sleep(0.05)
     return os.getpid()
