@@ -34,6 +34,7 @@ import lpdt.train.loop as loop
 from lpdt.config import make_config, replace
 from lpdt.data.storage import Episode
 from lpdt.envs import get_family
+from lpdt.runs import load_run
 
 SETTINGS = {
     "corro": ["model.corro.cvae_steps=300", "model.corro.encoder_steps=1000", "model.corro.lr=1e-3",
@@ -88,7 +89,7 @@ def main() -> None:
             run, model = loop.fit(cfg, progress=False)
             train_s = time.perf_counter() - tic
             model.eval()
-            _, saved, info = loop.load_run(run)
+            _, saved, info = load_run(run)
             ret = ev.evaluate_model(model, saved, info, replace(saved.eval, episodes=5, seeds=(0,)))["mean"]
             frac = (ret - random) / (expert - random)
             ok &= frac >= PASS_FRACTION

@@ -49,7 +49,7 @@ def main() -> None:
     out["update_per_s"] = rate(lambda: update(sampler.sample_torch(dev)), args.updates)
     total = cfg.train.steps / out["update_per_s"]
     if cfg.model.variant == "corro":
-        from lpdt.learners.corro import contrastive_step
+        from lpdt.methods.context.corro import contrastive_step
 
         c = cfg.model.corro
         rng = np.random.default_rng(0)

@@ -68,7 +68,7 @@ def recorded_eval(run: str, checkpoint: str, overrides: list[str], data_dir: str
     from lpdt.config import make_config
     from lpdt.envs import family_from_config
     from lpdt.eval.evaluate import evaluate_model
-    from lpdt.train.loop import load_run
+    from lpdt.runs import load_run
 
     bad = [o for o in overrides if not o.startswith("eval.")]
     if bad:
@@ -91,8 +91,10 @@ def eval_file_check(run: str, ecfg: Any, res: dict[str, Any]) -> dict[str, Any] 
     """``{"path", "score", "matches"}`` against the eval file ``lpdt eval`` wrote for the same checkpoint,
     episodes, target and seeds (None when there is none): recording must change no return."""
     from lpdt.eval.evaluate import result_label
+    from lpdt.runs import read_run_config
 
-    saved = Path(run) / "eval" / f"{result_label(ecfg, res)}.json"  # the file `lpdt eval` would have written
+    # the file `lpdt eval` would have written
+    saved = Path(run) / "eval" / f"{result_label(read_run_config(run), ecfg)}.json"
     if not saved.is_file():
         return None
     old = json.loads(saved.read_text())

@@ -35,11 +35,12 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 from tests.conftest import make_episodes  # noqa: E402
 
 from lpdt.config import EvalConfig, make_config  # noqa: E402
-from lpdt.data.sampler import StateNorm  # noqa: E402
+from lpdt.data.arrays import StateNorm  # noqa: E402
 from lpdt.envs import get_family  # noqa: E402
-from lpdt.eval.policies import make_policy  # noqa: E402
-from lpdt.eval.rollout import DTPolicy, prompt_window, run_batched  # noqa: E402
-from lpdt.models.prompt_dt import PromptDT  # noqa: E402
+from lpdt.envs.rollout import run_batched
+from lpdt.eval.evaluate import make_policy  # noqa: E402
+from lpdt.methods.dt.policy import DTPolicy, prompt_window  # noqa: E402
+from lpdt.methods.dt.prompt_dt import PromptDT  # noqa: E402
 
 
 class OneAtATime(DTPolicy):

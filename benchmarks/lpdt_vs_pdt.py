@@ -26,7 +26,8 @@ from lpdt.eval.evaluate import evaluate_run  # noqa: E402
 from lpdt.methods import method_overrides  # noqa: E402
 from lpdt.report.build import build_report  # noqa: E402
 from lpdt.report.tables import cells_table, markdown  # noqa: E402
-from lpdt.train.loop import run_name, train  # noqa: E402
+from lpdt.runs import run_name  # noqa: E402
+from lpdt.train.loop import train
 
 
 def methods(layers: int, reg: str) -> dict[str, list[str]]:

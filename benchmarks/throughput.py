@@ -26,11 +26,13 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 from tests.conftest import make_episodes  # noqa: E402
 
 from lpdt.config import make_config  # noqa: E402
-from lpdt.data.sampler import PromptBatchSampler, returns_to_go  # noqa: E402
+from lpdt.data.arrays import returns_to_go
 from lpdt.envs import get_family  # noqa: E402
-from lpdt.eval.rollout import DTPolicy, prompt_window, run_batched  # noqa: E402
-from lpdt.models.prompt_dt import PromptDT  # noqa: E402
-from lpdt.train.losses import total_loss  # noqa: E402
+from lpdt.envs.rollout import run_batched
+from lpdt.methods.dt.losses import total_loss  # noqa: E402
+from lpdt.methods.dt.policy import DTPolicy, prompt_window  # noqa: E402
+from lpdt.methods.dt.prompt_dt import PromptDT  # noqa: E402
+from lpdt.methods.dt.sampler import PromptBatchSampler  # noqa: E402
 
 
 def naive_sample(eps, prompts, tasks, K, Kp, bpt, norm, scale, rng):
@@ -101,7 +103,7 @@ def bench_eval(quick):
     episodes = 4 if quick else 20
     rng = np.random.default_rng(0)
     prompts = [prompt_window(eps[t][0], 5, rng) for t in fam.test_tasks for _ in range(episodes)]
-    from lpdt.data.sampler import StateNorm
+    from lpdt.data.arrays import StateNorm
 
     norm = StateNorm(np.zeros(2, np.float32), np.ones(2, np.float32))
     times = {}

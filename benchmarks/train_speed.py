@@ -45,8 +45,8 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 from tests.conftest import make_episodes  # noqa: E402
 
 from lpdt.config import make_config  # noqa: E402
-from lpdt.data.sampler import PromptBatchSampler  # noqa: E402
-from lpdt.models.prompt_dt import PromptDT  # noqa: E402
+from lpdt.methods.dt.prompt_dt import PromptDT  # noqa: E402
+from lpdt.methods.dt.sampler import PromptBatchSampler  # noqa: E402
 from lpdt.train import loop  # noqa: E402
 
 N_TASKS = 45
@@ -170,7 +170,7 @@ def bench_model(name: str, args: argparse.Namespace, device: torch.device, lm_di
 
 def breakdown(cfg, model, fwd, sampler, opt, trainable, device, n: int) -> dict[str, float]:
     """Mean seconds per part of a step, each part synchronised (slower than the real step on a GPU)."""
-    from lpdt.train.losses import total_loss
+    from lpdt.methods.dt.losses import total_loss
 
     acc: dict[str, float] = {}
 

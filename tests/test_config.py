@@ -3,7 +3,7 @@
 import pytest
 
 from lpdt.cli import main
-from lpdt.config import _CHOICES, _RANGES, BackboneConfig, TrainConfig, describe_fields, make_config
+from lpdt.config import BackboneConfig, TrainConfig, allowed, describe_fields, make_config
 from lpdt.errors import ConfigError
 
 # every shipped preset loading: tests/test_presets.py
@@ -58,18 +58,20 @@ def test_python_construction_is_checked_by_the_same_table():
 
 
 def test_one_table_covers_every_string_choice_and_number():
-    """Every str field with a closed set of values is in _CHOICES; every int/float field is ranged or listed free."""
+    """Every str field with a closed set of values has its choices (the tables of config.py or of its method's options
+    section); every int/float field is ranged or listed free."""
     free = {"name", "method", "data_dir", "runs_dir", "family", "family_tasks", "model.backbone.lm", "model.text_lm",
             "eval.target", "model.backbone.position_embeddings", "train.wandb_project", "eval.label"}
     for key, default, _doc in describe_fields():
         if key in free or default in ("True", "False"):
             continue
-        assert key in _CHOICES or key in _RANGES or key == "eval.checkpoint", f"{key} has no allowed values"
+        assert allowed(key) or key == "eval.checkpoint", f"{key} has no allowed values"
 
 
 def test_prompt_form_resolves_to_each_methods_reference_code():
-    from lpdt.config import make_config, resolve_prompt_form
+    from lpdt.config import make_config
     from lpdt.methods import method_overrides
+    from lpdt.methods.dt.learner import resolve_prompt_form
 
     want = {"prompt-dt": ("episode", "end"), "lpdt-classifier": ("window", "random"),
             "lpdt-infonce": ("window", "random"), "random-init": ("window", "random"),
@@ -84,7 +86,7 @@ def test_a_saved_run_without_the_round_two_keys_reads_as_what_it_ran():
     """Runs made before fidelity round two lack its keys; they ran the pre-round-two forms (the committed
     study's cells keep their names: tests/test_sweep.py::test_committed_cheetah_study_counts_as_done)."""
     from lpdt.config import LEGACY_VALUES, config_from_dict, saved_run_config, to_dict
-    from lpdt.train.loop import config_hash
+    from lpdt.runs import config_hash
 
     old = to_dict(make_config(overrides=["model.reg=infonce", "model.reg_hidden=128", "model.infonce_temperature=1.0"]))
     for key in LEGACY_VALUES:

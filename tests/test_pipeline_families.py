@@ -23,7 +23,7 @@ import lpdt.envs
 from lpdt.cli import main
 from lpdt.envs import get_family
 from lpdt.envs.base import TaskFamily
-from lpdt.eval.rollout import run_batched
+from lpdt.envs.rollout import run_batched
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "cpu"
 #: family -> (optional module it needs, training task ids, test task ids) of the cut-down family

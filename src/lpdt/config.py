@@ -20,6 +20,7 @@ from typing import Any
 
 import yaml
 
+from lpdt import registry
 from lpdt.errors import ConfigError
 
 _YamlLoader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
@@ -40,10 +41,6 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "collect.executor": ("process", "serial", "ray"),
     "collect.qualities": ("medium", "expert", "mixed", "replay"),
     "collect.matmul_precision": ("highest", "high", "medium"),
-    "model.variant": ("dt", "reinformer", "edt", "metadt", "corro", "csro"),
-    "model.corro.negatives": ("generative", "reward"),
-    "model.metadt.prompt": ("complementary", "none"),
-    "model.metadt.select": ("max", "proportional"),
     "model.prompt_embed": ("learned", "text"),
     "model.reg": ("none", "classifier", "infonce"),
     "model.reg_arch": ("reference", "deep"),
@@ -64,7 +61,9 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "eval.csro_context": ("demos", "own"),
     "device": ("auto", "cpu", "cuda"),
 }
-"""String fields and their allowed values (a tuple field: every element)."""
+"""String fields and their allowed values (a tuple field: every element). ``model.variant``'s are the registered
+methods' (:func:`lpdt.registry.variants`); a method's own options section declares its tables on its class
+(:class:`Options`)."""
 
 _RANGES: dict[str, str] = {
     **{f"collect.{k}": ">=1" for k in ("sac_steps", "batch_size", "hidden", "checkpoint_every",
@@ -79,22 +78,6 @@ _RANGES: dict[str, str] = {
     **{f"model.{k}": ">=1" for k in ("context_len", "prompt_len", "reg_hidden", "text_lm_layers")},
     "model.embed_dropout": "[0,1)", "model.reg_weight": ">=0", "model.return_weight": ">=0",
     "model.infonce_temperature": ">0", "model.expectile": "(0,1)",
-    **{f"model.metadt.{k}": ">=1" for k in ("context_dim", "context_hidden", "horizon", "wm_steps", "wm_batch_size",
-                                            "wm_log_every")},
-    "model.metadt.wm_lr": ">0", "model.metadt.wm_grad_clip": ">0", "model.metadt.state_weight": ">=0",
-    "model.metadt.no_prompt_steps": ">=0",
-    **{f"model.corro.{k}": ">=1" for k in ("z_dim", "encoder_hidden", "cvae_hidden", "cvae_latent", "cvae_steps",
-                                           "cvae_batch_size", "encoder_steps", "encoder_batch_size", "negatives_n",
-                                           "hidden", "meta_batch", "batch_size", "stage_log_every")},
-    **{f"model.corro.{k}": ">0" for k in ("cvae_lr", "encoder_lr", "temperature", "lr")},
-    **{f"model.corro.{k}": ">=0" for k in ("cvae_beta", "reward_std", "alpha", "cql_weight")},
-    "model.corro.gamma": "[0,1]", "model.corro.tau": "(0,1]",
-    **{f"model.csro.{k}": ">=1" for k in ("z_dim", "encoder_hidden", "club_hidden", "hidden", "dual_steps",
-                                          "meta_batch", "batch_size", "context_batch")},
-    **{f"model.csro.{k}": ">0" for k in ("lr", "dual_lr", "penalty_max", "reward_scale")},
-    **{f"model.csro.{k}": ">=0" for k in ("club_weight", "club_fit_weight", "focal_weight", "penalty_init",
-                                          "penalty_target", "penalty_lr", "gp_weight")},
-    "model.csro.gamma": "[0,1]", "model.csro.tau": "(0,1]",
     **{f"train.{k}": ">=1" for k in ("steps", "batch_per_task", "log_every", "ckpt_every")},
     **{f"train.{k}": ">=0" for k in ("weight_decay", "warmup_steps", "seed", "eval_every")},
     "train.ratio": "(0,1]", "train.lr": ">0", "train.lm_lr": ">0", "train.grad_clip": ">0",
@@ -118,17 +101,32 @@ def _in_range(value: float, rule: str) -> bool:
     return lo_ok and hi_ok
 
 
+def _rules(key: str) -> tuple[tuple[str, ...] | None, str | None]:
+    """The allowed values and the range of ``key``: the tables above, the registry's variants, or the tables of
+    the registered options section the key is in (``model.<section>.<field>``)."""
+    if key == "model.variant":
+        return registry.variants(), None
+    if key in _CHOICES or key in _RANGES:
+        return _CHOICES.get(key), _RANGES.get(key)
+    parts = key.split(".")
+    if len(parts) == 3 and parts[0] == "model":
+        cls = registry.sections().get(parts[1])
+        if cls is not None:
+            return cls.CHOICES.get(parts[2]), cls.RANGES.get(parts[2])
+    return None, None
+
+
 def check_value(key: str, value: Any) -> None:
     """Raise one ConfigError when ``value`` is outside what the tables allow for ``key``."""
     if value is None:
         return
     items = value if isinstance(value, tuple) else (value,)
-    if key in _CHOICES:
-        bad = [v for v in items if v not in _CHOICES[key]]
+    choices, rule = _rules(key)
+    if choices is not None:
+        bad = [v for v in items if v not in choices]
         if bad:
-            raise ConfigError(f"{key}: {bad[0]!r} is not one of {', '.join(_CHOICES[key])}")
-    if key in _RANGES:
-        rule = _RANGES[key]
+            raise ConfigError(f"{key}: {bad[0]!r} is not one of {', '.join(choices)}")
+    if rule is not None:
         bad = [v for v in items if isinstance(v, (int, float)) and not _in_range(float(v), rule)]
         if bad:
             raise ConfigError(f"{key}={bad[0]!r} is out of range: it must be {rule.replace(',', ', ')}")
@@ -136,9 +134,10 @@ def check_value(key: str, value: Any) -> None:
 
 def allowed(key: str) -> str:
     """What ``key`` accepts, for help texts (empty when any value of its type is fine)."""
-    if key in _CHOICES:
-        return "one of " + ", ".join(_CHOICES[key])
-    return _RANGES.get(key, "")
+    choices, rule = _rules(key)
+    if choices is not None:
+        return "one of " + ", ".join(choices)
+    return rule or ""
 
 
 class _Checked:
@@ -148,7 +147,27 @@ class _Checked:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):  # type: ignore[arg-type]
-            check_value(f"{self._SECTION}{f.name}", getattr(self, f.name))
+            if f.name != _OPTIONS:
+                check_value(f"{self._SECTION}{f.name}", getattr(self, f.name))
+
+
+class Options(_Checked):
+    """Base of a method's own options section ``model.<section>`` (a frozen dataclass with a docstring per
+    field, registered with :func:`lpdt.registry.register`): ``CHOICES`` and ``RANGES`` map its field names to
+    allowed values and ranges, in the notation of the tables above (``">=1"``, ``"(0,1]"`` ...)."""
+
+    CHOICES: typing.ClassVar[dict[str, tuple[str, ...]]] = {}
+    RANGES: typing.ClassVar[dict[str, str]] = {}
+
+    def __init_subclass__(cls, section: str = "", **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if section:
+            cls._SECTION = f"model.{section}."
+
+
+_OPTIONS = "_options"
+"""The field of :class:`ModelConfig` that holds the registered methods' options sections (written and read as
+``model.<section>`` keys, never under this name)."""
 
 
 @dataclass(frozen=True)
@@ -299,165 +318,6 @@ class BackboneConfig(_Checked):
 
 
 @dataclass(frozen=True)
-class MetaDTConfig(_Checked):
-    """Meta-DT (Wang et al., NeurIPS 2024; ``model.variant=metadt``): a world model whose context
-    encoder gives a task representation per step, and the complementary prompt (docs/fidelity.md)."""
-
-    _SECTION = "model.metadt."
-
-    context_dim: int = 16
-    """Size of the task representation z (Meta-DT's ``context_dim``)."""
-    context_hidden: int = 128
-    """Width of the context encoder's GRU and of the decoder MLPs (Meta-DT's ``context_hidden_dim``)."""
-    horizon: int = 4
-    """h: the encoder reads the h transitions (s, a, r) before step t to give z_t (zeros before the
-    episode starts; Meta-DT's ``context_horizon``)."""
-    wm_steps: int = 2000
-    """Gradient steps of the world-model stage (encoder + reward/next-state decoder), run before the
-    policy on the training tasks' transitions; then frozen."""
-    wm_batch_size: int = 256
-    """Transitions per world-model batch (drawn uniformly over every training task's data)."""
-    wm_lr: float = 1e-3
-    """Adam learning rate of the world model (Meta-DT's ``context_lr``)."""
-    wm_grad_clip: float = 1.0
-    """Gradient-norm clip of the world model (Meta-DT's 1.0)."""
-    wm_log_every: int = 100
-    """Write world-model losses to the run's metrics every this many of its steps."""
-    state_weight: float = 1.0
-    """Weight of the next-state loss beside the reward loss, and of the next-state error beside the
-    reward error when ranking prompt segments. 0 reproduces Meta-DT's code for reward-varying
-    families (point_robot, cheetah, ant: reward decoder only)."""
-    prompt: str = "complementary"
-    """``complementary``: few-shot — a K*-step prompt, the segment of a demonstration where the world
-    model errs most, in training (the training task's prompt set) and at test time (the test task's
-    prompt set); ``none``: zero-shot — no prompt in training or at test time, the task is known only
-    from the representation of the agent's own recent transitions."""
-    select: str = "max"
-    """How the complementary segment is chosen among the windows of an episode: ``max`` — the window
-    with the largest summed prediction error (the paper's rule); ``proportional`` — drawn with
-    probability proportional to it (what Meta-DT's released code does)."""
-    no_prompt_steps: int = 0
-    """prompt=complementary: the first this many policy steps train without a prompt (Meta-DT's
-    ``warm_train``: 20k of 100k steps); 0 uses the prompt from the first step."""
-
-
-@dataclass(frozen=True)
-class CORROConfig(_Checked):
-    """CORRO (Yuan & Lu, ICML 2022; ``model.variant=corro``): a contrastively pre-trained transition encoder,
-    an attention aggregator and SAC on ``cat(state, task vector)``; defaults are PKU-RL/CORRO's (docs/fidelity.md).
-    The offline-RL stage runs ``train.steps`` updates (the reference: 1000 iterations x 200 = 200k)."""
-
-    _SECTION = "model.corro."
-
-    z_dim: int = 5
-    """Size of a transition's code and of the task vector."""
-    encoder_hidden: tuple[int, ...] = (64, 64)
-    """Hidden widths of the transition encoder over (s, a, r, s')."""
-    negatives: str = "generative"
-    """How negatives are made: ``generative`` — (s', r) decoded by a conditional VAE at the query's (s, a) with
-    z ~ N(0, I) (the reference's default ``relabel_type``); ``reward`` — reward randomisation, r + N(0, reward_std²)."""
-    negatives_n: int = 16
-    """Negatives per query."""
-    reward_std: float = 0.5
-    """negatives=reward: std of the reward noise."""
-    temperature: float = 0.1
-    """τ of the contrastive loss (dot products of unit codes / τ)."""
-    cvae_hidden: int = 64
-    """Width of the CVAE's hidden layer (the reference: 64 on Cheetah and Point-robot, 128 on Ant)."""
-    cvae_latent: int = 5
-    """Latent size of the CVAE (the reference: 5 on Cheetah and Point-robot, 64 on Ant)."""
-    cvae_beta: float = 0.2
-    """β of the CVAE loss β·KL + MSE(s') + MSE(r)."""
-    cvae_steps: int = 2000
-    """Gradient steps of the CVAE stage (negatives=generative only), on the training tasks' transitions."""
-    cvae_batch_size: int = 128
-    """Transitions per CVAE batch."""
-    cvae_lr: float = 3e-4
-    """Adam learning rate of the CVAE."""
-    encoder_steps: int = 2000
-    """Gradient steps of the contrastive stage (the reference: 200k, its checkpoint at 180k is the one used)."""
-    encoder_batch_size: int = 64
-    """Queries per contrastive batch."""
-    encoder_lr: float = 3e-4
-    """Adam learning rate of the encoder."""
-    stage_log_every: int = 100
-    """Write the CVAE's and the encoder's losses to the run's metrics every this many of their steps."""
-    hidden: tuple[int, ...] = (256, 256)
-    """Hidden widths of the actor and of each Q network (the reference: 64, 64 on Point-robot)."""
-    lr: float = 3e-4
-    """Adam learning rate of the actor, the critics and the aggregator."""
-    gamma: float = 0.99
-    """Discount."""
-    tau: float = 0.005
-    """Polyak rate of the target critics."""
-    alpha: float = 0.2
-    """Fixed entropy coefficient of SAC."""
-    meta_batch: int = 16
-    """Training tasks per update (all of them when there are fewer)."""
-    batch_size: int = 256
-    """Transitions per task per update."""
-    cql_weight: float = 0.0
-    """Weight of a CQL(H) term on the critics; 0 (off) as in every reference config."""
-
-
-@dataclass(frozen=True)
-class CSROConfig(_Checked):
-    """CSRO (Gao et al., NeurIPS 2023; ``model.variant=csro``): a transition encoder trained by max-min mutual
-    information (a CLUB upper bound) plus FOCAL's distance-metric loss, and BRAC (SAC with a dual-KL behaviour
-    penalty) on ``cat(state, task vector)``; defaults are MoreanP/CSRO's Cheetah-vel config (docs/fidelity.md).
-    The offline-RL stage runs ``train.steps`` updates (the reference: 105 iterations x 1000 = 105k)."""
-
-    _SECTION = "model.csro."
-
-    z_dim: int = 20
-    """Size of the task vector (the reference's ``latent_size``)."""
-    encoder_hidden: tuple[int, ...] = (200, 200, 200)
-    """Hidden widths of the encoder over (s, a, r) (ReLU, tanh output)."""
-    club_hidden: tuple[int, ...] = (200, 200, 200)
-    """Hidden widths of the CLUB network q(z | s, a)."""
-    club_weight: float = 10.0
-    """Weight of the CLUB upper bound in the encoder's loss (the reference: 10 on Cheetah-vel, 25 on Point-robot,
-    50 on Ant-goal)."""
-    club_fit_weight: float = 10.0
-    """Weight of the CLUB network's own negative log-likelihood."""
-    focal_weight: float = 10.0
-    """Weight of FOCAL's distance-metric loss on the task vectors."""
-    brac: bool = True
-    """BRAC's dual-KL behaviour penalty in the actor's loss (the reference: on for MuJoCo, off — plain SAC —
-    on Point-robot)."""
-    penalty_init: float = 50.0
-    """Initial penalty weight α (the reference: 50 on Cheetah-vel, 500 by default)."""
-    penalty_max: float = 2000.0
-    """Cap of α."""
-    penalty_target: float = 0.05
-    """Target divergence of α's dual step α += penalty_lr · (divergence − target)."""
-    penalty_lr: float = 1.0
-    """Step size of α's dual update."""
-    dual_steps: int = 3
-    """Updates of the dual-KL critic per update step."""
-    dual_lr: float = 1e-4
-    """Adam learning rate of the dual-KL critic."""
-    gp_weight: float = 5.0
-    """Weight of the dual critic's (value) penalty (the reference's 5 · relu(|c| − 1)²)."""
-    hidden: tuple[int, ...] = (256, 256, 256)
-    """Hidden widths of the actor, each Q, V and the dual critic."""
-    lr: float = 3e-4
-    """Adam learning rate of the actor, Q, V, the encoder and the CLUB network."""
-    reward_scale: float = 5.0
-    """Reward scale of the Q target (the reference: 5 on MuJoCo, 100 on Point-robot)."""
-    gamma: float = 0.99
-    """Discount (the reference: 0.9 on Point-robot)."""
-    tau: float = 0.005
-    """Polyak rate of the target V."""
-    meta_batch: int = 16
-    """Training tasks per update, distinct (all of them when there are fewer)."""
-    batch_size: int = 256
-    """Transitions per task per update."""
-    context_batch: int = 100
-    """Context transitions per task per update, drawn uniformly from the task's data (Point-robot: 1024)."""
-
-
-@dataclass(frozen=True)
 class ModelConfig(_Checked):
     """Prompt decision transformer: tokens, embeddings, heads and prompt regulariser."""
 
@@ -535,28 +395,36 @@ class ModelConfig(_Checked):
     """prompt_embed=text: the frozen LM (any ``backbone.lm`` value)."""
     text_lm_layers: int | None = None
     """prompt_embed=text: keep only the LM's first N layers (CPUs); None keeps all."""
-    metadt: MetaDTConfig = field(default_factory=MetaDTConfig)
-    """variant=metadt: Meta-DT's world model, representation and complementary prompt."""
-    corro: CORROConfig = field(default_factory=CORROConfig)
-    """variant=corro: CORRO's encoder, negatives and SAC."""
-    csro: CSROConfig = field(default_factory=CSROConfig)
-    """variant=csro: CSRO's encoder, CLUB and BRAC."""
+    _options: tuple[tuple[str, Any], ...] = field(default=(), repr=False)
+    """The registered methods' own options sections, ``model.<section>`` (``model.metadt``, ``model.corro``,
+    ``model.csro``, ...: :func:`lpdt.registry.sections`), read as attributes (``cfg.model.metadt.horizon``);
+    a section not given is its class's defaults."""
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     """The transformer."""
 
     def __post_init__(self) -> None:
-        """Check fields against the tables, then the cross-field rules (no prompt regulariser without a prompt)."""
+        """Fill in the options sections not given, check fields against the tables, then the variant's own
+        cross-field rule (its :func:`lpdt.registry.register` ``check``)."""
+        have = dict(self._options)
+        unknown = [k for k in have if k not in registry.sections()]
+        if unknown:
+            raise ConfigError(f"model.{unknown[0]} is no registered method's options section; known: "
+                              f"{', '.join(registry.sections())}")
+        full = tuple((name, have[name] if name in have else cls()) for name, cls in registry.sections().items())
+        object.__setattr__(self, _OPTIONS, full)
         super().__post_init__()
-        if self.variant in ("corro", "csro") and self.reg != "none":
-            raise ConfigError(f"model.reg={self.reg} regularises a decision transformer's prompt, but "
-                              f"model.variant={self.variant} has none; set model.reg=none")
-        m = self.metadt
-        if self.variant == "metadt" and self.reg != "none" and (m.prompt == "none" or m.no_prompt_steps > 0):
-            raise ConfigError(
-                f"model.reg={self.reg} regularises the prompt, but Meta-DT trains without one "
-                f"(model.metadt.prompt={m.prompt}, no_prompt_steps={m.no_prompt_steps}); set model.reg=none, "
-                "or model.metadt.prompt=complementary with model.metadt.no_prompt_steps=0"
-            )
+        check = registry.spec(self.variant).check
+        if check is not None:
+            check(self)
+
+    def __getattr__(self, name: str) -> Any:
+        """A registered options section (``self.metadt``); only called for names that are not fields."""
+        if name.startswith("__") or name == _OPTIONS:
+            raise AttributeError(name)
+        for key, value in self.__dict__.get(_OPTIONS, ()):
+            if key == name:
+                return value
+        raise AttributeError(f"{type(self).__name__} has no field or options section {name!r}")
 
 
 @dataclass(frozen=True)
@@ -684,7 +552,7 @@ class EvalConfig(_Checked):
     per env (``gymnasium.vector.AsyncVectorEnv``). ``async`` pays off when env steps are slow
     (Meta-World, Ant) and there are spare cores; it costs a process start per env."""
     fast: bool = True
-    """Exact shortcuts of the batched rollout (``lpdt.eval.fast``): the prompt's keys/values computed
+    """Exact shortcuts of the batched rollout (``lpdt.methods.dt.fast``): the prompt's keys/values computed
     once per episode batch, KV-cached incremental decoding while t < K (three new tokens per step,
     no left padding), and, once the window slides, a recompute of the window only up to the token
     the action is read at. Same actions as ``false`` to float tolerance; ``false`` is the plain
@@ -785,11 +653,17 @@ def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
         where = prefix.rstrip(".") or "config"
         raise ConfigError(f"{where} is a section, not a value (got {data!r}); set its keys as {where}.key=value")
     hints, fields = _fields_of(cls)
+    options = registry.sections() if _OPTIONS in fields else {}
+    keys = [k for k in fields if k != _OPTIONS] + list(options)
     kwargs: dict[str, Any] = {}
+    given: dict[str, Any] = {}
     for k, v in data.items():
-        if k not in fields:
-            close = difflib.get_close_matches(k, fields, n=1)
-            hint = f" (did you mean {prefix}{close[0]}?)" if close else f"; valid keys: {', '.join(fields)}"
+        if k in options:
+            given[k] = _build(options[k], v, f"{prefix}{k}.")
+            continue
+        if k not in fields or k == _OPTIONS:
+            close = difflib.get_close_matches(k, keys, n=1)
+            hint = f" (did you mean {prefix}{close[0]}?)" if close else f"; valid keys: {', '.join(keys)}"
             raise ConfigError(f"unknown config key '{prefix}{k}'{hint}")
         tp = hints[k]
         if dataclasses.is_dataclass(tp):
@@ -800,6 +674,9 @@ def _build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     for name in fields:
         if name not in kwargs and dataclasses.is_dataclass(hints[name]):
             kwargs[name] = _build(hints[name], {}, f"{prefix}{name}.")
+    if options:
+        kwargs[_OPTIONS] = tuple((name, given[name] if name in given else _build(sec, {}, f"{prefix}{name}."))
+                                 for name, sec in options.items())
     return cls(**kwargs)
 
 
@@ -808,12 +685,24 @@ def to_dict(cfg: Any) -> dict[str, Any]:
 
     def conv(x: Any) -> Any:
         if dataclasses.is_dataclass(x):
-            return {f.name: conv(getattr(x, f.name)) for f in dataclasses.fields(x)}
+            return {k: conv(v) for k, v in _items(x)}
         if isinstance(x, tuple):
             return [conv(v) for v in x]
         return x
 
     return conv(cfg)
+
+
+def _items(x: Any) -> list[tuple[str, Any]]:
+    """A config section's ``(key, value)`` pairs in file order; the options sections stand where
+    :class:`ModelConfig` declares them (before ``backbone``), under their own names."""
+    out: list[tuple[str, Any]] = []
+    for f in dataclasses.fields(x):
+        if f.name == _OPTIONS:
+            out.extend(getattr(x, _OPTIONS))
+        else:
+            out.append((f.name, getattr(x, f.name)))
+    return out
 
 
 def _deep_merge(base: dict, extra: dict) -> dict:
@@ -925,28 +814,6 @@ def saved_run_config(saved: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def resolve_prompt_form(m: ModelConfig) -> tuple[str, str]:
-    """``(prompt_rtg, prompt_window)`` of a model config, ``auto`` replaced by the reference code's choice.
-
-    ======================================  ===========  ==========  ===============================
-    method                                  prompt_rtg   window      reference
-    ======================================  ===========  ==========  ===============================
-    Prompt-DT (scratch backbone, ``dt``)    episode      end         mxu34/prompt-dt ``get_prompt``
-    Meta-DT (``metadt``)                    episode      (its own)   NJU-RL/Meta-DT ``meta_dt/dataset.py``
-    everything else (LPDT, random-init,     window       random      panxulab/LPDT ``utils.get_prompt``
-    Prompt-Rein, EDT)
-    ======================================  ===========  ==========  ===============================
-    """
-    if m.variant == "metadt":
-        ref = ("episode", "random")
-    elif m.backbone.kind == "scratch" and m.variant == "dt":
-        ref = ("episode", "end")
-    else:
-        ref = ("window", "random")
-    return (ref[0] if m.prompt_rtg == "auto" else m.prompt_rtg,
-            ref[1] if m.prompt_window == "auto" else m.prompt_window)
-
-
 def replace(cfg: Any, **changes: Any) -> Any:
     """``dataclasses.replace`` that accepts dotted keys: ``replace(cfg, **{"train.steps": 5})``."""
     nested: dict[str, Any] = {}
@@ -981,6 +848,10 @@ def describe_fields(cls: type = Config, prefix: str = "") -> list[tuple[str, str
     hints = typing.get_type_hints(cls)
     default = cls()
     for f in dataclasses.fields(cls):
+        if f.name == _OPTIONS:
+            for name, sec in registry.sections().items():
+                rows.extend(describe_fields(sec, f"{prefix}{name}."))
+            continue
         if dataclasses.is_dataclass(hints[f.name]):
             rows.extend(describe_fields(hints[f.name], f"{prefix}{f.name}."))
         else:

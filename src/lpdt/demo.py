@@ -53,7 +53,8 @@ def run_demo(
     from lpdt.collect.pipeline import collect
     from lpdt.envs import family_from_config
     from lpdt.eval.evaluate import behaviour_reference, evaluate_run, random_reference
-    from lpdt.train.loop import run_name, train
+    from lpdt.runs import run_name
+    from lpdt.train.loop import train
     from lpdt.utils import atomic_write_json
 
     cfg = demo_config(out, preset, overrides)

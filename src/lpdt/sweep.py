@@ -57,11 +57,12 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
+from lpdt import registry
 from lpdt.config import Config, config_from_dict, load_yaml, make_config, parse_yaml, saved_run_config, to_dict
 from lpdt.errors import ConfigError, DataError
 from lpdt.executors import EXECUTORS, run_jobs
 from lpdt.methods import METHODS
-from lpdt.runs import read_saved_config
+from lpdt.runs import config_hash, read_metrics, read_run_config, read_saved_config, stage_seconds
 
 _SPEC_KEYS = ("name", "base", "extends", "overrides", "methods", "grid", "family_overrides", "collect", "sweep",
               "description", "include")
@@ -272,8 +273,6 @@ def _read_spec(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
 
 def load_sweep(path: str | Path, overrides: list[str] | None = None, _including: tuple[Path, ...] = ()) -> Sweep:
     """Read a sweep file and build every cell's config (validated: a bad cell fails before any runs)."""
-    from lpdt.runs import config_hash
-
     path = Path(path)
     if not path.is_file():
         here = Path("configs") / "sweeps"
@@ -415,22 +414,21 @@ def cell_state(cell: Cell) -> str:
     A saved config that differs from the cell's is a ConfigError naming the differences; keys the
     saved config lacks (options newer than the run) count as their defaults (:func:`_with_defaults`).
     """
-    from lpdt.learners import foreign_sections, get_learner
-
     run = cell.run_dir
     saved_path = run / "config.yaml"
     if not saved_path.is_file():
         return "new"
     saved = read_saved_config(run)
-    want = to_dict(get_learner(cell.config).resolve(cell.config))
+    want = to_dict(registry.get_learner(cell.config).resolve(cell.config))
     have = _with_defaults(saved_run_config(saved), to_dict(Config()))
     for d in (want, have):  # other learners' option groups shape nothing this run does (nor its name)
-        for sec in foreign_sections(cell.config.model.variant):
+        for sec in registry.foreign_sections(cell.config.model.variant):
             d["model"].pop(sec, None)
-    if "metadt" not in (saved.get("model") or {}) and cell.config.model.variant != "metadt":
-        for d in (want, have):  # written before Meta-DT's evaluation options existed; they do not apply
-            for k in ("metadt_prompt_source", "metadt_own_episodes"):
-                d.get("eval", {}).pop(k, None)
+    for section, keys in registry.foreign_eval_keys(cell.config.model.variant).items():
+        if section not in (saved.get("model") or {}):  # written before that method existed: its eval options
+            for d in (want, have):                      # do not apply (Meta-DT's eval.metadt_*)
+                for k in keys:
+                    d.get("eval", {}).pop(k, None)
     if "method" not in saved:  # run before runs stored their method name: the label is not a difference
         want.pop("method", None)
         have.pop("method", None)
@@ -454,7 +452,7 @@ def cell_state(cell: Cell) -> str:
                             "cell again (its training is kept)")
         return "done"
     if (run / "checkpoints" / "last.json").is_file():  # a damaged pointer: said now, not after other cells ran
-        from lpdt.train.checkpoint import checkpoint_step
+        from lpdt.runs.checkpoint import checkpoint_step
 
         checkpoint_step(run)
     return "stopped"
@@ -478,10 +476,8 @@ def _sizes(cfg: Config) -> tuple[int, int]:
     """A cell's samples per training step (its learner's :meth:`~lpdt.learners.base.Learner.step_batch`: DT
     sequences, CORRO's transitions) and env steps of its evaluation (what its cost scales with)."""
     from lpdt.envs import family_from_config
-    from lpdt.learners import get_learner
-
     fam = family_from_config(cfg)
-    batch = get_learner(cfg).step_batch(cfg, len(fam.train_tasks))
+    batch = registry.get_learner(cfg).step_batch(cfg, len(fam.train_tasks))
     return batch, len(fam.test_tasks) * cfg.eval.episodes * len(cfg.eval.seeds) * fam.max_episode_steps
 
 
@@ -490,8 +486,6 @@ def measured_seconds(run: Path) -> tuple[float, float, float, int] | None:
     seconds of its evaluation, steps)`` from its ``metrics.jsonl`` (the loop's ``steps_per_s`` windows,
     Meta-DT's ``wm_train_s``, a learner stage's ``stage_train_s``) and ``eval/last.json``
     (``timing.rollout_s``); None when the log has no throughput records."""
-    from lpdt.runs import read_metrics, stage_seconds
-
     recs = read_metrics(run / "metrics.jsonl")
     windows = [r for r in recs if isinstance(r.get("steps_per_s"), (int, float)) and r["steps_per_s"] > 0
                and "stage" not in r]
@@ -515,7 +509,6 @@ def neighbour_runs(cells: list[Cell], siblings: bool = False) -> list[Cell]:
     instead (``results/cheetah-cpu/`` beside ``results/cheetah-cpu-r2/``). A folder whose config cannot be
     read is passed over."""
     from lpdt.report.cells import method_label
-    from lpdt.runs import read_run_config
 
     mine = {c.run_dir.resolve() for c in cells}
     studies = {c.run_dir.parent for c in cells}
@@ -567,14 +560,12 @@ def estimate_costs(cells: list[Cell], states: dict[Path, str], neighbours: list[
     A stopped cell counts only its main-stage steps left. It is the cost on the machine that ran those cells,
     under the load it had.
     """
-    from lpdt.learners import get_learner
-
     done: dict[tuple[str, str], list[tuple[float, float, float]]] = {}
     by_backbone: dict[tuple[str, str], list[tuple[str, tuple[float, float, float]]]] = {}
     for c in [*cells, *neighbours]:
         if states.get(c.run_dir, "done") == "done" and (x := _per_sample(c)) is not None:
             done.setdefault((c.method, c.config.family), []).append(x)
-            if (bk := get_learner(c.config).cost_key(c.config)) is not None:
+            if (bk := registry.get_learner(c.config).cost_key(c.config)) is not None:
                 by_backbone.setdefault((bk, c.config.family), []).append((c.method, x))
     sib_x: dict[Path, tuple[str, tuple[float, float, float]]] | None = None  # read on first need
     out: dict[Path, tuple[float, str] | None] = {}
@@ -583,10 +574,10 @@ def estimate_costs(cells: list[Cell], states: dict[Path, str], neighbours: list[
             continue
         basis = done.get((c.method, c.config.family))
         where = f"{len(basis)} finished {c.method} cell(s) on {c.config.family}" if basis else ""
-        bk = get_learner(c.config).cost_key(c.config)
+        bk = registry.get_learner(c.config).cost_key(c.config)
         if not basis and bk is not None and siblings:
             if sib_x is None:
-                sib_x = {s.run_dir: (k, x) for s in siblings if (k := get_learner(s.config).cost_key(s.config))
+                sib_x = {s.run_dir: (k, x) for s in siblings if (k := registry.get_learner(s.config).cost_key(s.config))
                          is not None and (x := _per_sample(s)) is not None}
             sib = [s for s in siblings if s.method == c.method and s.config.family == c.config.family
                    and s.run_dir in sib_x and sib_x[s.run_dir][0] == bk]
@@ -610,7 +601,7 @@ def estimate_costs(cells: list[Cell], states: dict[Path, str], neighbours: list[
             continue
         left = c.config.train.steps
         if states.get(c.run_dir) == "stopped":
-            from lpdt.train.checkpoint import checkpoint_step
+            from lpdt.runs.checkpoint import checkpoint_step
 
             try:
                 left = max(0, left - checkpoint_step(c.run_dir))
@@ -627,7 +618,7 @@ def run_cell(config: dict[str, Any], progress: Any = None) -> dict[str, Any]:
     import torch
 
     from lpdt.eval.evaluate import evaluate_run
-    from lpdt.train.checkpoint import find_checkpoint
+    from lpdt.runs.checkpoint import find_checkpoint
     from lpdt.train.loop import train
 
     cfg = config_from_dict(config)

@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from lpdt.data.sampler import PromptBatchSampler, StateNorm, returns_to_go
+from lpdt.data.arrays import StateNorm, returns_to_go
+from lpdt.methods.dt.sampler import PromptBatchSampler
 from tests.conftest import make_episodes
 
 
@@ -135,7 +136,7 @@ def test_episode_return_to_go_and_prompt_dts_window_before_the_last_step():
 
 def test_evaluation_prompts_are_drawn_as_the_sampler_draws_them():
     """The test-time prompt (``eval.rollout.prompt_window``) has the training sampler's form."""
-    from lpdt.eval.rollout import prompt_window
+    from lpdt.methods.dt.policy import prompt_window
 
     ep = make_episodes((3,), n_eps=1, T=12)[3][0]
     rng = np.random.default_rng(0)

@@ -13,7 +13,8 @@ import lpdt.eval.evaluate as evaluate
 import lpdt.train.loop as loop
 from lpdt.config import make_config
 from lpdt.envs import get_family
-from lpdt.eval.rollout import run_batched
+from lpdt.envs.rollout import run_batched
+from lpdt.runs import load_run
 from tests.eval.test_rollout import ConstantPolicy
 
 TINY = ["train.steps=2", "train.batch_per_task=1", "train.warmup_steps=1", "train.log_every=1",
@@ -41,7 +42,7 @@ def _ant_control(monkeypatch):
 def tiny_run(tmp_path, fake_data, monkeypatch):
     monkeypatch.setattr(evaluate, "load_prompts", fake_data.load_prompts)
     cfg = make_config(overrides=[f"runs_dir={tmp_path}/runs", f"data_dir={tmp_path}/data", "name=tiny", *TINY])
-    return loop.load_run(loop.train(cfg, progress=False))
+    return load_run(loop.train(cfg, progress=False))
 
 
 def test_a_pass_through_wrapper_changes_nothing_and_sees_every_step(tiny_run):

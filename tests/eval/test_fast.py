@@ -7,14 +7,15 @@ import pytest
 import torch
 
 from lpdt.config import BackboneConfig, EvalConfig, ModelConfig
-from lpdt.data.sampler import StateNorm
+from lpdt.data.arrays import StateNorm
 from lpdt.envs import get_family
-from lpdt.eval.fast import FastDTPolicy, FastEDTPolicy, FastReinformerPolicy, supports_fast
-from lpdt.eval.policies import make_policy
-from lpdt.eval.rollout import prompt_window, run_batched
-from lpdt.models.edt import PromptEDT
-from lpdt.models.prompt_dt import PromptDT
-from lpdt.models.reinformer import PromptReinformer
+from lpdt.envs.rollout import run_batched
+from lpdt.eval.evaluate import make_policy
+from lpdt.methods.dt.edt import PromptEDT
+from lpdt.methods.dt.fast import FastDTPolicy, FastEDTPolicy, FastReinformerPolicy, supports_fast
+from lpdt.methods.dt.policy import prompt_window
+from lpdt.methods.dt.prompt_dt import PromptDT
+from lpdt.methods.dt.reinformer import PromptReinformer
 from tests.conftest import make_episodes
 
 K, KP = 6, 3

@@ -7,12 +7,13 @@ import pytest
 
 import lpdt.eval.evaluate as ev
 import lpdt.train.loop as loop
-from lpdt.data.metadt_sampler import episode_errors
-from lpdt.data.sampler import StateNorm
+from lpdt.data.arrays import StateNorm
 from lpdt.envs import get_family
-from lpdt.eval.metadt import MetaDTPolicy, complementary_prompts
-from lpdt.eval.rollout import run_batched
-from lpdt.models.metadt import select_start
+from lpdt.envs.rollout import run_batched
+from lpdt.methods.metadt.model import select_start
+from lpdt.methods.metadt.policy import MetaDTPolicy, complementary_prompts
+from lpdt.methods.metadt.sampler import episode_errors
+from lpdt.runs import load_run
 from tests.models.test_metadt import metadt_cfg, toy_store  # noqa: F401  (fixture)
 
 
@@ -23,7 +24,7 @@ def trained(tmp_path, toy_store, monkeypatch):  # noqa: F811
 
     def make(*extra: str):
         run, model = loop.fit(metadt_cfg(tmp_path, "train.steps=6", "train.lr=3e-3", *extra), progress=False)
-        _, cfg, info = loop.load_run(run)
+        _, cfg, info = load_run(run)
         return model.eval(), cfg, info
     return make
 
@@ -72,8 +73,8 @@ def test_policy_histories_equal_the_samplers_for_a_replayed_episode():
     """Train/test parity: replaying a training episode through the policy gives, at every step, the same
     ``hist_*`` as the sampler builds for the window ending there (states normalised by the same,
     non-trivial norm)."""
-    from lpdt.data.metadt_sampler import MetaDTSampler, histories
-    from lpdt.eval.metadt import blank_window
+    from lpdt.methods.metadt.policy import blank_window
+    from lpdt.methods.metadt.sampler import MetaDTSampler, histories
     from tests.models.test_metadt import toy_data
 
     eps, prompts = toy_data([0, 1], n_eps=2, n_prompts=1)
@@ -149,7 +150,7 @@ def test_evaluate_zero_shot_runs_without_a_prompt(trained, monkeypatch):
 
 def test_evaluate_with_own_rollouts_spends_a_reported_budget(trained, toy_store):  # noqa: F811
     """eval.metadt_prompt_source=own (Meta-DT's code): prompts come from prompt-free rollouts, not the demos."""
-    from lpdt.eval.metadt import own_rollout_prompts
+    from lpdt.methods.metadt.policy import own_rollout_prompts
 
     model, cfg, info = trained()
     ecfg = loop.replace(cfg.eval, episodes=1, seeds=(0,), metadt_prompt_source="own", metadt_own_episodes=2)
@@ -170,7 +171,7 @@ def test_evaluate_with_own_rollouts_spends_a_reported_budget(trained, toy_store)
 def test_own_rollout_prompt_comes_from_one_of_the_3_best_episodes(trained, monkeypatch):
     """eval.metadt_prompt_source=own: of 6 own episodes with known, distinct returns, the window is cut
     from one of the 3 best (never from the 3 worst), whatever the draw among them."""
-    import lpdt.eval.metadt as em
+    import lpdt.methods.metadt.policy as em
 
     model, cfg, info = trained()
     ecfg = loop.replace(cfg.eval, episodes=1, seeds=(0,), metadt_prompt_source="own", metadt_own_episodes=6)
@@ -216,7 +217,7 @@ def test_own_rollout_results_are_saved_beside_the_demo_results(tmp_path, toy_sto
     monkeypatch.setattr(ev, "check_task_params", lambda *a, **k: None)
     monkeypatch.setattr(ev, "reference_returns", lambda *a, **k: None)
     run = loop.train(metadt_cfg(tmp_path, "train.steps=2"), progress=False)
-    _, cfg, _ = loop.load_run(run)
+    _, cfg, _ = load_run(run)
     ev.evaluate_run(run, loop.replace(cfg.eval, episodes=1, seeds=(0,)), device="cpu")
     ev.evaluate_run(run, loop.replace(cfg.eval, episodes=1, seeds=(0,), metadt_prompt_source="own",
                                       metadt_own_episodes=1), device="cpu")

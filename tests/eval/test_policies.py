@@ -7,10 +7,11 @@ import pytest
 import torch
 
 from lpdt.config import EvalConfig, ModelConfig
-from lpdt.data.sampler import StateNorm
+from lpdt.data.arrays import StateNorm
 from lpdt.envs import get_family
-from lpdt.eval.policies import EDTPolicy, ReinformerPolicy, make_policy
-from lpdt.eval.rollout import DTPolicy, prompt_window, run_batched
+from lpdt.envs.rollout import run_batched
+from lpdt.eval.evaluate import make_policy
+from lpdt.methods.dt.policy import DTPolicy, EDTPolicy, ReinformerPolicy, prompt_window
 from tests.conftest import make_episodes
 
 K = 6

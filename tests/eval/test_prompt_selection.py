@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 import lpdt.eval.evaluate as evaluate
-import lpdt.eval.prompt_selection as prompt_selection
+import lpdt.methods.dt.prompt_selection as prompt_selection
 import lpdt.train.loop as loop
 from lpdt.config import make_config
 from lpdt.errors import ConfigError
-from lpdt.eval.prompt_selection import SELECT_SEED_OFFSET, draw_candidates, select_prompts
+from lpdt.methods.dt.prompt_selection import SELECT_SEED_OFFSET, draw_candidates, select_prompts
 from tests.conftest import make_episodes
 
 

@@ -1,9 +1,10 @@
 import numpy as np
 import torch
 
-from lpdt.data.sampler import StateNorm, returns_to_go
+from lpdt.data.arrays import StateNorm, returns_to_go
 from lpdt.envs import get_family
-from lpdt.eval.rollout import DTPolicy, RandomPolicy, prompt_window, run_batched
+from lpdt.envs.rollout import RandomPolicy, run_batched
+from lpdt.methods.dt.policy import DTPolicy, prompt_window
 from tests.conftest import make_episodes
 
 

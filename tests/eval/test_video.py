@@ -15,7 +15,7 @@ import pytest
 import lpdt.eval.evaluate as evaluate
 from lpdt.config import make_config
 from lpdt.envs import get_family
-from lpdt.eval.rollout import run_batched
+from lpdt.envs.rollout import run_batched
 from lpdt.eval.video import GL_HINT, EpisodeRecorder, task_tag
 from tests.eval.test_evaluate import tiny_run  # noqa: F401 - the fixture
 from tests.eval.test_rollout import ConstantPolicy
@@ -86,7 +86,7 @@ def test_mujoco_video_renders_the_agent_off_screen(tmp_path: Path) -> None:
     script = textwrap.dedent(f"""
         import numpy as np
         from lpdt.envs import get_family
-        from lpdt.eval.rollout import run_batched
+        from lpdt.envs.rollout import run_batched
         from lpdt.eval.video import EpisodeRecorder
         from tests.eval.test_rollout import ConstantPolicy
         fam = get_family("cheetah_dir")

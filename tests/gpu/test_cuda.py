@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import torch
 
+import lpdt.methods.dt.learner as dtl
 import lpdt.train.loop as loop
 from lpdt.collect.policy import Policy, rollout
 from lpdt.collect.sac_ensemble import train_ensemble
@@ -61,7 +62,7 @@ def test_fused_adamw_on_cuda_matches_the_unfused_step(tmp_path, fake_data) -> No
                       for g in opt.param_groups]
             opt = torch.optim.AdamW(groups, lr=cfg.train.lr, foreach=False, fused=False)
         for _ in range(3):
-            loop.train_step(cfg, model, batch, opt, [p for p in model.parameters() if p.requires_grad],
+            dtl.train_step(cfg, model, batch, opt, [p for p in model.parameters() if p.requires_grad],
                             torch.device(DEVICE))
         models.append(model)
         opts.append(opt)

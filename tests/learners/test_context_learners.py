@@ -14,7 +14,8 @@ import torch
 import lpdt.train.loop as loop
 from lpdt.config import make_config
 from lpdt.learners import get_learner
-from lpdt.learners.context_rl import ContextSampler, TransitionTable, context_of, episode_transitions
+from lpdt.methods.context.common import ContextSampler, TransitionTable, context_of, episode_transitions
+from lpdt.runs import load_run
 from tests.conftest import point_episodes
 
 TINY = {
@@ -75,7 +76,7 @@ def test_train_then_load_gives_identical_actions_and_eval_runs(tmp_path, point_d
     assert [r["step"] for r in main] == [2, 4, 6] and all(np.isfinite(r["loss"]) for r in main)
     params = json.loads((run / "params.json").read_text())
     assert params["transformer_trainable"] == 0 and params["trainable"] > 0 and params["actor"] > 0
-    reloaded, saved_cfg, info = loop.load_run(run)
+    reloaded, saved_cfg, info = load_run(run)
     ctx = [context_of([point_data[1][t][0]]) for t in (45, 46)]
     obs = np.random.default_rng(0).normal(0, 0.5, (2, 2)).astype(np.float32)
     acts = []
@@ -187,7 +188,7 @@ def test_csro_own_protocol_explores_then_reports_the_last_episode(tmp_path, poin
     explorations run (40 transitions per env), random actions while eval steps + t < 30, budget 2*3-1 = 5."""
     from lpdt.envs import get_family
     from lpdt.eval.evaluate import evaluate_model, result_label
-    from lpdt.learners import csro as cs
+    from lpdt.methods.context import csro as cs
 
     cfg = _cfg(tmp_path, "csro")
     sampler, info = loop.make_sampler(cfg)
@@ -216,6 +217,6 @@ def test_csro_own_protocol_explores_then_reports_the_last_episode(tmp_path, poin
     # 5 test tasks x 2 episodes; each env: 2 explorations + 2 evaluations + the last exploration before the reported one
     assert res["csro_context"] == "own" and res["online_episodes_used"] == 5 * 2 * 5
     assert res["online_episodes_per_task"] == 2 * 5 and res["timing"]["prompt_s"][0] > 0
-    assert result_label(ecfg, res) == "last_own"
+    assert result_label(cfg, ecfg) == "last_own"
     with pytest.raises(Exception, match="csro_own_steps"):
         cs.explore_contexts(model, fam, [45], loop.replace(ecfg, csro_own_steps=20), 0, "cpu")

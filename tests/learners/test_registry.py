@@ -7,20 +7,22 @@ import sys
 
 import pytest
 
-from lpdt.config import _CHOICES, ModelConfig, make_config
+from lpdt import registry
+from lpdt.config import ModelConfig, allowed, make_config
 from lpdt.errors import ConfigError
-from lpdt.learners import LEARNERS, foreign_sections, get_learner, model_sections
+from lpdt.registry import foreign_sections, get_learner
 
 
 def test_every_variant_has_exactly_its_learner():
-    get_learner("dt")  # loads the registry
-    assert sorted(LEARNERS) == sorted(_CHOICES["model.variant"])
+    LEARNERS = {v: get_learner(v) for v in registry.variants()}  # noqa: N806
+    assert allowed("model.variant") == "one of " + ", ".join(registry.variants())
+    assert sorted(LEARNERS) == ["corro", "csro", "dt", "edt", "metadt", "reinformer"]
     for name, learner in LEARNERS.items():
         assert learner.variant == name
 
 
 def test_an_unknown_variant_is_one_clear_error_not_a_fallback(monkeypatch):
-    from lpdt.eval.policies import make_policy
+    from lpdt.eval.evaluate import make_policy
 
     with pytest.raises(ConfigError, match="has no learner; known: corro, csro, dt"):
         get_learner("magic")
@@ -31,12 +33,13 @@ def test_an_unknown_variant_is_one_clear_error_not_a_fallback(monkeypatch):
 
 
 def test_each_learner_owns_its_option_group():
-    assert set(model_sections()) == {"metadt", "corro", "csro"}
+    assert set(registry.sections()) == {"metadt", "corro", "csro"}
     assert foreign_sections("dt") == ("metadt", "corro", "csro")
     assert foreign_sections("metadt") == ("corro", "csro") and foreign_sections("csro") == ("metadt", "corro")
 
 
-@pytest.mark.parametrize("module", ["lpdt.eval.evaluate", "lpdt.train.worldmodel", "lpdt.runs", "lpdt.report.build"])
+@pytest.mark.parametrize("module", ["lpdt.eval.evaluate", "lpdt.methods.metadt.worldmodel", "lpdt.runs",
+                                    "lpdt.report.build"])
 def test_evaluation_and_stages_do_not_import_the_training_loop(module):
     """The run-folder protocol lives in lpdt.runs: reading or evaluating a run never imports train/loop.py."""
     code = f"import sys, {module}; sys.exit('lpdt.train.loop' in sys.modules)"

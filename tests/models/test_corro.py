@@ -11,7 +11,7 @@ import pytest
 import torch
 from torch import nn
 
-from lpdt.models.corro import (
+from lpdt.methods.context.corro_model import (
     AttentionAggregator,
     TransitionCVAE,
     TransitionEncoder,
@@ -19,7 +19,7 @@ from lpdt.models.corro import (
     corro_infonce,
     reward_randomisation_negatives,
 )
-from lpdt.models.sac import TanhGaussianActor, TwinQ, ValueNet, mlp, sac_losses, soft_update
+from lpdt.methods.context.sac import TanhGaussianActor, TwinQ, ValueNet, mlp, sac_losses, soft_update
 
 OBS, ACT = 3, 2
 

@@ -10,7 +10,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from lpdt.models.csro import (
+from lpdt.methods.context.csro_model import (
     CLUB,
     CSROEncoder,
     DualKLCritic,

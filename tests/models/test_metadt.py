@@ -12,10 +12,17 @@ import pytest
 import torch
 
 from lpdt.config import make_config
-from lpdt.data.sampler import StateNorm
+from lpdt.data.arrays import StateNorm
 from lpdt.data.storage import Episode
 from lpdt.envs import get_family
-from lpdt.models.metadt import MetaDT, WorldModel, history_offsets, segment_scores, select_start, world_model_loss
+from lpdt.methods.metadt.model import (
+    MetaDT,
+    WorldModel,
+    history_offsets,
+    segment_scores,
+    select_start,
+    world_model_loss,
+)
 
 
 def walk(goal: np.ndarray, task: int, T: int, action) -> Episode:  # noqa: ANN001
@@ -101,7 +108,7 @@ def test_selection_picks_the_highest_error_window():
 
 def test_sampler_prompt_is_the_world_models_worst_window(tmp_path, toy_store):
     import lpdt.train.loop as loop
-    from lpdt.data.metadt_sampler import episode_errors
+    from lpdt.methods.metadt.sampler import episode_errors
 
     cfg = metadt_cfg(tmp_path)
     sampler, info = loop.make_sampler(cfg)
@@ -129,8 +136,8 @@ def test_world_model_loss_falls_and_representation_separates_unseen_tasks():
     """Train the world model on 45 tasks' random walks (the task is only in the rewards): its loss falls, and
     a probe on z tells the 5 unseen test tasks apart on held-out episodes far above chance and above the
     same probe on the untrained encoder."""
-    from lpdt.config import MetaDTConfig
-    from lpdt.data.metadt_sampler import MetaDTSampler, episode_transitions, to_torch
+    from lpdt.methods.metadt.config import MetaDTConfig
+    from lpdt.methods.metadt.sampler import MetaDTSampler, episode_transitions, to_torch
 
     h = 4
     mcfg = MetaDTConfig(context_dim=8, context_hidden=48, horizon=h)
@@ -231,7 +238,7 @@ def test_no_prompt_batches_have_no_prompt_tokens(tmp_path, toy_store):
 
 def test_histories_are_the_previous_transitions_of_the_same_episode(tmp_path, toy_store):
     import lpdt.train.loop as loop
-    from lpdt.data.metadt_sampler import histories
+    from lpdt.methods.metadt.sampler import histories
 
     cfg = metadt_cfg(tmp_path)
     sampler, _ = loop.make_sampler(cfg)
@@ -269,7 +276,7 @@ def test_metadt_is_a_promptdt_with_a_frozen_world_model():
 
 def test_sampler_proportional_draw_follows_the_window_scores():
     """The sampler's vectorised ∝-error draw (select=proportional): valid windows only, in proportion."""
-    from lpdt.data.metadt_sampler import MetaDTSampler
+    from lpdt.methods.metadt.sampler import MetaDTSampler
 
     eps, prompts = toy_data([0, 1], n_eps=1, n_prompts=1)
     s = MetaDTSampler(eps, prompts, [0, 1], horizon=2, select="proportional", context_len=4, prompt_len=3,

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from lpdt.config import BackboneConfig, ModelConfig
-from lpdt.models.prompt_dt import PromptDT
+from lpdt.methods.dt.prompt_dt import PromptDT
 
 OBS, ACT, K, KP = 5, 3, 4, 3
 

@@ -12,10 +12,11 @@ from safetensors.torch import load_file
 import lpdt.train.loop as loop
 from lpdt.config import BackboneConfig, ModelConfig, make_config
 from lpdt.errors import ConfigError
-from lpdt.models.edt import PromptEDT, expand_lengths, history_lengths, truncate_history
-from lpdt.models.prompt_dt import PromptDT, StepEmbedding
-from lpdt.models.reinformer import PromptReinformer
-from lpdt.train.checkpoint import checkpoint_state, find_checkpoint
+from lpdt.methods.dt.edt import PromptEDT, expand_lengths, history_lengths, truncate_history
+from lpdt.methods.dt.prompt_dt import PromptDT, StepEmbedding
+from lpdt.methods.dt.reinformer import PromptReinformer
+from lpdt.runs import load_run
+from lpdt.runs.checkpoint import checkpoint_state, find_checkpoint
 from tests.models.test_prompt_dt import ACT, KP, OBS, K, batch
 
 HIDDEN = 24
@@ -182,7 +183,7 @@ def test_variant_trains(
     assert len(lines) == 3 and (variant == "dt") == ("return_loss" not in lines[0])
     stored = load_file(str(find_checkpoint(run) / "model.safetensors"))
     assert not any(k.startswith("prompt_embed.lm.") for k in stored)
-    m1, cfg1, info = loop.load_run(run)  # exact reload: tests/train/test_roundtrip.py
+    m1, cfg1, info = load_run(run)  # exact reload: tests/train/test_roundtrip.py
     assert type(m1).__name__ == {"dt": "PromptDT", "reinformer": "PromptReinformer", "edt": "PromptEDT"}[variant]
     fresh = loop.build_model(cfg1, info).eval()
     if variant != "dt":  # the return head trained too

@@ -9,11 +9,13 @@ import numpy as np
 import pytest
 
 import lpdt.eval.evaluate as evaluate
+import lpdt.methods.dt.learner as dtl
 import lpdt.train.loop as loop
 from lpdt.cli import main
 from lpdt.config import make_config
 from lpdt.data.references import normalized_score
 from lpdt.errors import ConfigError
+from lpdt.runs import load_run
 
 TINY = ["train.steps=4", "train.batch_per_task=1", "train.warmup_steps=2", "train.log_every=2",
         "train.ckpt_every=2", "model.backbone.n_layer=1", "model.backbone.hidden=24", "model.backbone.n_head=3",
@@ -33,8 +35,8 @@ def test_train_eval_report_two_seeds(tmp_path: Path, fake_data, monkeypatch: pyt
                                      f"train.seed={seed}", *TINY])
         trained.append(loop.train(cfg, progress=False))
         params = json.loads((trained[-1] / "params.json").read_text())
-        model, _, _ = loop.load_run(trained[-1])
-        assert params == {**loop.param_counts(model), "device": "cpu"}
+        model, _, _ = load_run(trained[-1])
+        assert params == {**dtl.param_counts(model), "device": "cpu"}
     # without a manifest the references cannot be had: the eval file says so instead of failing
     res = evaluate.evaluate_run(trained[0], ecfg, device="cpu", save=False)
     assert res["references"] is None and "no manifest" in res["references_note"]

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from lpdt.config import ModelConfig
-from lpdt.train.losses import expectile_loss, masked_action_mse, total_loss
+from lpdt.methods.dt.losses import expectile_loss, masked_action_mse, total_loss
 
 PRED = torch.tensor([[1.0, 3.0], [2.0, 0.0]])
 TARGET = torch.tensor([[2.0, 1.0], [2.0, 5.0]])

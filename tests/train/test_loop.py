@@ -6,10 +6,13 @@ import numpy as np
 import pytest
 import torch
 
+import lpdt.methods.dt.learner as dtl
 import lpdt.train.loop as loop
 from lpdt.config import make_config
 from lpdt.errors import ConfigError, DataError
-from lpdt.train.checkpoint import find_checkpoint, save_checkpoint
+from lpdt.methods.dt.losses import total_loss
+from lpdt.runs import load_run
+from lpdt.runs.checkpoint import find_checkpoint, save_checkpoint
 from tests.conftest import make_episodes
 
 
@@ -50,7 +53,7 @@ def test_one_step_changes_every_trainable_tensor(tmp_path, fake_data, reg):
     before = {n: p.detach().clone() for n, p in model.named_parameters()}
     opt = loop.make_optimizer(model, cfg)
     batch = sampler.sample_torch()
-    loss, _ = loop.total_loss(model(batch), batch, cfg.model)
+    loss, _ = total_loss(model(batch), batch, cfg.model)
     loss.backward()
     opt.step()
     for n, p in model.named_parameters():
@@ -73,7 +76,7 @@ def test_separate_lm_learning_rate_is_applied(tmp_path, fake_data):
     lm_ids = {id(p) for p in model.backbone.parameters()}
     new_group = next(g for g in opt.param_groups if g["name"] == "new")
     assert not any(id(p) in lm_ids for p in new_group["params"])
-    sched = loop.warmup_schedule(opt, 4)
+    sched = dtl.warmup_schedule(opt, 4)
     opt.step()
     sched.step()
     lrs = {g["name"]: g["lr"] for g in opt.param_groups}
@@ -179,7 +182,7 @@ def test_cuda_resume_continues_the_same_loss_curve(tmp_path, fake_data):
 
 def test_cuda_rng_state_is_saved_and_restored(tmp_path, fake_data, monkeypatch):
     """CPU-only machines: the CUDA RNG path is exercised with a stand-in torch.cuda."""
-    import lpdt.train.checkpoint as ck
+    import lpdt.runs.checkpoint as ck
 
     cfg = tiny_cfg(tmp_path)
     sampler, info = loop.make_sampler(cfg)
@@ -207,7 +210,7 @@ def test_checkpoint_write_is_atomic(tmp_path, fake_data, monkeypatch):
     cfg = tiny_cfg(tmp_path)
     sampler, info = loop.make_sampler(cfg)
     model = loop.build_model(cfg, info)
-    import lpdt.train.checkpoint as ck
+    import lpdt.runs.checkpoint as ck
 
     def boom(*a, **k):
         raise OSError("disk full")
@@ -225,7 +228,7 @@ def test_corrupt_checkpoint_is_a_clear_error(tmp_path, fake_data):
     run = loop.train(tiny_cfg(tmp_path), progress=False)
     (find_checkpoint(run) / "model.safetensors").write_bytes(b"garbage")
     with pytest.raises(DataError, match="unreadable"):
-        loop.load_run(run)
+        load_run(run)
 
 
 def test_tensorboard_is_opt_in(tmp_path, fake_data):
@@ -244,7 +247,7 @@ def test_runs_record_their_task_params_and_old_run_json_still_loads(tmp_path, fa
     assert saved["task_params"]["45"] == get_family("point_robot").task_params(45) and saved["tasks_file"] is None
     old = {k: v for k, v in saved.items() if k not in ("task_params", "tasks_file")}  # a run.json of before
     (run / "run.json").write_text(json.dumps(old))
-    _, _, info = loop.load_run(run)
+    _, _, info = load_run(run)
     assert info.task_params == {} and info.tasks_file is None
 
 
@@ -396,25 +399,25 @@ def test_damaged_run_files_are_one_error_naming_the_file_and_the_fix(tmp_path, f
     good = ptr.read_text()
     ptr.write_text('{"step": 6, "pa')  # torn
     with pytest.raises(DataError, match=r"last.json is damaged .*eval.checkpoint=6 \(saved: 3, 6\)"):
-        loop.load_run(run)
+        load_run(run)
     log = (run / "metrics.jsonl").read_text()
     with pytest.raises(DataError, match="last.json is damaged"):
         loop.train(loop.resume_config(run, ["train.steps=9"]), resume=True, progress=False)
     assert (run / "metrics.jsonl").read_text() == log
     ptr.write_text(json.dumps({"step": 7, "path": "step_00000007"}))  # points at a folder that is gone
     with pytest.raises(DataError, match=r"step_00000007, which is gone; evaluate a saved step with eval.checkpoint=6"):
-        loop.load_run(run)
+        load_run(run)
     ptr.write_text(good)
     (find_checkpoint(run) / "model.safetensors").write_bytes(b"garbage")
     with pytest.raises(DataError, match=r"unreadable .*eval.checkpoint=3 \(saved: 3\).*"
                                         r'write {"step": 3, "path": "step_00000003"}'):
-        loop.load_run(run)
+        load_run(run)
     (run / "run.json").write_text('{"family": "po')
     with pytest.raises(DataError, match=r"run.json is damaged .*lpdt train --resume"):
-        loop.load_run(run)
+        load_run(run)
     (run / "config.yaml").write_text("model: 3\n")  # valid YAML, not a config
     with pytest.raises(DataError, match=r"config.yaml: not a valid run config \(model is a section"):
-        loop.load_run(run)
+        load_run(run)
 
 
 def test_a_damaged_training_state_refuses_the_resume_and_changes_nothing(tmp_path, fake_data):

@@ -3,8 +3,8 @@ import math
 import torch
 
 from lpdt.config import ModelConfig
-from lpdt.models.regularizers import classifier_loss, infonce_loss
-from lpdt.train.losses import masked_action_mse, total_loss
+from lpdt.methods.dt.losses import masked_action_mse, total_loss
+from lpdt.methods.dt.regularizers import classifier_loss, infonce_loss
 
 
 def test_masked_action_mse_by_hand():

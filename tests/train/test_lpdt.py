@@ -5,7 +5,9 @@ import torch
 from safetensors.torch import load_file
 
 import lpdt.train.loop as loop
-from lpdt.train.checkpoint import find_checkpoint
+from lpdt.methods.dt.losses import total_loss
+from lpdt.runs import load_run
+from lpdt.runs.checkpoint import find_checkpoint
 from tests.train.test_loop import assert_timestep_rows_trained, tiny_cfg
 
 
@@ -42,7 +44,7 @@ def test_one_step_trains_exactly_the_trainable_set(tmp_path, fake_data, lm_dirs,
     for _ in range(2):  # LoRA B starts at 0, so A moves only from the second step
         batch = sampler.sample_torch()
         batches.append(batch)
-        loss, _ = loop.total_loss(model(batch), batch, cfg.model)
+        loss, _ = total_loss(model(batch), batch, cfg.model)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -64,8 +66,8 @@ def test_lora_checkpoint_holds_no_frozen_weights_and_reloads_exactly(tmp_path, f
     assert bb and all("lora_" in k or k.endswith("c_attn.base.bias") for k in bb), "only adapters are stored"
     sampler, _ = loop.make_sampler(cfg)
     batch = sampler.sample_torch()
-    a, _, _ = loop.load_run(run)  # exact reload: tests/train/test_roundtrip.py
-    b, _, _ = loop.load_run(run)
+    a, _, _ = load_run(run)  # exact reload: tests/train/test_roundtrip.py
+    b, _, _ = load_run(run)
     # the trained adapters matter: zeroing them changes the output
     with torch.no_grad():
         for n, p in b.named_parameters():

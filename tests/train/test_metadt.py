@@ -9,7 +9,8 @@ import torch
 
 import lpdt.train.loop as loop
 from lpdt.errors import ConfigError
-from lpdt.train.checkpoint import find_checkpoint
+from lpdt.runs import load_run
+from lpdt.runs.checkpoint import find_checkpoint
 from tests.models.test_metadt import metadt_cfg, toy_store  # noqa: F401  (fixture)
 
 
@@ -21,9 +22,9 @@ def test_both_stages_run_log_and_checkpoint(tmp_path, toy_store):  # noqa: F811
     run = loop.train(metadt_cfg(tmp_path), progress=False)
     recs = _records(run)
     wm = [r for r in recs if r.get("stage") == "worldmodel" and "wm_loss" in r]
-    assert [r["wm_step"] for r in wm] == [2, 4, 6] and all(r["step"] == 0 for r in wm)
-    assert {"wm_reward_mse", "wm_state_mse", "wm_steps_per_s"} <= set(wm[0])
-    assert [r for r in recs if "wm_train_s" in r][-1]["wm_train_s"] > 0
+    assert [r["stage_step"] for r in wm] == [2, 4, 6] and all(r["step"] == 0 for r in wm)
+    assert {"wm_reward_mse", "wm_state_mse", "stage_steps_per_s"} <= set(wm[0])  # the shared stage runner's keys
+    assert [r for r in recs if "stage_train_s" in r][-1]["stage_train_s"] > 0
     assert [r["step"] for r in recs if "loss" in r] == [1, 2, 3, 4]  # the policy's own records
     assert find_checkpoint(run / "worldmodel").name == "step_00000006"
     params = json.loads((run / "params.json").read_text())
@@ -38,7 +39,7 @@ def test_checkpoint_round_trip_gives_identical_outputs(tmp_path, toy_store, lm_d
     cfg = metadt_cfg(tmp_path, "train.steps=3", "train.lr=1e-2", *extra)
     run, live = loop.fit(cfg, progress=False)
     live.eval()
-    reloaded, saved_cfg, info = loop.load_run(run)
+    reloaded, saved_cfg, info = load_run(run)
     sampler, _ = loop.make_sampler(saved_cfg)
     sampler.set_world(reloaded.world)
     batch = sampler.sample_torch()
@@ -62,7 +63,7 @@ def test_resume_continues_both_stages_exactly(tmp_path, toy_store):  # noqa: F81
         return [r["loss"] for r in recs if "loss" in r], [r["wm_loss"] for r in recs if "wm_loss" in r]
 
     assert losses(part) == losses(full)
-    assert sum("wm_train_s" in r for r in _records(part)) == 1
+    assert sum("stage_train_s" in r for r in _records(part)) == 1
 
 
 def test_world_model_stage_resumes_from_its_checkpoint(tmp_path, toy_store):  # noqa: F811
@@ -71,7 +72,7 @@ def test_world_model_stage_resumes_from_its_checkpoint(tmp_path, toy_store):  # 
     part_cfg = metadt_cfg(tmp_path, "name=part", "model.metadt.wm_steps=6")
     run = loop.Path(part_cfg.runs_dir) / "part"
 
-    import lpdt.train.worldmodel as wmod
+    import lpdt.learners.stage as wmod  # the stage runner saves the world model's checkpoints
 
     real = wmod.save_checkpoint
 

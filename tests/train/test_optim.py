@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 import torch
 
+import lpdt.methods.dt.learner as dtl
 import lpdt.train.loop as loop
 from lpdt.config import make_config
+from lpdt.methods.dt.losses import total_loss
 from tests.train.test_loop import tiny_cfg
 
 
@@ -86,9 +88,9 @@ def test_train_step_does_not_sync(tmp_path, fake_data) -> None:
     batch = sampler.sample_torch()
     with torch.no_grad():
         torch.manual_seed(0)
-        _, ref = loop.total_loss(model(batch), batch, cfg.model)
+        _, ref = total_loss(model(batch), batch, cfg.model)
     torch.manual_seed(0)
-    parts, gnorm = loop.train_step(cfg, model, batch, opt, [p for p in model.parameters() if p.requires_grad],
+    parts, gnorm = dtl.train_step(cfg, model, batch, opt, [p for p in model.parameters() if p.requires_grad],
                                    torch.device("cpu"))
     assert all(torch.is_tensor(v) and v.ndim == 0 and not v.requires_grad for v in parts.values())
     assert torch.is_tensor(gnorm) and float(gnorm) > 0
@@ -104,7 +106,7 @@ def _fixed_batch_losses(tmp_path, amp: str, steps: int = 80, device: str = "cpu"
     opt = loop.make_optimizer(model, cfg)
     batch = sampler.sample_torch(device)
     trainable = [p for p in model.parameters() if p.requires_grad]
-    return [float(loop.train_step(cfg, model, batch, opt, trainable, torch.device(device))[0]["loss"])
+    return [float(dtl.train_step(cfg, model, batch, opt, trainable, torch.device(device))[0]["loss"])
             for _ in range(steps)]
 
 
@@ -126,7 +128,7 @@ def test_bf16_run_logs_finite_losses(tmp_path, fake_data) -> None:
 
 def test_bf16_autocast_really_runs_matmuls_in_bf16(tmp_path, fake_data) -> None:
     cfg = make_config(overrides=["train.amp=bf16"])
-    ctx = loop._autocast(cfg, torch.device("cpu"))
+    ctx = dtl._autocast(cfg, torch.device("cpu"))
     with ctx:
         y = torch.nn.Linear(4, 3)(torch.randn(2, 4))
     assert y.dtype == torch.bfloat16
@@ -135,7 +137,7 @@ def test_bf16_autocast_really_runs_matmuls_in_bf16(tmp_path, fake_data) -> None:
 def test_resuming_a_checkpoint_with_other_optimiser_groups_is_one_clear_error(tmp_path, fake_data) -> None:
     """A run begun before decay / no-decay groups (2 groups) cannot load into 4: one DataError, not a traceback."""
     from lpdt.errors import DataError
-    from lpdt.train.checkpoint import load_training_state, save_checkpoint
+    from lpdt.runs.checkpoint import load_training_state, save_checkpoint
 
     cfg = tiny_cfg(tmp_path)
     _, info = loop.make_sampler(cfg)

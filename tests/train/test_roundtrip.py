@@ -10,7 +10,8 @@ import torch
 from safetensors.torch import load_file
 
 import lpdt.train.loop as loop
-from lpdt.train.checkpoint import find_checkpoint
+from lpdt.runs import load_run
+from lpdt.runs.checkpoint import find_checkpoint
 from tests.train.test_loop import tiny_cfg
 
 VARIANTS = {
@@ -52,7 +53,7 @@ def test_trained_model_equals_reloaded_model(tmp_path, fake_data, lm_dirs, name)
     cfg = tiny_cfg(tmp_path, "train.steps=3", "train.lr=1e-2", *_overrides(VARIANTS[name], lm_dirs))
     run, live = loop.fit(cfg, progress=False)
     live.eval()
-    reloaded, saved_cfg, info = loop.load_run(run)
+    reloaded, saved_cfg, info = load_run(run)
     sampler, _ = loop.make_sampler(saved_cfg)
     batch = sampler.sample_torch()
     with torch.no_grad():

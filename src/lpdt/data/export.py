@@ -35,9 +35,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from lpdt.data.layout import PROMPT, QUALITIES, _code_version, _jsonable, family_slug, sha256_file
+from lpdt.data.layout import PROMPT, QUALITIES, _code_version, _jsonable, family_slug
 from lpdt.data.storage import Episode
 from lpdt.errors import ConfigError, DataError
+from lpdt.utils import sha256_file
 
 if TYPE_CHECKING:
     from lpdt.envs.base import TaskFamily

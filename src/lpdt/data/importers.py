@@ -221,7 +221,7 @@ def import_promptdt_dir(src: str | Path, data_dir: str | Path, fam: TaskFamily, 
     _prepare(data_dir, fam)
 
     def rec(p: Path) -> dict[str, Any]:
-        from lpdt.data.layout import sha256_file
+        from lpdt.utils import sha256_file
 
         return {"source": "promptdt_pickle", "source_file": p.name, "source_sha256": sha256_file(p)}
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import threading
@@ -15,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from lpdt.errors import ConfigError
+from lpdt.utils import sha256_file  # noqa: F401  (the manifest's checksums; data.storage reads it from here too)
 
 QUALITIES = ("medium", "expert", "mixed", "replay")
 PROMPT = "prompt"
@@ -83,15 +83,6 @@ def minari_datasets_path(path: str | Path) -> Iterator[Path]:
                 os.environ.pop("MINARI_DATASETS_PATH", None)
             else:
                 os.environ["MINARI_DATASETS_PATH"] = old
-
-
-def sha256_file(path: str | Path) -> str:
-    """Hex sha256 of a file, read in 1 MiB blocks."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 @lru_cache(maxsize=1)

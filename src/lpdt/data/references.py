@@ -16,7 +16,7 @@ an import, and read back afterwards (:func:`reference_returns`). A cached expert
 data file changed since (re-collected) and any number made under another protocol are recomputed.
 
 The random policy follows :func:`lpdt.eval.evaluate.random_reference`: uniform actions in the
-action box, one :func:`~lpdt.eval.rollout.run_batched` over all the asked tasks × episodes, for
+action box, one :func:`~lpdt.envs.rollout.run_batched` over all the asked tasks × episodes, for
 each seed of :data:`REFERENCE_SEEDS`; a task's number is the mean over seeds of its mean episode
 return. (Env seeds and the action stream follow the position in the batch, so a task's number
 depends on which tasks were computed together only through sampling noise.)
@@ -53,7 +53,7 @@ def reference_protocol() -> dict[str, Any]:
 
 def random_returns(family: TaskFamily, tasks: Sequence[int]) -> dict[int, float]:
     """Mean return of a uniform random policy per task (the protocol of ``random_reference``)."""
-    from lpdt.eval.rollout import RandomPolicy, run_batched  # lazily: lpdt.eval imports lpdt.data
+    from lpdt.envs.rollout import RandomPolicy, run_batched  # lazily: lpdt.eval imports lpdt.data
 
     tasks = [int(t) for t in tasks]
     low, high = family.action_bounds()

@@ -54,9 +54,9 @@ from lpdt.data.layout import (  # noqa: F401  (re-exported: the storage API)
     family_slug,
     minari_datasets_path,
     minari_root,
-    sha256_file,
 )
 from lpdt.errors import ConfigError, DataError
+from lpdt.utils import sha256_file
 
 if TYPE_CHECKING:
     from lpdt.envs.base import TaskFamily

@@ -94,8 +94,8 @@ class TaskFamily(ABC):
 
         The file needs one entry per task id (``n_tasks``), else :class:`lpdt.errors.ConfigError`.
         """
-        from lpdt.data.layout import sha256_file
         from lpdt.envs.tasks_file import read_tasks_file
+        from lpdt.utils import sha256_file
 
         if not self.param_name:
             from lpdt.errors import ConfigError

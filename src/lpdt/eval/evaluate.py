@@ -32,15 +32,15 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
-from lpdt.config import Config, EvalConfig
+from lpdt.config import Config, EvalConfig, ModelConfig
+from lpdt.data.arrays import StateNorm
 from lpdt.data.references import reference_returns
-from lpdt.data.sampler import StateNorm
 from lpdt.data.storage import check_task_params, episodes_digest, load_episodes, load_prompts
 from lpdt.envs import family_from_config, get_family
 from lpdt.envs.base import TaskFamily
+from lpdt.envs.rollout import Policy, RandomPolicy, run_batched
 from lpdt.envs.tasks_file import first_mismatch
 from lpdt.errors import ConfigError, DataError
-from lpdt.eval.rollout import Policy, RandomPolicy, run_batched
 from lpdt.learners import get_learner
 from lpdt.runs import RunInfo, load_run
 from lpdt.utils import atomic_write_json, device_name, resolve_device
@@ -79,18 +79,14 @@ def evaluate_run(
     except DataError as e:  # e.g. no expert data collected: the report says the run has no normalised score
         result.update(references=None, references_note=str(e))
     if save:
-        atomic_write_json(run_dir / "eval" / f"{result_label(ecfg, result)}.json", result)
+        atomic_write_json(run_dir / "eval" / f"{result_label(cfg, ecfg)}.json", result)
     return result
 
 
-def result_label(ecfg: EvalConfig, result: dict[str, Any]) -> str:
-    """The name (without ``.json``) of an evaluation's file under ``runs/<name>/eval/``:
-    ``<checkpoint>[_select|_own][_<eval.label>]``."""
-    label = f"{ecfg.checkpoint}_select" if ecfg.prompt == "select" else f"{ecfg.checkpoint}"
-    own = result.get("metadt_prompt_source") == "own" or result.get("csro_context") == "own"
-    if own and ecfg.prompt != "select":
-        label = f"{ecfg.checkpoint}_own"  # from the method's own rollouts: beside, not over, the demos result
-    return label + (f"_{ecfg.label}" if ecfg.label else "")
+def result_label(cfg: Config, ecfg: EvalConfig) -> str:
+    """The name (without ``.json``) of an evaluation's file under ``runs/<name>/eval/``: the run's learner's
+    :meth:`~lpdt.learners.base.Learner.result_label` (``<checkpoint>[_select|_own][_<eval.label>]``)."""
+    return get_learner(cfg).result_label(cfg, ecfg)
 
 
 def evaluate_model(
@@ -215,3 +211,18 @@ def behaviour_reference(data_dir: str, family: str | TaskFamily, quality: str,
     per_task = {t: float(np.mean([e.rewards.sum() for e in eps[t]])) for t in tasks}
     vals = list(per_task.values())
     return {"mean": float(np.mean(vals)), "std": float(np.std(vals)), "per_task": per_task, "quality": quality}
+
+
+def make_policy(
+    model: torch.nn.Module, mcfg: ModelConfig, ecfg: EvalConfig, prompts: list[dict[str, np.ndarray]],
+    norm: StateNorm, rtg_scale: float, target: float | np.ndarray, max_steps: int, act_dim: int,
+    device: torch.device | str = "cpu",
+) -> Policy:
+    """The evaluation policy of ``mcfg.variant`` for envs prompted by ``prompts``: its learner's
+    (an unknown variant is a ConfigError, never a silent fallback).
+
+    ``ecfg.fast`` (default) picks the KV-cached twin of each sequence model's policy (the DT family's
+    ``fast.py``, same actions).
+    """
+    return get_learner(mcfg).make_policy(model, mcfg, ecfg, prompts, norm, rtg_scale, target, max_steps, act_dim,
+                                         device)

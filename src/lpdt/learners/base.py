@@ -1,12 +1,13 @@
 """The method seam: one :class:`Learner` per ``model.variant`` says everything method-specific.
 
 The training loop (``train/loop.py``), the evaluation (``eval/evaluate.py``), the run-folder protocol
-(``lpdt/runs.py``) and the report ask the run's learner instead of comparing ``model.variant`` strings
+(``lpdt/runs/``) and the report ask the run's learner instead of comparing ``model.variant`` strings
 (d3rlpy's per-algorithm implementation classes, in spirit). A learner says how to
 
 ========================  ==================================================================================
 ``run_tag``               name the run (``pdt_none``, ``lpdt-smollm2-135m-pretrained-lora_classifier``, ``corro``)
 ``resolve``               resolve ``auto`` options into the config a run stores
+``result_label``          the eval file's name for an evaluation (``<checkpoint>[_select|_own][_<label>]``)
 ``make_sampler``          build the training batch sampler from the training tasks' data (:class:`TrainingData`)
 ``build_model``           build the model (one ``nn.Module``: every tensor a checkpoint holds)
 ``prepare``               run the stages before the main one (Meta-DT's world model; CORRO's encoder), resumably
@@ -20,9 +21,9 @@ The training loop (``train/loop.py``), the evaluation (``eval/evaluate.py``), th
 ``label``                 name a run for the report when the run does not store its ``method``
 ========================  ==================================================================================
 
-The decision-transformer learners (``dt``, ``reinformer``, ``edt``, ``metadt``) are in ``learners/dt.py``;
-the context-based offline-RL learners (``corro``, ``csro``) in their own modules. A new method is one
-registered learner (:func:`lpdt.learners.register`), its presets and its tests.
+The learners live in their method family's package (``lpdt/methods/dt/learner.py``: ``dt``, ``reinformer``,
+``edt``; ``lpdt/methods/metadt/learner.py``: ``metadt``; ``lpdt/methods/context/``: ``corro``, ``csro``). A new
+method is one package that registers its learner (:func:`lpdt.registry.register`), its presets and its tests.
 """
 
 from __future__ import annotations
@@ -39,10 +40,10 @@ from torch import nn
 from lpdt.config import Config, EvalConfig, ModelConfig
 
 if TYPE_CHECKING:
-    from lpdt.data.sampler import StateNorm
+    from lpdt.data.arrays import StateNorm
     from lpdt.data.storage import Episode
     from lpdt.envs.base import TaskFamily
-    from lpdt.eval.rollout import Policy
+    from lpdt.envs.rollout import Policy
     from lpdt.runs import RunInfo
 
 
@@ -94,9 +95,6 @@ class Learner:
     """Base class of a registered learner (see the module docstring); ``variant`` is its ``model.variant``."""
 
     variant: ClassVar[str] = ""
-    sections: ClassVar[tuple[str, ...]] = ()
-    """The ``model.<section>`` option groups this learner reads (other learners' are left out of its
-    config hash and of the sweep's done-check)."""
     prompted: ClassVar[bool] = True
     """Whether the policy is conditioned on a K*-step prompt window (``eval.prompt=select`` applies)."""
 
@@ -112,6 +110,10 @@ class Learner:
     def label(self, cfg: Config) -> str:
         """The report's method label of a run that does not store its ``method``."""
         return self.variant
+
+    def is_baseline(self, cfg: Config) -> bool:
+        """Whether a run of this config is the report's baseline (Prompt-DT; the DT learner says); False here."""
+        return False
 
     def step_batch(self, cfg: Config, n_train_tasks: int) -> int:
         """Samples in one training step (what a step's cost scales with; ``lpdt sweep --list`` estimates
@@ -176,6 +178,20 @@ class Learner:
     def result_extras(self, cfg: Config, ecfg: EvalConfig, per_seed: list[dict[str, Any]]) -> dict[str, Any]:
         """Method-specific keys of the eval file (none by default)."""
         return {}
+
+    def result_label(self, cfg: Config, ecfg: EvalConfig) -> str:
+        """The eval file's name (without ``.json``) under ``runs/<name>/eval/``: ``<checkpoint>[_select]
+        [_<eval.label>]``; a learner whose evaluation can come from its own online episodes puts ``_own`` in
+        place of ``_select`` (beside, not over, the demonstrations' result)."""
+        label = f"{ecfg.checkpoint}_select" if ecfg.prompt == "select" else f"{ecfg.checkpoint}"
+        if self.evaluates_own(cfg, ecfg) and ecfg.prompt != "select":
+            label = f"{ecfg.checkpoint}_own"
+        return label + (f"_{ecfg.label}" if ecfg.label else "")
+
+    def evaluates_own(self, cfg: Config, ecfg: EvalConfig) -> bool:
+        """Whether ``ecfg`` makes this learner take its test-time prompt / context from its own online episodes
+        (Meta-DT's ``eval.metadt_prompt_source=own``, CSRO's ``eval.csro_context=own``); False by default."""
+        return False
 
     def supports_fast(self, policy: Policy) -> bool:
         """Whether ``policy`` ran an exact fast path (``eval.fast``; the eval file's ``timing.fast``)."""

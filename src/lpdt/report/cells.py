@@ -10,6 +10,7 @@ them apart, e.g. ``prompt-dt (train.lr=0.001)``.
 
 from __future__ import annotations
 
+import functools
 from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -24,16 +25,28 @@ from lpdt.methods import METHODS
 from lpdt.report.load import RunRecord, cell_config, flat_config
 from lpdt.report.stats import DEFAULT_REPS, DEFAULT_SEED, MIN_SEEDS, bootstrap_ci, mean_std, normalize_tasks
 
-IMPLIED = {"model.variant": "dt", "model.prompt_embed": "learned"}
-"""Values a named method implies without saying (a Reinformer run is not ``prompt-dt``)."""
+IMPLIED_KEYS = ("model.variant", "model.prompt_embed")
+"""Keys whose default a named method implies by not setting them (a Reinformer run is not ``prompt-dt``, nor a
+Text-Embedding one ``lpdt``)."""
 SETTING_KEYS = ("family", "family_tasks", "data_dir", "train.quality", "train.ratio")
 """Keys of the data setting a cell belongs to (not part of what distinguishes methods)."""
+
+
+@functools.cache
+def _defaults() -> dict[str, Any]:
+    return flat_config(Config())
+
+
+def _implied() -> dict[str, Any]:
+    """:data:`IMPLIED_KEYS` at their defaults."""
+    d = _defaults()
+    return {k: d[k] for k in IMPLIED_KEYS}
 
 
 def _matches(flat: dict[str, Any], overrides: Sequence[str]) -> bool:
     """Whether a run's flat config satisfies a method's overrides; ``eval.*`` ones (how a method is
     evaluated by default, e.g. Meta-DT's ``eval.target=dataset_max``) do not make the method."""
-    want = dict(IMPLIED)
+    want = _implied()
     for o in overrides:
         k, v = o.split("=", 1)
         if not k.startswith("eval."):
@@ -55,9 +68,10 @@ def method_label(cfg: Config) -> str:
 
 
 def is_baseline(cfg: Config) -> bool:
-    """Prompt-DT: a scratch backbone with the DT variant and learned prompt embeddings."""
-    return (cfg.model.backbone.kind == "scratch" and cfg.model.variant == "dt"
-            and cfg.model.prompt_embed == "learned")
+    """Prompt-DT, the baseline the report compares with: its learner's
+    :meth:`~lpdt.learners.base.Learner.is_baseline` (a scratch backbone with the DT variant and learned prompt
+    embeddings)."""
+    return get_learner(cfg).is_baseline(cfg)
 
 
 @dataclass

@@ -25,24 +25,16 @@ import yaml
 from torch import nn
 from tqdm.auto import tqdm
 
-from lpdt import runs
+from lpdt import registry, runs
 from lpdt.config import Config, config_from_dict, replace, saved_run_config, to_dict
-from lpdt.data.sampler import StateNorm
+from lpdt.data.arrays import StateNorm
 from lpdt.data.storage import check_task_params, episodes_digest, load_episodes, load_prompts
 from lpdt.envs import family_from_config
 from lpdt.errors import ConfigError, DataError, MissingDependency
-from lpdt.learners import TrainingData, get_learner
-from lpdt.learners.base import BatchSampler
-from lpdt.learners.dt import (  # noqa: F401  (the sequence models' primitives, long imported from here)
-    PAPER_TRANSFORMER_PARAMS,
-    _autocast,
-    describe_params,
-    param_counts,
-    train_step,
-    warmup_schedule,
-)
-from lpdt.runs import RunInfo, load_run, read_metrics  # noqa: F401  (the run-folder protocol, re-exported)
-from lpdt.train.checkpoint import (
+from lpdt.learners.base import BatchSampler, TrainingData
+from lpdt.registry import get_learner
+from lpdt.runs import RunInfo, read_metrics, run_name
+from lpdt.runs.checkpoint import (
     checkpoint_step,
     find_checkpoint,
     load_model_state,
@@ -51,18 +43,7 @@ from lpdt.train.checkpoint import (
     save_checkpoint,
     saved_steps,
 )
-from lpdt.train.losses import total_loss  # noqa: F401
 from lpdt.utils import atomic_write_json, atomic_write_text, resolve_device, seed_everything
-
-
-def config_hash(cfg: Config, length: int = 6) -> str:
-    """:func:`lpdt.runs.config_hash` (kept here for older imports)."""
-    return runs.config_hash(cfg, length)
-
-
-def run_name(cfg: Config) -> str:
-    """:func:`lpdt.runs.run_name` (kept here for older imports)."""
-    return runs.run_name(cfg)
 
 
 def resolve_seeds(cfg: Config) -> Config:
@@ -91,7 +72,7 @@ def write_params(run_dir: str | Path, counts: dict[str, int], device: torch.devi
 
 
 def make_optimizer(model: nn.Module, cfg: Config) -> torch.optim.Optimizer:
-    """The run's optimiser (its learner's; for the sequence models :func:`lpdt.learners.dt.make_optimizer`)."""
+    """The run's optimiser (its learner's; for the sequence models :func:`lpdt.methods.dt.learner.make_optimizer`)."""
     return get_learner(cfg).make_optimizer(model, cfg)
 
 
@@ -164,24 +145,29 @@ def resume_config(run_dir: str | Path, overrides: list[str] | None = None) -> Co
             raise ConfigError(
                 f"`lpdt train --resume` continues {str(run_dir)!r} under the config it was trained with, and "
                 f"{', '.join(changed[:4])} would change it ({what}): train a new run for that config instead (without "
-                f"--resume; name=... keeps it apart). A resume may change only {', '.join(RESUME_KEYS)}, eval.* and "
+                f"--resume; name=... keeps it apart). A resume may change only {', '.join(resume_keys())}, eval.* and "
                 "collect.*"
             )
     return config_from_dict({**to_dict(cfg), "name": Path(run_dir).name, "runs_dir": str(Path(run_dir).parent)})
 
 
 RESUME_KEYS = ("train.steps", "train.log_every", "train.ckpt_every", "train.eval_every", "train.tensorboard",
-               "train.wandb", "train.wandb_project", "train.wandb_mode", "train.compile", "device", "data_dir",
-               "model.metadt.wm_steps", "model.metadt.wm_log_every", "model.corro.cvae_steps",
-               "model.corro.encoder_steps", "model.corro.stage_log_every")
+               "train.wandb", "train.wandb_project", "train.wandb_mode", "train.compile", "device", "data_dir")
 """Config keys an override may change when a run is resumed (besides ``eval.*`` and ``collect.*``, which
-training does not read): how long it (or a stage before its main one) trains, how it logs, where its data
-lives; nothing that changes what the steps already taken would have been. A stage's budget is checked by
-its stage (it refuses once the main stage has begun)."""
+training does not read, and the keys each method registers as its ``resume_keys``: its stages' budgets and
+logging, :func:`resume_keys`): how long it trains, how it logs, where its data lives; nothing that changes
+what the steps already taken would have been. A stage's budget is checked by its stage (it refuses once the
+main stage has begun)."""
+
+
+def resume_keys() -> tuple[str, ...]:
+    """Every key a resume may change besides ``eval.*`` and ``collect.*``: :data:`RESUME_KEYS`, then each
+    registered method's (:func:`lpdt.registry.resume_keys`)."""
+    return RESUME_KEYS + registry.resume_keys()
 
 
 def _resume_may_change(key: str) -> bool:
-    return key in RESUME_KEYS or key.startswith(("eval.", "collect."))
+    return key in resume_keys() or key.startswith(("eval.", "collect."))
 
 
 def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -197,7 +183,7 @@ def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 def _check_resumable(run_dir: Path, cfg: Config) -> None:
     """Refuse a resume that would lose or misstate what the run folder holds (before anything is rewritten).
 
-    - ``checkpoints/last.json`` damaged: a DataError naming it (:func:`lpdt.train.checkpoint.find_checkpoint`);
+    - ``checkpoints/last.json`` damaged: a DataError naming it (:func:`lpdt.runs.checkpoint.find_checkpoint`);
     - the last checkpoint past ``train.steps``: nothing to train, and the saved config would then claim
       fewer steps than its checkpoint has;
     - no checkpoint, though the run's log or evaluations show one was written (``checkpoints/`` deleted or
@@ -344,7 +330,7 @@ def train_steps(
                 rate = len(window) / max(time.perf_counter() - tic, 1e-9)
                 log_record({"step": step, **{k: float(v) for k, v in parts.items()},
                             **({"grad_norm": float(gnorm)} if gnorm is not None else {}), "steps_per_s": rate,
-                            **{f"lr_{g['name']}": g["lr"] for g in optimizer.param_groups}})
+                            **{f"lr_{g.get('name', i)}": g["lr"] for i, g in enumerate(optimizer.param_groups)}})
                 bar.set_postfix(loss=f"{float(torch.stack(window).mean()):.4f}", refresh=False)
                 tic, window = time.perf_counter(), []
             if curve is not None and (step % t.eval_every == 0 or step == t.steps):

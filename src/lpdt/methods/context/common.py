@@ -1,0 +1,187 @@
+"""What the context-based offline meta-RL learners (CORRO, CSRO) share: transitions, contexts, stages, policy.
+
+These methods have no sequence model: a task encoder turns a *context* (transitions (s, a, r, s') of one
+task) into a task vector z, and an offline actor-critic acts on ``cat(s, z)``. They read the same data, tasks,
+ratios and evaluation as every lpdt method:
+
+- :class:`TransitionTable` — every training task's offline episodes as flat transitions (raw states and rewards,
+  as both references feed them; ``s'`` of an episode's last step is its final observation, ``done`` its
+  ``terminated`` flag);
+- :class:`ContextSampler` — one update's batch: ``meta_batch`` distinct training tasks, ``batch_size``
+  transitions of each (uniform, with replacement) and a context of each — CORRO: one whole random episode of
+  the task (``offline_learner.py``'s ``sample_context``), CSRO: ``context_batch`` uniform transitions;
+- :class:`ContextPolicy` — the evaluation policy: each env's context (the test task's prompt episode,
+  :func:`context_of`) encoded once at the start, then deterministic actions ``actor.act(cat(s, z))``.
+
+Test-time context (both methods, docs/fidelity.md): one random episode of the test task's prompt (expert
+demonstration) set per evaluation seed — the same few-shot information every other lpdt method gets; the
+references use one offline trajectory of the test task (CORRO) or their own exploration (CSRO's protocol).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from lpdt.data.arrays import to_torch
+from lpdt.data.storage import Episode
+from lpdt.errors import ConfigError
+
+CONTEXT_KEYS = ("ctx_obs", "ctx_act", "ctx_rew", "ctx_next_obs", "ctx_mask")
+"""Batch keys of a context: ``[T, N, obs]``, ``[T, N, act]``, ``[T, N, 1]``, ``[T, N, obs]``, ``[T, N]`` (bool)."""
+
+
+def episode_transitions(ep: Episode) -> dict[str, np.ndarray]:
+    """One episode as transitions: ``obs, next_obs [T, obs]``, ``act [T, act]``, ``rew, done [T, 1]``."""
+    obs = ep.observations.astype(np.float32)
+    last = obs[-1] if ep.last_observation is None else np.asarray(ep.last_observation, np.float32)
+    nxt = np.concatenate([obs[1:], last[None]], axis=0)
+    done = np.zeros((len(ep), 1), np.float32)
+    done[-1, 0] = float(ep.terminated)
+    return {"obs": obs, "act": ep.actions.astype(np.float32), "rew": ep.rewards.astype(np.float32)[:, None],
+            "next_obs": nxt, "done": done}
+
+
+def context_of(episodes: Sequence[Episode]) -> dict[str, np.ndarray]:
+    """A context from whole episodes (concatenated): the keys of :data:`CONTEXT_KEYS` without the task axis."""
+    tr = [episode_transitions(e) for e in episodes]
+    cat = {k: np.concatenate([t[k] for t in tr]) for k in ("obs", "act", "rew", "next_obs")}
+    return {"ctx_obs": cat["obs"], "ctx_act": cat["act"], "ctx_rew": cat["rew"], "ctx_next_obs": cat["next_obs"],
+            "ctx_mask": np.ones(len(cat["rew"]), bool)}
+
+
+def stack_contexts(contexts: Sequence[Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Contexts of different lengths -> one batch ``[B, N_max, ...]``, right-padded with zeros (``ctx_mask`` false)."""
+    n = max(len(c["ctx_mask"]) for c in contexts)
+    out = {}
+    for k in CONTEXT_KEYS:
+        first = contexts[0][k]
+        arr = np.zeros((len(contexts), n, *first.shape[1:]), first.dtype)
+        for i, c in enumerate(contexts):
+            arr[i, : len(c[k])] = c[k]
+        out[k] = arr
+    return out
+
+
+class TransitionTable:
+    """Every training task's transitions, flat per task, and its episodes' spans (for whole-episode contexts)."""
+
+    def __init__(self, episodes: Mapping[int, Sequence[Episode]], tasks: Sequence[int]) -> None:
+        self.tasks = [int(t) for t in tasks]
+        self.data: list[dict[str, np.ndarray]] = []
+        self.spans: list[np.ndarray] = []  # per task: [n_episodes, 2] start, end
+        for t in self.tasks:
+            eps = list(episodes[t])
+            if not eps:
+                raise ConfigError(f"training task {t} has no episodes at this train.ratio; raise train.ratio")
+            tr = [episode_transitions(e) for e in eps]
+            self.data.append({k: np.concatenate([x[k] for x in tr]) for k in tr[0]})
+            ends = np.cumsum([len(e) for e in eps])
+            self.spans.append(np.stack([ends - np.array([len(e) for e in eps]), ends], axis=1))
+
+    def size(self, i: int) -> int:
+        return int(self.data[i]["rew"].shape[0])
+
+    def draw(self, i: int, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """``n`` uniform transitions of task index ``i`` (with replacement)."""
+        idx = rng.integers(self.size(i), size=n)
+        return {k: v[idx] for k, v in self.data[i].items()}
+
+    def episode(self, i: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """One random whole episode of task index ``i``, as a context."""
+        s, e = self.spans[i][int(rng.integers(len(self.spans[i])))]
+        d = self.data[i]
+        return {"ctx_obs": d["obs"][s:e], "ctx_act": d["act"][s:e], "ctx_rew": d["rew"][s:e],
+                "ctx_next_obs": d["next_obs"][s:e], "ctx_mask": np.ones(e - s, bool)}
+
+    def uniform_context(self, i: int, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """``n`` uniform transitions of task index ``i`` as a context."""
+        d = self.draw(i, n, rng)
+        return {"ctx_obs": d["obs"], "ctx_act": d["act"], "ctx_rew": d["rew"], "ctx_next_obs": d["next_obs"],
+                "ctx_mask": np.ones(n, bool)}
+
+    def pooled(self, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """``n`` transitions drawn uniformly over every task's data (the CVAE's batches), with ``task`` indices."""
+        sizes = np.array([self.size(i) for i in range(len(self.tasks))])
+        flat = rng.integers(sizes.sum(), size=n)
+        task = np.searchsorted(np.cumsum(sizes), flat, side="right")
+        local = flat - np.concatenate([[0], np.cumsum(sizes)[:-1]])[task]
+        out = {k: np.stack([self.data[t][k][j] for t, j in zip(task, local, strict=True)]) for k in self.data[0]}
+        out["task"] = task.astype(np.int64)
+        return out
+
+
+class ContextSampler:
+    """One update's batch for a context-based learner (see the module docstring); its own seeded RNG, so a
+    resumed run draws the batches the uninterrupted run would have."""
+
+    def __init__(self, table: TransitionTable, meta_batch: int, batch_size: int, context: str,
+                 context_batch: int = 0, seed: int = 0) -> None:
+        if context not in ("episode", "uniform"):
+            raise ValueError(f"context must be 'episode' or 'uniform', got {context!r}")
+        self.table, self.batch_size, self.context, self.context_batch = table, batch_size, context, context_batch
+        self.meta_batch = min(int(meta_batch), len(table.tasks))
+        self.rng = np.random.default_rng([int(seed), 7])
+
+    def sample(self) -> dict[str, np.ndarray]:
+        """``obs, next_obs [T, B, obs]``, ``act [T, B, act]``, ``rew, done [T, B, 1]``, ``task [T]`` (indices into
+        the training tasks) and the context keys (:data:`CONTEXT_KEYS`, ``[T, N, ...]``)."""
+        tasks = self.rng.choice(len(self.table.tasks), size=self.meta_batch, replace=False)
+        draws = [self.table.draw(int(i), self.batch_size, self.rng) for i in tasks]
+        out = {k: np.stack([d[k] for d in draws]) for k in draws[0]}
+        if self.context == "episode":
+            ctx = [self.table.episode(int(i), self.rng) for i in tasks]
+        else:
+            ctx = [self.table.uniform_context(int(i), self.context_batch, self.rng) for i in tasks]
+        out.update(stack_contexts(ctx))
+        out["task"] = tasks.astype(np.int64)
+        return out
+
+    def sample_torch(self, device: torch.device | str = "cpu") -> dict[str, torch.Tensor]:
+        return to_torch(self.sample(), device)
+
+    def rng_state(self) -> dict:
+        return self.rng.bit_generator.state
+
+    def set_rng_state(self, state: dict) -> None:
+        self.rng.bit_generator.state = state
+
+
+
+
+def expand_task(z: torch.Tensor, n: int) -> torch.Tensor:
+    """One task vector per task ``[T, z]`` -> one per transition of its batch ``[T, n, z]``."""
+    return z.unsqueeze(1).expand(-1, n, -1)
+
+
+# --------------------------------------------------------------------------- evaluation
+
+class ContextPolicy:
+    """Deterministic actions of an actor on ``cat(s, z)``, z encoded once per env from its context.
+
+    ``encode(batch) -> z [N, z]`` takes the stacked contexts (:func:`stack_contexts`, as tensors); ``actor`` has
+    ``act(x) -> [N, act]``. Contexts are the env prompts of :meth:`Learner.test_prompts` (one per env).
+    """
+
+    def __init__(self, encode: Callable[[dict[str, torch.Tensor]], torch.Tensor], actor: nn.Module,
+                 contexts: list[dict[str, np.ndarray]], device: torch.device | str = "cpu") -> None:
+        self.encode, self.actor, self.device = encode, actor, torch.device(device)
+        self.contexts = to_torch(stack_contexts(contexts), self.device)
+        self.z: torch.Tensor | None = None
+
+    def reset(self, n: int) -> None:
+        if n != self.contexts["ctx_mask"].shape[0]:
+            raise ValueError(f"{n} envs but {self.contexts['ctx_mask'].shape[0]} contexts")
+        with torch.inference_mode():
+            self.z = self.encode(self.contexts)  # [N, z]
+
+    @torch.inference_mode()
+    def act(self, obs: np.ndarray, t: int) -> np.ndarray:
+        x = torch.cat([torch.as_tensor(obs, dtype=torch.float32, device=self.device), self.z], dim=-1)
+        return self.actor.act(x).float().cpu().numpy()
+
+    def observe(self, rewards: np.ndarray) -> None:
+        """Nothing: the task vector stays fixed for the episode (both references' few-shot protocol)."""

@@ -1,0 +1,154 @@
+"""The options sections of the context-based methods, ``model.corro`` and ``model.csro``, and their rule.
+
+Both have the same offline actor-critic fields (``z_dim``, ``hidden``, ``lr``, ``gamma``, ``tau``, ``meta_batch``,
+``batch_size``), with their own references' defaults, so each class declares them with its own docstrings and
+the ranges they share are one table (:data:`_COMMON_RANGES`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+from lpdt.config import Options
+from lpdt.errors import ConfigError
+
+_COMMON_RANGES: dict[str, str] = {**{k: ">=1" for k in ("z_dim", "hidden", "meta_batch", "batch_size")},
+                                  "lr": ">0", "gamma": "[0,1]", "tau": "(0,1]"}
+"""Ranges of the actor-critic fields both sections have."""
+
+
+@dataclass(frozen=True)
+class CORROConfig(Options, section="corro"):
+    """CORRO (Yuan & Lu, ICML 2022; ``model.variant=corro``): a contrastively pre-trained transition encoder,
+    an attention aggregator and SAC on ``cat(state, task vector)``; defaults are PKU-RL/CORRO's (docs/fidelity.md).
+    The offline-RL stage runs ``train.steps`` updates (the reference: 1000 iterations x 200 = 200k)."""
+
+    CHOICES: ClassVar[dict[str, tuple[str, ...]]] = {"negatives": ("generative", "reward")}
+    RANGES: ClassVar[dict[str, str]] = {
+        **_COMMON_RANGES,
+        **{k: ">=1" for k in ("encoder_hidden", "cvae_hidden", "cvae_latent", "cvae_steps", "cvae_batch_size",
+                              "encoder_steps", "encoder_batch_size", "negatives_n", "stage_log_every")},
+        **{k: ">0" for k in ("cvae_lr", "encoder_lr", "temperature")},
+        **{k: ">=0" for k in ("cvae_beta", "reward_std", "alpha", "cql_weight")}}
+
+    z_dim: int = 5
+    """Size of a transition's code and of the task vector."""
+    encoder_hidden: tuple[int, ...] = (64, 64)
+    """Hidden widths of the transition encoder over (s, a, r, s')."""
+    negatives: str = "generative"
+    """How negatives are made: ``generative`` — (s', r) decoded by a conditional VAE at the query's (s, a) with
+    z ~ N(0, I) (the reference's default ``relabel_type``); ``reward`` — reward randomisation, r + N(0, reward_std²)."""
+    negatives_n: int = 16
+    """Negatives per query."""
+    reward_std: float = 0.5
+    """negatives=reward: std of the reward noise."""
+    temperature: float = 0.1
+    """τ of the contrastive loss (dot products of unit codes / τ)."""
+    cvae_hidden: int = 64
+    """Width of the CVAE's hidden layer (the reference: 64 on Cheetah and Point-robot, 128 on Ant)."""
+    cvae_latent: int = 5
+    """Latent size of the CVAE (the reference: 5 on Cheetah and Point-robot, 64 on Ant)."""
+    cvae_beta: float = 0.2
+    """β of the CVAE loss β·KL + MSE(s') + MSE(r)."""
+    cvae_steps: int = 2000
+    """Gradient steps of the CVAE stage (negatives=generative only), on the training tasks' transitions."""
+    cvae_batch_size: int = 128
+    """Transitions per CVAE batch."""
+    cvae_lr: float = 3e-4
+    """Adam learning rate of the CVAE."""
+    encoder_steps: int = 2000
+    """Gradient steps of the contrastive stage (the reference: 200k, its checkpoint at 180k is the one used)."""
+    encoder_batch_size: int = 64
+    """Queries per contrastive batch."""
+    encoder_lr: float = 3e-4
+    """Adam learning rate of the encoder."""
+    stage_log_every: int = 100
+    """Write the CVAE's and the encoder's losses to the run's metrics every this many of their steps."""
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden widths of the actor and of each Q network (the reference: 64, 64 on Point-robot)."""
+    lr: float = 3e-4
+    """Adam learning rate of the actor, the critics and the aggregator."""
+    gamma: float = 0.99
+    """Discount."""
+    tau: float = 0.005
+    """Polyak rate of the target critics."""
+    alpha: float = 0.2
+    """Fixed entropy coefficient of SAC."""
+    meta_batch: int = 16
+    """Training tasks per update (all of them when there are fewer)."""
+    batch_size: int = 256
+    """Transitions per task per update."""
+    cql_weight: float = 0.0
+    """Weight of a CQL(H) term on the critics; 0 (off) as in every reference config."""
+
+
+
+@dataclass(frozen=True)
+class CSROConfig(Options, section="csro"):
+    """CSRO (Gao et al., NeurIPS 2023; ``model.variant=csro``): a transition encoder trained by max-min mutual
+    information (a CLUB upper bound) plus FOCAL's distance-metric loss, and BRAC (SAC with a dual-KL behaviour
+    penalty) on ``cat(state, task vector)``; defaults are MoreanP/CSRO's Cheetah-vel config (docs/fidelity.md).
+    The offline-RL stage runs ``train.steps`` updates (the reference: 105 iterations x 1000 = 105k)."""
+
+    RANGES: ClassVar[dict[str, str]] = {
+        **_COMMON_RANGES,
+        **{k: ">=1" for k in ("encoder_hidden", "club_hidden", "dual_steps", "context_batch")},
+        **{k: ">0" for k in ("dual_lr", "penalty_max", "reward_scale")},
+        **{k: ">=0" for k in ("club_weight", "club_fit_weight", "focal_weight", "penalty_init", "penalty_target",
+                              "penalty_lr", "gp_weight")}}
+
+    z_dim: int = 20
+    """Size of the task vector (the reference's ``latent_size``)."""
+    encoder_hidden: tuple[int, ...] = (200, 200, 200)
+    """Hidden widths of the encoder over (s, a, r) (ReLU, tanh output)."""
+    club_hidden: tuple[int, ...] = (200, 200, 200)
+    """Hidden widths of the CLUB network q(z | s, a)."""
+    club_weight: float = 10.0
+    """Weight of the CLUB upper bound in the encoder's loss (the reference: 10 on Cheetah-vel, 25 on Point-robot,
+    50 on Ant-goal)."""
+    club_fit_weight: float = 10.0
+    """Weight of the CLUB network's own negative log-likelihood."""
+    focal_weight: float = 10.0
+    """Weight of FOCAL's distance-metric loss on the task vectors."""
+    brac: bool = True
+    """BRAC's dual-KL behaviour penalty in the actor's loss (the reference: on for MuJoCo, off — plain SAC —
+    on Point-robot)."""
+    penalty_init: float = 50.0
+    """Initial penalty weight α (the reference: 50 on Cheetah-vel, 500 by default)."""
+    penalty_max: float = 2000.0
+    """Cap of α."""
+    penalty_target: float = 0.05
+    """Target divergence of α's dual step α += penalty_lr · (divergence − target)."""
+    penalty_lr: float = 1.0
+    """Step size of α's dual update."""
+    dual_steps: int = 3
+    """Updates of the dual-KL critic per update step."""
+    dual_lr: float = 1e-4
+    """Adam learning rate of the dual-KL critic."""
+    gp_weight: float = 5.0
+    """Weight of the dual critic's (value) penalty (the reference's 5 · relu(|c| − 1)²)."""
+    hidden: tuple[int, ...] = (256, 256, 256)
+    """Hidden widths of the actor, each Q, V and the dual critic."""
+    lr: float = 3e-4
+    """Adam learning rate of the actor, Q, V, the encoder and the CLUB network."""
+    reward_scale: float = 5.0
+    """Reward scale of the Q target (the reference: 5 on MuJoCo, 100 on Point-robot)."""
+    gamma: float = 0.99
+    """Discount (the reference: 0.9 on Point-robot)."""
+    tau: float = 0.005
+    """Polyak rate of the target V."""
+    meta_batch: int = 16
+    """Training tasks per update, distinct (all of them when there are fewer)."""
+    batch_size: int = 256
+    """Transitions per task per update."""
+    context_batch: int = 100
+    """Context transitions per task per update, drawn uniformly from the task's data (Point-robot: 1024)."""
+
+
+
+def check(model: Any) -> None:
+    """No prompt regulariser: CORRO and CSRO condition on a context of transitions, not a prompt."""
+    if model.reg != "none":
+        raise ConfigError(f"model.reg={model.reg} regularises a decision transformer's prompt, but "
+                          f"model.variant={model.variant} has none; set model.reg=none")

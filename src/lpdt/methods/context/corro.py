@@ -1,0 +1,230 @@
+"""CORRO (Yuan & Lu, ICML 2022) as an lpdt learner: ``model.variant=corro``, options ``model.corro.*``.
+
+The whole method, in the order a run trains it (reference: PKU-RL/CORRO at 210ad40; the pieces are in
+``models/corro.py`` and ``models/sac.py``, the shared data and policy in ``learners/context_rl.py``):
+
+1. stage ``cvae`` (``negatives=generative`` only): a conditional VAE of (s', r) given (s, a) on every
+   training task's transitions, β·KL + MSE(s') + MSE(r), then frozen;
+2. stage ``encoder``: the transition encoder (s, a, r, s') -> unit z, by InfoNCE over dot products / τ: the
+   query and its positive are two independent transitions of one random training task; its 16 negatives keep
+   the query's (s, a) and take (s', r) from the CVAE with z ~ N(0, I) (or, ``negatives=reward``, its
+   reward plus N(0, 0.5²)); then frozen;
+3. the main stage (``train.steps`` updates): SAC with twin Q and fixed α on ``cat(s, z_task)``; z_task is the
+   attention aggregate of the frozen encoder's codes of one whole random episode of the task (the context);
+   the aggregator trains through the critics' TD loss only, the actor sees the inputs detached.
+
+Test time: the context is one random episode of the test task's prompt set (the few-shot information every
+lpdt method gets), encoded once; deterministic actions.
+
+Deliberate differences from the reference (docs/fidelity.md, "CORRO"): the CVAE trains on the training
+tasks only (the reference's trains on all 40 tasks, test tasks included); stage sizes are ``model.corro.*``
+steps (the reference: CVAE 100 epochs — it loads epoch 5 —, encoder 200k steps, RL 200k); every update draws
+its own meta-batch of tasks (the reference keeps one set of 16 for 200 updates); the actor's loss is taken
+against the critics before this update's step; PyTorch's default initialisation; raw (unnormalised)
+states, as the reference.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from lpdt.config import Config, EvalConfig, ModelConfig
+from lpdt.learners.base import Learner, TestPrompts, TrainingData, Update
+from lpdt.learners.stage import run_stage
+from lpdt.methods.context.common import (
+    ContextPolicy,
+    ContextSampler,
+    TransitionTable,
+    context_of,
+    expand_task,
+    to_torch,
+)
+from lpdt.methods.context.corro_model import (
+    AttentionAggregator,
+    TransitionCVAE,
+    TransitionEncoder,
+    corro_infonce,
+    reward_randomisation_negatives,
+)
+from lpdt.methods.context.sac import TanhGaussianActor, TwinQ, sac_losses, soft_update
+
+if TYPE_CHECKING:
+    from lpdt.data.arrays import StateNorm
+    from lpdt.data.storage import Episode
+    from lpdt.envs.base import TaskFamily
+    from lpdt.envs.rollout import Policy
+    from lpdt.runs import RunInfo
+
+
+class CORRO(nn.Module):
+    """Every network of a CORRO run (one module: one checkpoint)."""
+
+    def __init__(self, c: Any, obs_dim: int, act_dim: int, action_low: torch.Tensor, action_high: torch.Tensor) -> None:
+        super().__init__()
+        self.cfg = c
+        self.encoder = TransitionEncoder(obs_dim, act_dim, c.encoder_hidden, c.z_dim)
+        self.aggregator = AttentionAggregator(c.z_dim)
+        self.cvae = TransitionCVAE(obs_dim, act_dim, c.cvae_hidden, c.cvae_latent) if c.negatives == "generative" \
+            else None
+        self.actor = TanhGaussianActor(obs_dim + c.z_dim, act_dim, c.hidden, action_low, action_high)
+        self.critic = TwinQ(obs_dim + c.z_dim, act_dim, c.hidden)
+        self.target_critic = TwinQ(obs_dim + c.z_dim, act_dim, c.hidden)
+        self.target_critic.load_state_dict(self.critic.state_dict())
+        self.target_critic.requires_grad_(False)
+
+    def task_vector(self, batch: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        """Contexts ``ctx_* [T, N, ...]`` -> task vectors ``[T, z]``: frozen codes, trainable attention."""
+        with torch.no_grad():
+            z = self.encoder(batch["ctx_obs"], batch["ctx_act"], batch["ctx_rew"], batch["ctx_next_obs"])  # [T, N, z]
+        return self.aggregator(z, batch["ctx_mask"])
+
+    def parts(self) -> dict[str, nn.Module]:
+        """The trained parts, for the parameter counts."""
+        out: dict[str, nn.Module] = {"encoder": self.encoder, "aggregator": self.aggregator, "actor": self.actor,
+                                     "critics": self.critic}
+        if self.cvae is not None:
+            out["cvae"] = self.cvae
+        return out
+
+
+def contrastive_step(model: CORRO, table: TransitionTable, c: Any, rng: np.random.Generator,
+                     device: torch.device) -> torch.Tensor:
+    """One contrastive batch's loss: ``encoder_batch_size`` queries, each with a positive of its task and
+    ``negatives_n`` negatives at its own (s, a)."""
+    n_tasks = len(table.tasks)
+    task = rng.integers(n_tasks, size=c.encoder_batch_size)
+    q = {k: [] for k in ("obs", "act", "rew", "next_obs")}
+    p = {k: [] for k in q}
+    for i in task:  # query and positive: independent uniform transitions of one task
+        a, b = table.draw(int(i), 1, rng), table.draw(int(i), 1, rng)
+        for k in q:
+            q[k].append(a[k][0])
+            p[k].append(b[k][0])
+    qt = to_torch({k: np.stack(v) for k, v in q.items()}, device)
+    pt = to_torch({k: np.stack(v) for k, v in p.items()}, device)
+    gen = torch.Generator(device=device).manual_seed(int(rng.integers(2**62)))
+    if c.negatives == "generative":
+        r_neg, s2_neg = model.cvae.sample(qt["obs"], qt["act"], c.negatives_n, generator=gen)  # [B, n, 1], [B, n, obs]
+    else:
+        r_neg, s2_neg = reward_randomisation_negatives(qt["obs"], qt["act"], qt["rew"], qt["next_obs"], c.negatives_n,
+                                                       std=c.reward_std, generator=gen)
+    n = c.negatives_n
+    s_rep = qt["obs"].unsqueeze(1).expand(-1, n, -1)
+    a_rep = qt["act"].unsqueeze(1).expand(-1, n, -1)
+    enc = model.encoder
+    z_q = enc(qt["obs"], qt["act"], qt["rew"], qt["next_obs"])  # [B, z]
+    z_p = enc(pt["obs"], pt["act"], pt["rew"], pt["next_obs"])  # [B, z]
+    z_n = enc(s_rep, a_rep, r_neg, s2_neg)  # [B, n, z]
+    return corro_infonce(z_q, z_p, z_n, c.temperature)
+
+
+class CORROLearner(Learner):
+    """CORRO: contrastive transition encoder, attention aggregate, SAC (see the module docstring)."""
+
+    variant = "corro"
+    prompted = False
+
+    def step_batch(self, cfg: Config, n_train_tasks: int) -> int:
+        """Transitions in one update: ``meta_batch`` tasks (at most the training tasks) x ``batch_size``."""
+        c = cfg.model.corro
+        return min(c.meta_batch, n_train_tasks) * c.batch_size
+
+    def make_sampler(self, cfg: Config, data: TrainingData) -> ContextSampler:
+        c = cfg.model.corro
+        return ContextSampler(TransitionTable(data.episodes, data.tasks), c.meta_batch, c.batch_size, "episode",
+                              seed=cfg.train.seed)
+
+    def build_model(self, cfg: Config, info: RunInfo) -> CORRO:
+        torch.manual_seed(cfg.train.seed)
+        high = torch.tensor(info.action_high)
+        low = -high if info.action_low is None else torch.tensor(info.action_low)
+        return CORRO(cfg.model.corro, info.obs_dim, info.act_dim, low, high)
+
+    def prepare(self, cfg: Config, model: nn.Module, sampler: Any, run_dir: Path, device: torch.device,
+                progress: bool = True) -> None:
+        """Stage ``cvae`` (generative negatives), then stage ``encoder``; both frozen after."""
+        c, t = cfg.model.corro, cfg.train
+        table: TransitionTable = sampler.table
+        if model.cvae is not None:
+            cvae = model.cvae
+            opt = torch.optim.Adam(cvae.parameters(), lr=c.cvae_lr)
+
+            def cvae_step(rng: np.random.Generator) -> dict[str, float]:
+                b = to_torch(table.pooled(c.cvae_batch_size, rng), device)
+                gen = torch.Generator(device=device).manual_seed(int(rng.integers(2**62)))
+                loss, parts = cvae.loss(b["obs"], b["act"], b["rew"], b["next_obs"], c.cvae_beta, generator=gen)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                return parts
+
+            run_stage("cvae", run_dir, cvae, opt, c.cvae_steps, cvae_step, t.seed, t.ckpt_every, c.stage_log_every,
+                      device, progress)
+        enc_opt = torch.optim.Adam(model.encoder.parameters(), lr=c.encoder_lr)
+
+        def encoder_step(rng: np.random.Generator) -> dict[str, float]:
+            loss = contrastive_step(model, table, c, rng, device)
+            enc_opt.zero_grad(set_to_none=True)
+            loss.backward()
+            enc_opt.step()
+            return {"contrastive_loss": float(loss.detach())}
+
+        run_stage("encoder", run_dir, model.encoder, enc_opt, c.encoder_steps, encoder_step, t.seed, t.ckpt_every,
+                  c.stage_log_every, device, progress)
+
+    def make_optimizer(self, model: nn.Module, cfg: Config) -> torch.optim.Optimizer:
+        """One Adam over the actor, the critics and the aggregator (all at ``model.corro.lr``)."""
+        lr = cfg.model.corro.lr
+        groups = [{"params": list(m.parameters()), "lr": lr, "name": name}
+                  for name, m in (("actor", model.actor), ("critic", model.critic), ("aggregator", model.aggregator))]
+        return torch.optim.Adam(groups, lr=lr)
+
+    def make_update(self, cfg: Config, model: nn.Module, optimizer: torch.optim.Optimizer,
+                    device: torch.device) -> Update:
+        c = cfg.model.corro
+
+        def update(batch: dict[str, torch.Tensor]) -> tuple[dict[str, torch.Tensor], None]:
+            T, B = batch["obs"].shape[:2]
+            zt = expand_task(model.task_vector(batch), B)  # [T, B, z]
+            x = torch.cat([batch["obs"], zt], -1).reshape(T * B, -1)
+            x2 = torch.cat([batch["next_obs"], zt], -1).reshape(T * B, -1)
+            out = sac_losses(model.actor, model.critic, model.target_critic, x, batch["act"].reshape(T * B, -1),
+                             batch["rew"].reshape(T * B, 1), x2, batch["done"].reshape(T * B, 1), gamma=c.gamma,
+                             alpha=c.alpha, cql_weight=c.cql_weight)
+            loss = out["q_loss"] + out["actor_loss"]  # disjoint gradients (models/sac.py)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            soft_update(model.target_critic, model.critic, c.tau)
+            parts = {"loss": loss.detach(), "q_loss": out["q_loss"].detach(), "actor_loss": out["actor_loss"].detach(),
+                     "q_mean": out["q_mean"], "log_pi": out["log_pi"]}
+            if c.cql_weight > 0:
+                parts["cql_loss"] = out["cql_loss"]
+            return parts, None
+
+        return update
+
+    def param_counts(self, model: nn.Module) -> dict[str, int]:
+        parts = {k: sum(p.numel() for p in m.parameters()) for k, m in model.parts().items()}
+        total = sum(p.numel() for p in model.parameters())
+        return {"trainable": sum(parts.values()), "total": total, "transformer_trainable": 0, "transformer_total": 0,
+                **parts}
+
+    # ------------------------------------------------------------------ evaluation
+    def test_prompts(self, model: nn.Module, cfg: Config, ecfg: EvalConfig, fam: TaskFamily,
+                     prompts: Mapping[int, Sequence[Episode]], tasks: list[int], rng: np.random.Generator, seed: int,
+                     norm: StateNorm, info: RunInfo, target: float | np.ndarray, device: torch.device,
+                     policy: Callable[[list[dict[str, np.ndarray]]], Policy]) -> TestPrompts:
+        """One random prompt episode of each test task, whole, as its context."""
+        return TestPrompts({t: context_of([prompts[t][int(rng.integers(len(prompts[t])))]]) for t in tasks})
+
+    def make_policy(self, model: nn.Module, mcfg: ModelConfig, ecfg: EvalConfig,
+                    env_prompts: list[dict[str, np.ndarray]], norm: StateNorm, rtg_scale: float,
+                    target: float | np.ndarray, max_steps: int, act_dim: int, device: torch.device | str) -> Policy:
+        return ContextPolicy(model.task_vector, model.actor, env_prompts, device)
