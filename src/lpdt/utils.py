@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 import lpdt
+from lpdt.errors import ConfigError
 
 
 def seed_everything(seed: int) -> None:
@@ -56,8 +57,6 @@ def release_freed_memory() -> None:
 
 def resolve_device(name: str) -> torch.device:
     """``auto`` -> CUDA when available, else CPU; ``cuda`` without a GPU is a clear error."""
-    from lpdt.errors import ConfigError
-
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name == "cuda" and not torch.cuda.is_available():

@@ -18,6 +18,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from lpdt.errors import ConfigError
+
 
 class TaskFamily(ABC):
     """A family of related tasks: the unit that datasets, training and evaluation share."""
@@ -98,8 +100,6 @@ class TaskFamily(ABC):
         from lpdt.utils import sha256_file
 
         if not self.param_name:
-            from lpdt.errors import ConfigError
-
             raise ConfigError(f"family {self.name!r} cannot read its tasks from a file (family_tasks); "
                               "leave family_tasks empty")
         params = read_tasks_file(path, self)

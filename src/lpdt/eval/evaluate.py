@@ -9,7 +9,7 @@ the prompts and makes the policy (``eval/policies.py`` for the sequence models).
 ``eval.prompt=select`` each task's prompt is instead the best of several candidates by online
 return (``eval/prompt_selection.py``); the label
 is then ``<checkpoint>_select`` and the result reports ``online_episodes_used``. Meta-DT runs
-(``model.variant=metadt``) take their prompt from ``eval/metadt.py`` (the world model's complementary
+(``model.variant=metadt``) take their prompt from ``methods/metadt/policy.py`` (the world model's complementary
 window; ``eval.metadt_prompt_source=own``: from their own prompt-free rollouts, label ``<checkpoint>_own``).
 
 The result also carries, for ``lpdt report``: ``references`` — the test tasks' random-policy and

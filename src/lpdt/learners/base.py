@@ -38,9 +38,9 @@ import torch
 from torch import nn
 
 from lpdt.config import Config, EvalConfig, ModelConfig
+from lpdt.data.arrays import StateNorm, to_torch
 
 if TYPE_CHECKING:
-    from lpdt.data.arrays import StateNorm
     from lpdt.data.storage import Episode
     from lpdt.envs.base import TaskFamily
     from lpdt.envs.rollout import Policy
@@ -53,6 +53,27 @@ class BatchSampler(Protocol):
     def sample_torch(self, device: torch.device | str = "cpu") -> dict[str, torch.Tensor]: ...
     def rng_state(self) -> dict: ...
     def set_rng_state(self, state: dict) -> None: ...
+
+
+class SeededSampler:
+    """A sampler drawing from its own ``self.rng`` (a numpy Generator) through ``sample() -> arrays``: the torch
+    batch and the RNG state the training loop checkpoints, so a resumed run draws the batches the uninterrupted
+    run would have."""
+
+    rng: np.random.Generator
+
+    def sample(self) -> dict[str, np.ndarray]:
+        raise NotImplementedError
+
+    def sample_torch(self, device: torch.device | str = "cpu") -> dict[str, torch.Tensor]:
+        """One batch as tensors on ``device``."""
+        return to_torch(self.sample(), device)
+
+    def rng_state(self) -> dict:
+        return self.rng.bit_generator.state
+
+    def set_rng_state(self, state: dict) -> None:
+        self.rng.bit_generator.state = state
 
 
 @dataclass

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from lpdt.errors import ConfigError
+from lpdt.errors import ConfigError, DataError
 
 MIN_SEEDS = 3
 """Cells with fewer training seeds than this are flagged in every table."""
@@ -100,7 +100,6 @@ def normalize_tasks(
     normalised score, and neither then has the run (the reason says which task).
     """
     from lpdt.data.references import normalized_score
-    from lpdt.errors import DataError
 
     if not references:
         return None, "no reference returns in its eval file (re-evaluate it with this version of `lpdt eval`)"

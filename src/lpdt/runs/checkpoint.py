@@ -34,7 +34,7 @@ from lpdt.utils import atomic_dir, atomic_write_json
 
 REBUILT_PREFIXES: tuple[str, ...] = ("backbone.", "prompt_embed.lm.")
 """Modules whose *frozen* tensors are rebuilt from the config instead of stored: the backbone,
-and the frozen LM of the Text-Embedding ablation (``models/text_embed.py``)."""
+and the frozen LM of the Text-Embedding ablation (``methods/dt/text_embed.py``)."""
 
 
 def checkpoint_state(model: nn.Module) -> dict[str, torch.Tensor]:

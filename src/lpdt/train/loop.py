@@ -4,7 +4,7 @@
 :class:`~lpdt.learners.base.Learner`, ``lpdt/learners/``) for its sampler, model, optimiser, schedule,
 stages and update step; the loop itself is the same for all: the learner's stages before the main one
 (Meta-DT's world model, CORRO's encoder), then the updates with logging, periodic atomic checkpoints
-and evaluation curves. For the sequence models (``learners/dt.py``) that is AdamW with two learning rates
+and evaluation curves. For the sequence models (``methods/dt/learner.py``) that is AdamW with two learning rates
 (language-model side at ``lm_lr``, new layers at ``lr``), each with a decay and a no-decay group (fused on
 CUDA), linear warm-up and gradient-norm clipping. One step never waits for the device; the loss and
 gradient norm are read back only when a metrics line is written. ``train(cfg, resume=True)`` continues a
@@ -26,11 +26,12 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from lpdt import registry, runs
-from lpdt.config import Config, config_from_dict, replace, saved_run_config, to_dict
+from lpdt.config import Config, config_from_dict, make_config, replace, saved_run_config, to_dict
 from lpdt.data.arrays import StateNorm
 from lpdt.data.storage import check_task_params, episodes_digest, load_episodes, load_prompts
 from lpdt.envs import family_from_config
 from lpdt.errors import ConfigError, DataError, MissingDependency
+from lpdt.eval.evaluate import evaluate_model
 from lpdt.learners.base import BatchSampler, TrainingData
 from lpdt.registry import get_learner
 from lpdt.runs import RunInfo, read_metrics, run_name
@@ -43,7 +44,7 @@ from lpdt.runs.checkpoint import (
     save_checkpoint,
     saved_steps,
 )
-from lpdt.utils import atomic_write_json, atomic_write_text, resolve_device, seed_everything
+from lpdt.utils import atomic_write_json, atomic_write_text, device_name, resolve_device, seed_everything
 
 
 def resolve_seeds(cfg: Config) -> Config:
@@ -61,8 +62,6 @@ def build_model(cfg: Config, info: RunInfo) -> nn.Module:
 def write_params(run_dir: str | Path, counts: dict[str, int], device: torch.device | str | None = None) -> Path:
     """Write ``run_dir/params.json``: a learner's parameter counts and the training device (the compute table's
     input)."""
-    from lpdt.utils import device_name
-
     path = Path(run_dir) / runs.PARAMS_FILE
     rec: dict[str, Any] = dict(counts)
     if device is not None:
@@ -131,8 +130,6 @@ def _data_history(run_dir: Path, info: RunInfo, data_dir: str) -> list[str]:
 
 def resume_config(run_dir: str | Path, overrides: list[str] | None = None) -> Config:
     """The saved config of a run, with command-line overrides (e.g. a longer ``train.steps``)."""
-    from lpdt.config import make_config
-
     if not (Path(run_dir) / "config.yaml").is_file():
         raise DataError(f"cannot resume {str(run_dir)!r}: it has no config.yaml (was it ever started?)")
     saved = saved_run_config(runs.read_saved_config(run_dir))
@@ -361,8 +358,6 @@ class _CurveEval:
                             prompt="random")
 
     def __call__(self, model: nn.Module, step: int) -> dict[str, Any]:
-        from lpdt.eval.evaluate import evaluate_model  # eval imports this module
-
         tic = time.perf_counter()
         model.eval()
         try:

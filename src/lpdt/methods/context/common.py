@@ -21,14 +21,23 @@ references use one offline trajectory of the test task (CORRO) or their own expl
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 import torch
 from torch import nn
 
+from lpdt.config import Config, EvalConfig, ModelConfig
 from lpdt.data.arrays import to_torch
 from lpdt.data.storage import Episode
 from lpdt.errors import ConfigError
+from lpdt.learners.base import Learner, SeededSampler, TestPrompts, TrainingData
+
+if TYPE_CHECKING:
+    from lpdt.data.arrays import StateNorm
+    from lpdt.envs.base import TaskFamily
+    from lpdt.envs.rollout import Policy
+    from lpdt.runs import RunInfo
 
 CONTEXT_KEYS = ("ctx_obs", "ctx_act", "ctx_rew", "ctx_next_obs", "ctx_mask")
 """Batch keys of a context: ``[T, N, obs]``, ``[T, N, act]``, ``[T, N, 1]``, ``[T, N, obs]``, ``[T, N]`` (bool)."""
@@ -114,7 +123,7 @@ class TransitionTable:
         return out
 
 
-class ContextSampler:
+class ContextSampler(SeededSampler):
     """One update's batch for a context-based learner (see the module docstring); its own seeded RNG, so a
     resumed run draws the batches the uninterrupted run would have."""
 
@@ -140,14 +149,6 @@ class ContextSampler:
         out["task"] = tasks.astype(np.int64)
         return out
 
-    def sample_torch(self, device: torch.device | str = "cpu") -> dict[str, torch.Tensor]:
-        return to_torch(self.sample(), device)
-
-    def rng_state(self) -> dict:
-        return self.rng.bit_generator.state
-
-    def set_rng_state(self, state: dict) -> None:
-        self.rng.bit_generator.state = state
 
 
 
@@ -185,3 +186,61 @@ class ContextPolicy:
 
     def observe(self, rewards: np.ndarray) -> None:
         """Nothing: the task vector stays fixed for the episode (both references' few-shot protocol)."""
+
+
+# --------------------------------------------------------------------------- the learners' common skeleton
+
+class ContextLearner(Learner):
+    """What CORRO's and CSRO's learners share: their options section (``model.<section>``), the context sampler,
+    one module of every network, the parameter counts by part, the few-shot test context and the policy.
+
+    A subclass sets ``variant``, ``section``, ``model_cls`` and ``context`` (``episode``: one whole episode of the
+    task, CORRO; ``uniform``: ``context_batch`` uniform transitions, CSRO) and writes its stages and update.
+    """
+
+    prompted = False
+    section: ClassVar[str] = ""
+    model_cls: ClassVar[Callable[..., nn.Module]]
+    context: ClassVar[str] = "episode"
+
+    def options(self, cfg: Config) -> Any:
+        """The run's ``model.<section>``."""
+        return getattr(cfg.model, self.section)
+
+    def _context_rows(self, c: Any) -> int:
+        return int(c.context_batch) if self.context == "uniform" else 0
+
+    def step_batch(self, cfg: Config, n_train_tasks: int) -> int:
+        """Transitions in one update: ``meta_batch`` tasks (at most the training tasks) x (``batch_size`` for the
+        actor-critic, + ``context_batch`` for the encoder where the context is uniform transitions)."""
+        c = self.options(cfg)
+        return min(c.meta_batch, n_train_tasks) * (c.batch_size + self._context_rows(c))
+
+    def make_sampler(self, cfg: Config, data: TrainingData) -> ContextSampler:
+        c = self.options(cfg)
+        return ContextSampler(TransitionTable(data.episodes, data.tasks), c.meta_batch, c.batch_size, self.context,
+                              context_batch=self._context_rows(c), seed=cfg.train.seed)
+
+    def build_model(self, cfg: Config, info: RunInfo) -> nn.Module:
+        torch.manual_seed(cfg.train.seed)
+        high = torch.tensor(info.action_high)
+        low = -high if info.action_low is None else torch.tensor(info.action_low)
+        return self.model_cls(self.options(cfg), info.obs_dim, info.act_dim, low, high)
+
+    def param_counts(self, model: nn.Module) -> dict[str, int]:
+        parts = {k: sum(p.numel() for p in m.parameters()) for k, m in model.parts().items()}
+        total = sum(p.numel() for p in model.parameters())
+        return {"trainable": sum(parts.values()), "total": total, "transformer_trainable": 0, "transformer_total": 0,
+                **parts}
+
+    def test_prompts(self, model: nn.Module, cfg: Config, ecfg: EvalConfig, fam: TaskFamily,
+                     prompts: Mapping[int, Sequence[Episode]], tasks: list[int], rng: np.random.Generator, seed: int,
+                     norm: StateNorm, info: RunInfo, target: float | np.ndarray, device: torch.device,
+                     policy: Callable[[list[dict[str, np.ndarray]]], Policy]) -> TestPrompts:
+        """One random prompt episode of each test task, whole, as its context (the few-shot protocol)."""
+        return TestPrompts({t: context_of([prompts[t][int(rng.integers(len(prompts[t])))]]) for t in tasks})
+
+    def make_policy(self, model: nn.Module, mcfg: ModelConfig, ecfg: EvalConfig,
+                    env_prompts: list[dict[str, np.ndarray]], norm: StateNorm, rtg_scale: float,
+                    target: float | np.ndarray, max_steps: int, act_dim: int, device: torch.device | str) -> Policy:
+        return ContextPolicy(model.task_vector, model.actor, env_prompts, device)

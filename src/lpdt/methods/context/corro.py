@@ -1,7 +1,7 @@
 """CORRO (Yuan & Lu, ICML 2022) as an lpdt learner: ``model.variant=corro``, options ``model.corro.*``.
 
 The whole method, in the order a run trains it (reference: PKU-RL/CORRO at 210ad40; the pieces are in
-``models/corro.py`` and ``models/sac.py``, the shared data and policy in ``learners/context_rl.py``):
+``corro_model.py`` and ``sac.py``, the shared data, policy and learner skeleton in ``common.py``):
 
 1. stage ``cvae`` (``negatives=generative`` only): a conditional VAE of (s', r) given (s, a) on every
    training task's transitions, β·KL + MSE(s') + MSE(r), then frozen;
@@ -26,7 +26,7 @@ states, as the reference.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -34,14 +34,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from lpdt.config import Config, EvalConfig, ModelConfig
-from lpdt.learners.base import Learner, TestPrompts, TrainingData, Update
+from lpdt.config import Config
+from lpdt.learners.base import Update
 from lpdt.learners.stage import run_stage
 from lpdt.methods.context.common import (
-    ContextPolicy,
-    ContextSampler,
+    ContextLearner,
     TransitionTable,
-    context_of,
     expand_task,
     to_torch,
 )
@@ -55,11 +53,7 @@ from lpdt.methods.context.corro_model import (
 from lpdt.methods.context.sac import TanhGaussianActor, TwinQ, sac_losses, soft_update
 
 if TYPE_CHECKING:
-    from lpdt.data.arrays import StateNorm
-    from lpdt.data.storage import Episode
-    from lpdt.envs.base import TaskFamily
-    from lpdt.envs.rollout import Policy
-    from lpdt.runs import RunInfo
+    pass
 
 
 class CORRO(nn.Module):
@@ -124,27 +118,13 @@ def contrastive_step(model: CORRO, table: TransitionTable, c: Any, rng: np.rando
     return corro_infonce(z_q, z_p, z_n, c.temperature)
 
 
-class CORROLearner(Learner):
+class CORROLearner(ContextLearner):
     """CORRO: contrastive transition encoder, attention aggregate, SAC (see the module docstring)."""
 
     variant = "corro"
-    prompted = False
-
-    def step_batch(self, cfg: Config, n_train_tasks: int) -> int:
-        """Transitions in one update: ``meta_batch`` tasks (at most the training tasks) x ``batch_size``."""
-        c = cfg.model.corro
-        return min(c.meta_batch, n_train_tasks) * c.batch_size
-
-    def make_sampler(self, cfg: Config, data: TrainingData) -> ContextSampler:
-        c = cfg.model.corro
-        return ContextSampler(TransitionTable(data.episodes, data.tasks), c.meta_batch, c.batch_size, "episode",
-                              seed=cfg.train.seed)
-
-    def build_model(self, cfg: Config, info: RunInfo) -> CORRO:
-        torch.manual_seed(cfg.train.seed)
-        high = torch.tensor(info.action_high)
-        low = -high if info.action_low is None else torch.tensor(info.action_low)
-        return CORRO(cfg.model.corro, info.obs_dim, info.act_dim, low, high)
+    section = "corro"
+    model_cls = CORRO
+    context = "episode"
 
     def prepare(self, cfg: Config, model: nn.Module, sampler: Any, run_dir: Path, device: torch.device,
                 progress: bool = True) -> None:
@@ -197,7 +177,7 @@ class CORROLearner(Learner):
             out = sac_losses(model.actor, model.critic, model.target_critic, x, batch["act"].reshape(T * B, -1),
                              batch["rew"].reshape(T * B, 1), x2, batch["done"].reshape(T * B, 1), gamma=c.gamma,
                              alpha=c.alpha, cql_weight=c.cql_weight)
-            loss = out["q_loss"] + out["actor_loss"]  # disjoint gradients (models/sac.py)
+            loss = out["q_loss"] + out["actor_loss"]  # disjoint gradients (sac.py)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -210,21 +190,4 @@ class CORROLearner(Learner):
 
         return update
 
-    def param_counts(self, model: nn.Module) -> dict[str, int]:
-        parts = {k: sum(p.numel() for p in m.parameters()) for k, m in model.parts().items()}
-        total = sum(p.numel() for p in model.parameters())
-        return {"trainable": sum(parts.values()), "total": total, "transformer_trainable": 0, "transformer_total": 0,
-                **parts}
-
     # ------------------------------------------------------------------ evaluation
-    def test_prompts(self, model: nn.Module, cfg: Config, ecfg: EvalConfig, fam: TaskFamily,
-                     prompts: Mapping[int, Sequence[Episode]], tasks: list[int], rng: np.random.Generator, seed: int,
-                     norm: StateNorm, info: RunInfo, target: float | np.ndarray, device: torch.device,
-                     policy: Callable[[list[dict[str, np.ndarray]]], Policy]) -> TestPrompts:
-        """One random prompt episode of each test task, whole, as its context."""
-        return TestPrompts({t: context_of([prompts[t][int(rng.integers(len(prompts[t])))]]) for t in tasks})
-
-    def make_policy(self, model: nn.Module, mcfg: ModelConfig, ecfg: EvalConfig,
-                    env_prompts: list[dict[str, np.ndarray]], norm: StateNorm, rtg_scale: float,
-                    target: float | np.ndarray, max_steps: int, act_dim: int, device: torch.device | str) -> Policy:
-        return ContextPolicy(model.task_vector, model.actor, env_prompts, device)

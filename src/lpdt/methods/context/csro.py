@@ -1,7 +1,7 @@
 """CSRO (Gao et al., NeurIPS 2023) as an lpdt learner: ``model.variant=csro``, options ``model.csro.*``.
 
 The whole method (reference: MoreanP/CSRO at 7db1efd, ``rlkit/torch/sac/sac.py``; the pieces are in
-``models/csro.py`` and ``models/sac.py``, the shared data and policy in ``learners/context_rl.py``). One update,
+``csro_model.py`` and ``sac.py``, the shared data, policy and learner skeleton in ``common.py``). One update,
 on ``meta_batch`` distinct training tasks, each with ``batch_size`` transitions and a context of
 ``context_batch`` uniform transitions of its own data:
 
@@ -43,12 +43,12 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from lpdt.config import Config, EvalConfig, ModelConfig
+from lpdt.config import Config, EvalConfig
 from lpdt.data.arrays import to_torch
 from lpdt.envs.rollout import run_batched
 from lpdt.errors import ConfigError
-from lpdt.learners.base import Learner, TestPrompts, TrainingData, Update
-from lpdt.methods.context.common import ContextPolicy, ContextSampler, TransitionTable, context_of, expand_task
+from lpdt.learners.base import TestPrompts, Update
+from lpdt.methods.context.common import ContextLearner, expand_task
 from lpdt.methods.context.csro_model import (
     CLUB,
     CSROEncoder,
@@ -109,28 +109,13 @@ def _step(optimizer: torch.optim.Optimizer, loss: torch.Tensor, part: nn.Module)
     optimizer.step()
 
 
-class CSROLearner(Learner):
+class CSROLearner(ContextLearner):
     """CSRO: CLUB + FOCAL task encoder, BRAC (see the module docstring)."""
 
     variant = "csro"
-    prompted = False
-
-    def step_batch(self, cfg: Config, n_train_tasks: int) -> int:
-        """Transitions in one update: ``meta_batch`` tasks (at most the training tasks) x (``batch_size`` for the
-        actor-critic + ``context_batch`` for the encoder)."""
-        c = cfg.model.csro
-        return min(c.meta_batch, n_train_tasks) * (c.batch_size + c.context_batch)
-
-    def make_sampler(self, cfg: Config, data: TrainingData) -> ContextSampler:
-        c = cfg.model.csro
-        return ContextSampler(TransitionTable(data.episodes, data.tasks), c.meta_batch, c.batch_size, "uniform",
-                              context_batch=c.context_batch, seed=cfg.train.seed)
-
-    def build_model(self, cfg: Config, info: RunInfo) -> CSRO:
-        torch.manual_seed(cfg.train.seed)
-        high = torch.tensor(info.action_high)
-        low = -high if info.action_low is None else torch.tensor(info.action_low)
-        return CSRO(cfg.model.csro, info.obs_dim, info.act_dim, low, high)
+    section = "csro"
+    model_cls = CSRO
+    context = "uniform"
 
     def make_optimizer(self, model: nn.Module, cfg: Config) -> torch.optim.Optimizer:
         c = cfg.model.csro
@@ -195,12 +180,6 @@ class CSROLearner(Learner):
 
         return update
 
-    def param_counts(self, model: nn.Module) -> dict[str, int]:
-        parts = {k: sum(p.numel() for p in m.parameters()) for k, m in model.parts().items()}
-        total = sum(p.numel() for p in model.parameters())
-        return {"trainable": sum(parts.values()), "total": total, "transformer_trainable": 0, "transformer_total": 0,
-                **parts}
-
     # ------------------------------------------------------------------ evaluation
     def test_prompts(self, model: nn.Module, cfg: Config, ecfg: EvalConfig, fam: TaskFamily,
                      prompts: Mapping[int, Sequence[Episode]], tasks: list[int], rng: np.random.Generator, seed: int,
@@ -212,7 +191,8 @@ class CSROLearner(Learner):
             tic = time.perf_counter()
             contexts, per_env = explore_contexts(model, fam, tasks, ecfg, seed, device)
             return TestPrompts({}, per_env * len(contexts), prompt_s=time.perf_counter() - tic, env_prompts=contexts)
-        return TestPrompts({t: context_of([prompts[t][int(rng.integers(len(prompts[t])))]]) for t in tasks})
+        return super().test_prompts(model, cfg, ecfg, fam, prompts, tasks, rng, seed, norm, info, target, device,
+                                    policy)
 
     def evaluates_own(self, cfg: Config, ecfg: EvalConfig) -> bool:
         """``eval.csro_context=own``: the context from CSRO's own exploration of the test task."""
@@ -227,10 +207,6 @@ class CSROLearner(Learner):
                        timing={"prompt_s": [s.get("prompt_s", 0.0) for s in per_seed]})
         return out
 
-    def make_policy(self, model: nn.Module, mcfg: ModelConfig, ecfg: EvalConfig,
-                    env_prompts: list[dict[str, np.ndarray]], norm: StateNorm, rtg_scale: float,
-                    target: float | np.ndarray, max_steps: int, act_dim: int, device: torch.device | str) -> Policy:
-        return ContextPolicy(model.task_vector, model.actor, env_prompts, device)
 
 
 EXPLORE_SEED_OFFSET = 7_000_000

@@ -277,11 +277,20 @@ class DTLearner(Learner):
                    for t in tasks}
         return TestPrompts(windows)
 
+    policy_cls: type[DTPolicy] = DTPolicy
+    """The evaluation policy, and its exact KV-cached twin (``fast.py``) for ``eval.fast``."""
+    fast_policy_cls: type[DTPolicy] = fp.FastDTPolicy
+
+    def policy_kwargs(self, mcfg: ModelConfig, ecfg: EvalConfig) -> dict[str, Any]:
+        """The policy's own keyword arguments beside :class:`DTPolicy`'s (none for Prompt-DT / LPDT)."""
+        return {}
+
     def make_policy(self, model: nn.Module, mcfg: ModelConfig, ecfg: EvalConfig,
                     env_prompts: list[dict[str, np.ndarray]], norm: StateNorm, rtg_scale: float,
                     target: float | np.ndarray, max_steps: int, act_dim: int, device: torch.device | str) -> Policy:
         args = (model, env_prompts, norm, rtg_scale, target, mcfg.context_len, max_steps, act_dim, device)
-        return (fp.FastDTPolicy if ecfg.fast and fp.supports_fast(model) else DTPolicy)(*args)
+        cls = self.fast_policy_cls if ecfg.fast and fp.supports_fast(model) else self.policy_cls
+        return cls(*args, **self.policy_kwargs(mcfg, ecfg))
 
     def result_extras(self, cfg: Config, ecfg: EvalConfig, per_seed: list[dict[str, Any]]) -> dict[str, Any]:
         return {"rein_inference": ecfg.rein_inference} if self.variant != "dt" else {}
@@ -299,15 +308,15 @@ class ReinformerLearner(DTLearner):
     scratch_prompt_form = ("window", "random")
     baseline = False
 
-    def make_policy(self, model: nn.Module, mcfg: ModelConfig, ecfg: EvalConfig,
-                    env_prompts: list[dict[str, np.ndarray]], norm: StateNorm, rtg_scale: float,
-                    target: float | np.ndarray, max_steps: int, act_dim: int, device: torch.device | str) -> Policy:
-        args = (model, env_prompts, norm, rtg_scale, target, mcfg.context_len, max_steps, act_dim, device)
-        cls = fp.FastReinformerPolicy if ecfg.fast and fp.supports_fast(model) else ReinformerPolicy
-        return cls(*args, rein_inference=ecfg.rein_inference)
+    policy_cls = ReinformerPolicy
+    fast_policy_cls = fp.FastReinformerPolicy
+
+    def policy_kwargs(self, mcfg: ModelConfig, ecfg: EvalConfig) -> dict[str, Any]:
+        """The return the action is conditioned on (``eval.rein_inference``)."""
+        return {"rein_inference": ecfg.rein_inference}
 
 
-class EDTLearner(DTLearner):
+class EDTLearner(ReinformerLearner):
     """Elastic DT: Reinformer's tokens and heads, plus a search over history lengths at inference."""
 
     variant = "edt"
@@ -316,10 +325,10 @@ class EDTLearner(DTLearner):
     scratch_prompt_form = ("window", "random")
     baseline = False
 
-    def make_policy(self, model: nn.Module, mcfg: ModelConfig, ecfg: EvalConfig,
-                    env_prompts: list[dict[str, np.ndarray]], norm: StateNorm, rtg_scale: float,
-                    target: float | np.ndarray, max_steps: int, act_dim: int, device: torch.device | str) -> Policy:
-        args = (model, env_prompts, norm, rtg_scale, target, mcfg.context_len, max_steps, act_dim, device)
+    policy_cls = EDTPolicy
+    fast_policy_cls = fp.FastEDTPolicy
+
+    def policy_kwargs(self, mcfg: ModelConfig, ecfg: EvalConfig) -> dict[str, Any]:
+        """Reinformer's, and the searched history lengths (``eval.edt_lengths``, ``eval.edt_length_step``)."""
         lengths = history_lengths(mcfg.context_len, ecfg.edt_lengths, ecfg.edt_length_step)
-        cls = fp.FastEDTPolicy if ecfg.fast and fp.supports_fast(model) else EDTPolicy
-        return cls(*args, lengths=lengths, rein_inference=ecfg.rein_inference)
+        return {**super().policy_kwargs(mcfg, ecfg), "lengths": lengths}

@@ -1,8 +1,10 @@
-"""Evaluation policies of the Reinformer and EDT variants, and the per-variant policy factory (via the learners).
+"""The DT family's evaluation policies: :class:`DTPolicy` (Prompt-DT, LPDT), Reinformer's and EDT's.
 
-Both keep :class:`~lpdt.methods.dt.policy.DTPolicy`'s per-env history (normalised states,
-actions, returns) and prompt; they differ in what fills the return slot R_t and in
-how many batched forwards a step takes (all envs in every forward):
+:class:`DTPolicy` keeps each env's history (normalised states, actions, returns-to-go) and its prompt window
+(:func:`prompt_window`, drawn as the training sampler draws them) and acts from the last K steps, one batched
+forward for all envs per step; their exact KV-cached twins are ``fast.py``. Reinformer's and EDT's keep the
+same history and prompt; they differ in what fills the return slot R_t and in how many batched forwards a step
+takes (all envs in every forward):
 
 - :class:`ReinformerPolicy` (``rein_inference=predicted``, the default): forward 1
   predicts R̂_t at the state token s_t; R̂_t is written into the history at step t;

@@ -19,8 +19,8 @@ alike, so the two differ only in the backbone's initialisation:
   without one (Llama, Qwen) gets ``model.embed_dropout`` here instead.
 
 With ``model.prompt_embed=text`` the prompt embedding is a frozen pre-trained LM's
-(``models/text_embed.py``, paper Table 4); Reinformer and EDT live in
-``models/reinformer.py`` and ``models/edt.py``.
+(``text_embed.py``, paper Table 4); Reinformer and EDT live in
+``reinformer.py`` and ``edt.py``.
 
 The whole method, in reading order:
 
@@ -29,11 +29,11 @@ The whole method, in reading order:
   return-to-go scaling, shared with evaluation);
 - model: this file — :class:`StepEmbedding`, :meth:`PromptDT.forward`, :meth:`PromptDT.heads`;
   backbones in ``models/backbones.py`` (LoRA in ``models/lora.py``), regulariser g in
-  ``models/regularizers.py``;
+  ``regularizers.py``;
 - loss: ``train/losses.py`` — ``total_loss`` = masked action MSE + λ·(classifier | InfoNCE);
 - acting: ``eval/fast.py`` — ``FastDTPolicy.act``, the default (``eval.fast=true``): the prompt's
   keys/values cached once per episode, then incremental decoding, exactly the plain path's actions);
-  the plain path it is tested against is ``eval/rollout.py``'s ``DTPolicy.act`` (one full batched
+  the plain path it is tested against is ``policy.py``'s ``DTPolicy.act`` (one full batched
   forward per env step); both update the return-to-go in ``DTPolicy.observe`` (R_{t+1} = R_t − r_t / scale).
 """
 
@@ -96,7 +96,7 @@ def prompt_embedding(
 def build_reg_head(
     cfg: ModelConfig, embed_dim: int, n_train_tasks: int
 ) -> tuple[PromptEncoder | None, nn.Linear | None]:
-    """The regulariser's head g (``models/regularizers.py``): ``(prompt_encoder, classifier)``.
+    """The regulariser's head g (``regularizers.py``): ``(prompt_encoder, classifier)``.
 
     ``reg_arch=reference`` (panxulab/LPDT): one ``Linear → ReLU → Linear`` whose output is the task logits
     (classifier, ``classifier`` None) or InfoNCE's embedding; ``deep``: a 2-layer encoder, plus a linear

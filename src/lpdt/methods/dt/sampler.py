@@ -16,11 +16,11 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-import torch
 
 from lpdt.data.arrays import StateNorm, returns_to_go, to_torch  # noqa: F401  (to_torch: the samplers' torch step)
 from lpdt.data.storage import Episode
 from lpdt.errors import DataError
+from lpdt.learners.base import SeededSampler
 
 
 def prompt_start(ep_len: np.ndarray, length: int, window: str, rng: np.random.Generator) -> np.ndarray:
@@ -150,7 +150,7 @@ class EpisodeTable:
         return model_inputs(self.states[idx], self.actions[idx], ret, self.timesteps[idx], mask, norm, rtg_scale)
 
 
-class PromptBatchSampler:
+class PromptBatchSampler(SeededSampler):
     """Draws Prompt-DT batches: ``batch_per_task`` sequences of every training task.
 
     Each sequence is a prompt of ``prompt_len`` steps (a window of a random prompt-set episode of
@@ -218,12 +218,3 @@ class PromptBatchSampler:
         batch["task_index"] = task_idx
         return batch
 
-    def sample_torch(self, device: torch.device | str = "cpu") -> dict[str, torch.Tensor]:
-        """One batch as tensors on ``device``."""
-        return to_torch(self.sample(), device)
-
-    def rng_state(self) -> dict:
-        return self.rng.bit_generator.state
-
-    def set_rng_state(self, state: dict) -> None:
-        self.rng.bit_generator.state = state

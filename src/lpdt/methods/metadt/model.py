@@ -6,7 +6,7 @@ Reading order (the whole method; docs/fidelity.md lists where it departs from NJ
   Linear+ReLU embeddings, a GRU, a linear read-out of its last state (zeros before the episode starts);
 - :class:`WorldModel` — the encoder plus a decoder that predicts the reward from (s, a, s', z) (as
   Meta-DT's ``RewardDecoder``) and the next state from (s, a, z) (its ``StateDecoder``); trained first,
-  alone, on the training tasks' transitions (``train/worldmodel.py``), then frozen;
+  alone, on the training tasks' transitions (``worldmodel.py``), then frozen;
 - :class:`MetaDT` — Prompt-DT's model (any backbone) whose *trajectory* state token embeds
   ``cat(W s_t, z_t)`` (Meta-DT's ``embed_state(cat(state_encoder(s), context))``); the prompt keeps the
   plain (R, s, a) embeddings; no prompt keys in the batch = no prompt tokens (zero-shot, warm-up);
@@ -15,7 +15,7 @@ Reading order (the whole method; docs/fidelity.md lists where it departs from NJ
 
 Histories: every trajectory step t carries ``hist_states [.., h, obs]``, ``hist_actions [.., h, act]``,
 ``hist_rewards [.., h, 1]`` — steps t-h .. t-1 of its own episode, left-padded with zeros (normalised
-states). The sampler (``data/metadt_sampler.py``) and the policy (``eval/metadt.py``) build them with
+states). The sampler (``sampler.py``) and the policy (``policy.py``) build them with
 the same offsets (:func:`history_offsets`).
 """
 
@@ -158,7 +158,7 @@ class MetaDT(PromptDT):
         self.traj_embed = StepEmbedding(2 * m.context_dim, act_dim, E, max_timestep, self.TOKEN_ORDER,
                                         layer_norm=True)
         self.world = WorldModel(obs_dim, act_dim, m)
-        self.world.requires_grad_(False)  # trained in its own stage (train/worldmodel.py), frozen for the policy
+        self.world.requires_grad_(False)  # trained in its own stage (worldmodel.py), frozen for the policy
         self.use_prompt = m.prompt == "complementary"
 
     def contexts(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:

@@ -26,7 +26,7 @@ from lpdt.data.arrays import StateNorm, to_torch
 from lpdt.data.storage import Episode
 from lpdt.errors import DataError
 from lpdt.methods.dt.sampler import EpisodeTable, PromptBatchSampler
-from lpdt.methods.metadt.model import history_offsets, segment_scores
+from lpdt.methods.metadt.model import history_offsets, segment_scores, step_errors
 
 
 def next_states_flat(episodes: Mapping[int, Sequence[Episode]], tasks: Sequence[int]) -> np.ndarray:
@@ -78,8 +78,6 @@ def episode_transitions(ep: Episode, norm: StateNorm, horizon: int) -> dict[str,
 def episode_errors(world: torch.nn.Module, ep: Episode, norm: StateNorm, horizon: int, state_weight: float,
                    device: torch.device | str = "cpu") -> np.ndarray:
     """The world model's prediction error at every step of ``ep`` ``[T]``."""
-    from lpdt.methods.metadt.model import step_errors
-
     batch = to_torch(episode_transitions(ep, norm, horizon), device)
     return step_errors(world, batch, state_weight).float().cpu().numpy()
 
@@ -105,8 +103,6 @@ class MetaDTSampler(PromptBatchSampler):
     # ------------------------------------------------------------------ the complementary prompt
     def set_world(self, world: torch.nn.Module, device: torch.device | str = "cpu") -> None:
         """Score every window of every prompt-set episode with the (trained, frozen) world model."""
-        from lpdt.methods.metadt.model import step_errors
-
         tab = self.prompts
         batch = transition_batch(tab, self.prompt_next, np.arange(len(tab.rewards)), self.norm, self.h)
         err = step_errors(world, to_torch(batch, device), self.state_weight).float().cpu().numpy()  # [N_prompt]
