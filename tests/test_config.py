@@ -89,9 +89,14 @@ def test_a_saved_run_without_the_round_two_keys_reads_as_what_it_ran():
     from lpdt.runs import config_hash
 
     old = to_dict(make_config(overrides=["model.reg=infonce", "model.reg_hidden=128", "model.infonce_temperature=1.0"]))
-    for key in LEGACY_VALUES:
-        old["model"].pop(key.split(".")[1])
+    for key in LEGACY_VALUES:  # every option newer than those runs (any depth: model.backbone.final_norm)
+        *path, name = key.split(".")
+        node = old
+        for part in path:
+            node = node[part]
+        node.pop(name)
     cfg = config_from_dict(saved_run_config(old))
+    assert (cfg.model.backbone.final_norm, cfg.model.backbone.lm_dropout) == ("keep", None)
     assert (cfg.model.reg_arch, cfg.model.infonce_pairs, cfg.model.prompt_rtg, cfg.model.prompt_window) == (
         "deep", "all", "episode", "random")
     assert cfg.model.reg_head_trainable is True

@@ -38,6 +38,7 @@ model:
     lora_r: 16
     lora_alpha: 32
     lora_dropout: 0.1
+    lm_dropout: 0.1         # attention + residual dropout inside the LM (GPT-2's own 0.1; the references')
 train:
   quality: expert
   steps: 50000

@@ -339,3 +339,82 @@ def test_a_gguf_without_the_token_embedding_loads_the_same_backbone(tmp_path, sm
     pack.body_gguf(src, broken, lambda n: n in pack.DROPPED or n == "blk.0.attn_q.weight" or bool(later.match(n)))
     with pytest.raises(DataError, match="q_proj"):
         build_backbone(BackboneConfig(kind="pretrained", lm=str(broken), n_layers_keep=1))
+
+
+# --------------------------------------------------------------------------- the fair test's set-up options
+
+@pytest.mark.parametrize("arch", ARCHS)
+def test_final_norm_drop_leaves_the_last_layers_stream_unnormalised(lm_dirs: dict[str, Path], arch: str) -> None:
+    """``final_norm=drop`` returns exactly what ``keep`` feeds its final norm (same weights otherwise)."""
+    keep = build_backbone(_cfg(lm_dirs, arch, finetune="frozen")).eval()
+    drop = build_backbone(_cfg(lm_dirs, arch, finetune="frozen", final_norm="drop")).eval()
+    norm = keep.model.ln_f if arch != "llama" else keep.model.norm
+    x, mask = _inputs()
+    with torch.no_grad():
+        raw = drop(x, mask)
+        torch.testing.assert_close(norm(raw), keep(x, mask), rtol=0, atol=1e-5)
+        assert (raw - keep(x, mask)).abs().max() > 1e-2  # the norm really was in the path
+    assert not any("ln_f" in k or k.endswith("model.norm.weight") for k in drop.state_dict())
+
+
+def test_final_norm_drop_on_an_lm_without_one_is_one_error() -> None:
+    from torch import nn
+
+    from lpdt.models.backbones import _final_norm
+
+    with pytest.raises(ConfigError, match="final_norm=drop"):
+        _final_norm(nn.Linear(2, 2), BackboneConfig(kind="pretrained", final_norm="drop"))
+
+
+@pytest.mark.parametrize("arch", ["gpt2", "llama"])
+def test_lm_dropout_sets_attention_and_residual_dropout(lm_dirs: dict[str, Path], arch: str) -> None:
+    """``lm_dropout=p``: GPT-2's attn_pdrop/resid_pdrop, Llama's attention_dropout plus a hook on every block's
+    attention and MLP output; off in eval mode; None leaves the LM's own config."""
+    own = build_backbone(_cfg(lm_dirs, arch, finetune="frozen"))
+    bb = build_backbone(_cfg(lm_dirs, arch, finetune="frozen", lm_dropout=0.3))
+    cfg = bb.model.config
+    if arch == "gpt2":
+        assert (cfg.attn_pdrop, cfg.resid_pdrop) == (0.3, 0.3) and bb.branch_dropout == []
+        assert [m.p for m in bb.model.modules() if isinstance(m, torch.nn.Dropout)].count(0.3) >= 2 * 2
+        assert own.model.config.resid_pdrop == 0.1  # GPT-2's own (the tiny config's default)
+    else:
+        assert cfg.attention_dropout == 0.3 and own.model.config.attention_dropout == 0.0
+        assert bb.branch_dropout == ["layers.0.self_attn", "layers.0.mlp", "layers.1.self_attn", "layers.1.mlp"]
+        assert own.branch_dropout == []
+    x, mask = _inputs()
+    with torch.no_grad():
+        bb.train()
+        torch.manual_seed(0)
+        a = bb(x, mask)
+        b = bb(x, mask)
+        assert (a - b).abs().max() > 1e-3  # stochastic in training
+        bb.eval()
+        own.eval()
+        torch.testing.assert_close(bb(x, mask), own(x, mask), rtol=0, atol=1e-6)  # identity in eval mode
+
+
+def test_branch_dropout_hook_drops_and_rescales_in_training_only() -> None:
+    """The hook is inverted dropout on a block's output (the tensor, or an attention tuple's first item)."""
+    from lpdt.models.backbones import _BranchDropout
+
+    hook = _BranchDropout(0.999)
+    module = torch.nn.Linear(2, 2).train()
+    torch.manual_seed(0)
+    out = hook(module, (), torch.ones(1000, 4))
+    assert (out == 0).float().mean() > 0.99  # dropped
+    kept = out[out != 0]
+    torch.testing.assert_close(kept, torch.full_like(kept, 1 / (1 - 0.999)))  # inverted-dropout scale
+    first, rest = hook(module, (), (torch.ones(3), "weights"))
+    assert rest == "weights"
+    module.eval()
+    assert torch.equal(hook(module, (), torch.ones(5)), torch.ones(5))
+
+
+def test_lm_dropout_on_an_lm_without_attention_dropout_is_one_error() -> None:
+    from types import SimpleNamespace
+
+    from lpdt.models.backbones import _set_lm_dropout
+
+    with pytest.raises(ConfigError, match="lm_dropout"):
+        _set_lm_dropout(SimpleNamespace(), 0.1, "odd-lm")
+    _set_lm_dropout(SimpleNamespace(), None, "odd-lm")  # None: nothing to set, nothing to refuse

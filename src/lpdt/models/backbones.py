@@ -120,6 +120,8 @@ class Backbone(nn.Module):
         self.kind = kind
         self.has_embed_dropout = isinstance(getattr(model, "drop", None), nn.Dropout)
         """True when the model drops its input embeddings itself (GPT-2's ``embd_pdrop``); Llama/Qwen do not."""
+        self.branch_dropout: list[str] = []
+        """Modules whose outputs lpdt's residual-branch dropout hooks (``lm_dropout`` on a Llama-family LM)."""
 
     def forward(self, inputs_embeds: Tensor, attention_mask: Tensor) -> Tensor:
         """``inputs_embeds [B, L, H]``, ``attention_mask [B, L]`` (1 keep, 0 left pad) -> ``[B, L, H]``.
@@ -215,6 +217,62 @@ def _drop_positions(model: nn.Module, cfg: BackboneConfig, hidden: int) -> None:
         model.wpe = _NoPositionEmbedding(hidden).to(model.wpe.weight.dtype)
 
 
+def _set_lm_dropout(config: Any, p: float | None, lm: str) -> None:
+    """Attention and residual dropout of a pre-trained LM's config (``lm_dropout``; None: as it is)."""
+    if p is None:
+        return
+    if hasattr(config, "attn_pdrop") and hasattr(config, "resid_pdrop"):  # GPT-2
+        config.attn_pdrop = config.resid_pdrop = float(p)
+    elif hasattr(config, "attention_dropout"):  # Llama, Qwen2, Mistral ...: residual dropout by hooks
+        config.attention_dropout = float(p)
+    else:
+        raise ConfigError(f"model.backbone.lm_dropout: LM {lm!r} ({type(config).__name__}) has no attention dropout "
+                          "lpdt knows; leave lm_dropout empty")
+
+
+class _BranchDropout:
+    """A forward hook dropping a block's attention or MLP output before its residual add (GPT-2's
+    ``resid_pdrop``, for LMs whose code has none): active in training mode only."""
+
+    def __init__(self, p: float) -> None:
+        self.p = float(p)
+
+    def __call__(self, module: nn.Module, args: Any, out: Any) -> Any:
+        if not module.training:
+            return out
+        if isinstance(out, tuple):  # attention: (output, weights, ...)
+            return (nn.functional.dropout(out[0], self.p, True), *out[1:])
+        return nn.functional.dropout(out, self.p, True)
+
+
+def _add_branch_dropout(model: nn.Module, config: Any, p: float | None) -> list[str]:
+    """Hook residual-branch dropout into every layer of a Llama-family model (GPT-2 has its own); returns the
+    hooked modules' names."""
+    if not p or hasattr(config, "resid_pdrop"):
+        return []
+    hooked = []
+    for name, mod in model.named_modules():
+        leaf = name.rsplit(".", 1)[-1]
+        if leaf in ("self_attn", "mlp") and ".layers." in f".{name}":
+            mod.register_forward_hook(_BranchDropout(p))
+            hooked.append(name)
+    if not hooked:
+        raise ConfigError(f"model.backbone.lm_dropout: found no attention/MLP blocks in {type(model).__name__}")
+    return hooked
+
+
+def _final_norm(model: nn.Module, cfg: BackboneConfig) -> None:
+    """``final_norm=drop``: the final norm after the last kept layer becomes the identity."""
+    if cfg.final_norm == "keep":
+        return
+    for attr in ("ln_f", "norm"):  # GPT-2, Llama/Qwen
+        if isinstance(getattr(model, attr, None), nn.Module):
+            setattr(model, attr, nn.Identity())
+            return
+    raise ConfigError(f"model.backbone.final_norm=drop: {type(model).__name__} has no final norm lpdt knows "
+                      "(ln_f, norm); use final_norm=keep")
+
+
 def _build_scratch(cfg: BackboneConfig) -> Backbone:
     """GPT-2 from a config, Prompt-DT style (n_inner = 4 * hidden, ReLU MLP, 1024 positions)."""
     from transformers import GPT2Config, GPT2Model
@@ -238,6 +296,7 @@ def _build_scratch(cfg: BackboneConfig) -> Backbone:
         model = GPT2Model(config)
     model.set_input_embeddings(_NoTokenEmbedding())
     _drop_positions(model, cfg, cfg.hidden)
+    _final_norm(model, cfg)
     model.to(_DTYPES[cfg.dtype]).requires_grad_(True)
     return Backbone(model, cfg.hidden, "scratch")
 
@@ -393,6 +452,7 @@ def _build_pretrained(cfg: BackboneConfig) -> Backbone:
 
     src = resolve_lm(cfg.lm)
     config = _truncate(_load_config(src), cfg.n_layers_keep, cfg.lm)
+    _set_lm_dropout(config, cfg.lm_dropout, cfg.lm)
     if cfg.init == "pretrained":
         model = _load_pretrained(cfg, src, config)
     else:
@@ -402,8 +462,12 @@ def _build_pretrained(cfg: BackboneConfig) -> Backbone:
             model = AutoModel.from_config(config, dtype=_DTYPES[cfg.dtype], attn_implementation="sdpa")
     model.set_input_embeddings(_NoTokenEmbedding())  # frees the vocab x hidden matrix
     _drop_positions(model, cfg, int(config.hidden_size))
+    _final_norm(model, cfg)
+    hooked = _add_branch_dropout(model, config, cfg.lm_dropout)
     model = _apply_finetune(model, cfg)
-    return Backbone(model, int(config.hidden_size), "pretrained")
+    backbone = Backbone(model, int(config.hidden_size), "pretrained")
+    backbone.branch_dropout = hooked
+    return backbone
 
 
 def build_backbone(cfg: BackboneConfig) -> Backbone:

@@ -87,9 +87,12 @@ def config_hash(cfg: Config, length: int = 6) -> str:
 
     d = to_dict(cfg)
     for key, legacy in LEGACY_VALUES.items():  # an option at the value runs had before it existed: old names
-        section, name = key.split(".")
-        if d[section].get(name) == legacy:
-            d[section].pop(name)
+        *path, name = key.split(".")
+        node = d
+        for part in path:
+            node = node.get(part, {})
+        if name in node and node[name] == legacy:
+            node.pop(name)
     for sec in foreign_sections(cfg.model.variant):
         d["model"].pop(sec, None)
     for key in _NAME_HASH_SKIP:
