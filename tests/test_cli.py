@@ -73,7 +73,7 @@ def test_config_command_prints_fields_and_resolved_yaml(capsys):
 def test_demo_runs_offline_with_tiny_budgets(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path), *TINY_COLLECT, *TINY_TRAIN, "eval.episodes=2", "eval.seeds=[0]"]) == 0
     out = capsys.readouterr().out
-    for row in ("Prompt-DT (trained here)", "LPDT (SmolLM2-135M, 1 layer, LoRA, classifier) (trained here)",
+    for row in ("Prompt-DT (trained here)", "LPDT (SmolLM2-135M 4-bit, 1 layer, LoRA, classifier) (trained here)",
                 "Random policy", "Behaviour data"):
         assert row in out
     assert "paper: 2000" in out and "smaller than the paper's" in out and "does not test the paper's claim" in out

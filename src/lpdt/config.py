@@ -336,7 +336,8 @@ class ModelConfig(_Checked):
     _SECTION = "model."
 
     variant: str = "dt"
-    """The method family (its learner, ``lpdt/learners/``). Sequence models: ``dt`` (tokens R, s, a; action
+    """The method (a registered variant, :mod:`lpdt.registry`: its learner and options section; the allowed
+    values are the registered ones). The built-in families (``lpdt/methods/``): sequence models: ``dt`` (tokens R, s, a; action
     read at the state token), ``reinformer``
     (tokens s, R, a; return predicted at the state token with an expectile loss, action read at
     the return token) or ``edt`` (Elastic DT: Reinformer's tokens and heads, plus a search over

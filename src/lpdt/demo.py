@@ -73,7 +73,7 @@ def run_demo(
     t1 = time.perf_counter()
 
     runs: dict[str, Path] = {}
-    names = {"prompt_dt": "Prompt-DT", "lpdt": "LPDT (SmolLM2-135M, 1 layer, LoRA, classifier)"}
+    names = {"prompt_dt": "Prompt-DT", "lpdt": "LPDT (SmolLM2-135M 4-bit, 1 layer, LoRA, classifier)"}
     configs = {"prompt_dt": cfg}
     if with_lpdt:
         configs["lpdt"] = demo_config(out, preset, list(overrides or []) + DEMO_LPDT)
