@@ -42,7 +42,7 @@ def test_whole_pipeline_through_the_cli(tmp_path, capsys):
     capsys.readouterr()
     assert main(["report", "--runs-dir", str(tmp_path / "runs")]) == 0
     out = capsys.readouterr().out
-    assert "| prompt-dt-classifier | point_robot | expert, 1 | 1 (0) |" in out  # a cell of one training seed
+    assert "| prompt-dt-classifier | point_robot | expert, 1 | 0.0001, 2, 6 | 1 (0) |" in out  # one training seed
     assert "**Table 1: return on the test tasks (expert data, ratio 1.0)**" in out
 
 

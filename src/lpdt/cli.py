@@ -1,4 +1,4 @@
-"""The ``lpdt`` command: collect | train | eval | sweep | report | demo | data | families | config.
+"""The ``lpdt`` command: collect | train | eval | sweep | tune | report | demo | data | families | config.
 
 Every command takes the same configuration: ``--config PRESET.yaml`` and then
 ``section.key=value`` overrides, e.g.::
@@ -19,7 +19,7 @@ import re
 import sys
 from pathlib import Path
 
-from lpdt.errors import LpdtError
+from lpdt.errors import ConfigError, LpdtError
 
 EPILOG = """config keys are documented by `lpdt config --fields`; presets live in configs/cpu/ (runs on a
 laptop CPU) and configs/paper/ (the paper's settings, for a GPU)."""
@@ -31,6 +31,7 @@ COMMAND_SECTIONS: dict[str, tuple[str, ...]] = {
     "train": ("", "model", "train", "eval"),
     "eval": ("eval",),
     "sweep": ("", "collect", "model", "train", "eval"),
+    "tune": ("", "collect", "model", "train", "eval"),
     "demo": ("", "collect", "model", "train", "eval"),
     "config": ("", "collect", "model", "train", "eval"),
 }
@@ -179,6 +180,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="sweep.* keys, or config keys for every cell")
     p.add_argument("--list", action="store_true",
                    help="print the cells, their state and what each left is estimated to cost; run nothing")
+
+    p = sub.add_parser("tune", help="one tuning budget for every method: run a tuning sweep, pick each one's setting",
+                       description="A sweep file with a tune: section (configs/sweeps/tune_*.yaml; lpdt.tune) trains "
+                       "every cell of its grid at every setting of tune.grid, each scored by an evaluation the "
+                       "report never shows: held-out training tasks (train.holdout, eval.tasks=holdout) on families "
+                       "whose test tasks are not training tasks, evaluation seeds disjoint from the reported ones "
+                       "(tune.seeds) on the others (Cheetah-dir). Then, per method x family x data, the setting with "
+                       "the best mean score over training seeds is picked, and every score and pick is written to "
+                       "RUNS_DIR/<sweep name>/tune.json (a study sweep's tuned: FILE runs each cell at its pick). "
+                       "Resumable like lpdt sweep; KEY=VALUE as for lpdt sweep.", epilog=keys_help("tune"),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", "-c", metavar="SWEEP", required=True, help="tuning sweep file (with a tune: section)")
+    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="sweep.* keys, or config keys for every cell")
+    p.add_argument("--pick", action="store_true",
+                   help="train nothing: pick from the cells already done (groups with cells left are not picked)")
+    p.add_argument("--out", metavar="FILE", help="where to write the picks (default: RUNS_DIR/<sweep name>/tune.json)")
 
     p = sub.add_parser("report", help="tables, statistics and plots of every evaluated run",
                        description="Collect RUNS_DIR/*/eval/<checkpoint>.json. Runs equal but for the training "
@@ -430,6 +447,8 @@ def main(argv: list[str] | None = None) -> int:
                       f"their machine and load){unknown}")
             else:
                 run_sweep(sweep)
+        elif args.command == "tune":
+            _tune(args)
         elif args.command == "report":
             _report(args)
         elif args.command == "data":
@@ -481,6 +500,34 @@ def _report(args: argparse.Namespace) -> None:
     for line in rep.skipped:
         print(f"skipped: {line}", file=sys.stderr)
     print(json.dumps(to_json(rep), indent=1) if args.json else render(rep, args.format, args.table), end="")
+
+
+def _tune(args: argparse.Namespace) -> None:
+    """``lpdt tune``: run a tuning sweep's cells (unless ``--pick``), then pick each group's setting."""
+    from lpdt.sweep import cell_status, cell_value, load_sweep, run_sweep, select_cells
+    from lpdt.tune import eval_score, group_of, pick, picks_table, write_picks
+
+    sweep = load_sweep(args.config, args.overrides)
+    if sweep.tune is None:
+        raise ConfigError(f"{args.config} has no tune: section, so it picks nothing; run it with `lpdt sweep -c "
+                          f"{args.config}`, or add tune: {{grid: {{train.lr: [1e-4, 3e-4, 1e-3]}}}} (lpdt.tune)")
+    if not args.pick:
+        run_sweep(sweep)
+    rows = []
+    for c in select_cells(sweep):
+        state, _ = cell_status(c)
+        score = eval_score(c.run_dir, c.config.eval.checkpoint) if state == "done" else None
+        rows.append({"group": group_of(c, sweep.tune.keys, cell_value),
+                     "setting": {k: c.values[k] for k in sweep.tune.keys}, "seed": c.config.train.seed,
+                     "score": score})
+    groups = pick(rows, sweep.tune)
+    out = Path(args.out) if args.out else Path(sweep.cells[0].config.runs_dir) / "tune.json"
+    write_picks(out, sweep.name, str(args.config), sweep.tune, groups)
+    print(picks_table(groups, sweep.tune))
+    left = sum(g["missing"] for g in groups)
+    print(f"\n{sum(g['pick'] is not None for g in groups)} of {len(groups)} groups picked"
+          + (f"; {left} cell(s) not done (lpdt tune -c {args.config} trains them)" if left else "")
+          + f"; written to {out}")
 
 
 def _sweep_run_dirs(sweep_file: str, runs_dirs: list[str]) -> list[str]:

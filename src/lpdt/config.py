@@ -56,6 +56,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "train.amp": ("auto", "bf16", "none"),
     "train.wandb_mode": ("offline", "online", "disabled"),
     "eval.prompt": ("random", "select"),
+    "eval.tasks": ("test", "holdout"),
     "eval.rein_inference": ("predicted", "target"),
     "eval.vector_env": ("sync", "async"),
     "eval.metadt_prompt_source": ("demos", "own"),
@@ -80,7 +81,7 @@ _RANGES: dict[str, str] = {
     "model.embed_dropout": "[0,1)", "model.reg_weight": ">=0", "model.return_weight": ">=0",
     "model.infonce_temperature": ">0", "model.expectile": "(0,1)",
     **{f"train.{k}": ">=1" for k in ("steps", "batch_per_task", "log_every", "ckpt_every")},
-    **{f"train.{k}": ">=0" for k in ("weight_decay", "warmup_steps", "seed", "eval_every")},
+    **{f"train.{k}": ">=0" for k in ("weight_decay", "warmup_steps", "seed", "eval_every", "holdout")},
     "train.ratio": "(0,1]", "train.lr": ">0", "train.lm_lr": ">0", "train.grad_clip": ">0",
     **{f"eval.{k}": ">=1" for k in ("episodes", "curve_episodes", "select_candidates", "select_episodes", "edt_lengths",
                                      "edt_length_step", "metadt_own_episodes", "csro_own_steps",
@@ -337,8 +338,8 @@ class ModelConfig(_Checked):
 
     variant: str = "dt"
     """The method (a registered variant, :mod:`lpdt.registry`: its learner and options section; the allowed
-    values are the registered ones). The built-in families (``lpdt/methods/``): sequence models: ``dt`` (tokens R, s, a; action
-    read at the state token), ``reinformer``
+    values are the registered ones). The built-in families (``lpdt/methods/``): sequence models: ``dt``
+    (tokens R, s, a; action read at the state token), ``reinformer``
     (tokens s, R, a; return predicted at the state token with an expectile loss, action read at
     the return token) or ``edt`` (Elastic DT: Reinformer's tokens and heads, plus a search over
     history lengths at inference) or ``metadt`` (Meta-DT: tokens R, s, a with the state token fused
@@ -466,6 +467,12 @@ class TrainConfig(_Checked):
     """Clip the global gradient norm to this value."""
     seed: int = 0
     """Training seed (init, batch sampling); same seed gives the same first losses."""
+    holdout: int = 0
+    """Training tasks held out of training, for model selection (``lpdt tune``): 0 trains on every training task
+    of the family; N > 0 leaves out N of them, evenly spaced through the training-task list
+    (:meth:`lpdt.envs.base.TaskFamily.holdout_tasks`), and ``eval.tasks=holdout`` evaluates on exactly those.
+    At least 2 training tasks must remain, and the held-out ones may not be test tasks (Cheetah-dir's test tasks
+    are its training tasks: it selects on evaluation seeds instead)."""
     log_every: int = 100
     """Write metrics every this many steps."""
     ckpt_every: int = 1000
@@ -524,6 +531,10 @@ class EvalConfig(_Checked):
     """edt: step s between searched history lengths when ``edt_lengths`` is empty."""
     checkpoint: str = "last"
     """Which checkpoint of the run to evaluate (``last`` or a step number)."""
+    tasks: str = "test"
+    """Which tasks an evaluation runs on: ``test`` (the family's unseen test tasks: every reported number) or
+    ``holdout`` (the ``train.holdout`` training tasks this run did not train on: a tuning score, ``lpdt tune``,
+    that never touches the test tasks)."""
     label: str = ""
     """Suffix of the result file, ``eval/<checkpoint>[_select]_<label>.json`` (empty: none), so a
     second evaluation of the same checkpoint (e.g. another ``eval.target``) keeps the first; the
@@ -799,6 +810,8 @@ LEGACY_VALUES: dict[str, Any] = {
     "model.prompt_window": "random",
     "model.backbone.final_norm": "keep",
     "model.backbone.lm_dropout": None,
+    "train.holdout": 0,
+    "eval.tasks": "test",
 }
 """Options added after runs were made (any depth: ``model.backbone.final_norm``), with the value that
 reproduces those runs: fidelity round two's (the regulariser's head, InfoNCE's pairs, the prompt's window and

@@ -63,10 +63,11 @@ from lpdt.errors import ConfigError, DataError
 from lpdt.executors import EXECUTORS, run_jobs
 from lpdt.methods import METHODS
 from lpdt.runs import config_hash, read_metrics, read_run_config, read_saved_config, stage_seconds
+from lpdt.tune import TuneSpec, parse_tune, picked_overrides, read_picks, selection_overrides, setting_overrides
 
 _SPEC_KEYS = ("name", "base", "extends", "overrides", "methods", "grid", "family_overrides", "collect", "sweep",
-              "description", "include")
-_CELL_KEYS = ("base", "overrides", "methods", "grid", "family_overrides")
+              "description", "include", "tune", "tuned")
+_CELL_KEYS = ("base", "overrides", "methods", "grid", "family_overrides", "tune", "tuned")
 """What makes cells; a sweep of other sweeps (``include``) takes none of them (``collect: false`` it may take:
 then none of its cells collects)."""
 _SWEEP_KEYS = ("executor", "workers", "ray_address", "only")
@@ -116,6 +117,8 @@ class Sweep:
     options: SweepOptions
     collect: bool = False
     families: list[str] = field(default_factory=list)
+    tune: TuneSpec | None = None
+    """A tuning sweep's ``tune:`` section (:mod:`lpdt.tune`); None for a study sweep."""
 
 
 def _as_list(x: Any, where: str) -> list:
@@ -169,7 +172,7 @@ def _parse_only(only: str) -> dict[str, set[str]]:
 _ABSENT = object()
 
 
-def _cell_value(cell: Cell, key: str) -> Any:
+def cell_value(cell: Cell, key: str) -> Any:
     """A cell's value of a grid key; where its grid lacks the key (a cell of a sweep of sweeps, or a key that no
     grid varies), its config's value (``train.ratio`` of a cell whose sweep has one ratio); ``_ABSENT`` for a key
     the config does not have either."""
@@ -200,17 +203,17 @@ def select_cells(sweep: Sweep) -> list[Cell]:
         return list(sweep.cells)
     want = _parse_only(sweep.options.only)
     keys = {"method", *(k for c in sweep.cells for k in c.values)}
-    bad = sorted(k for k in set(want) - keys if not sweep.cells or _cell_value(sweep.cells[0], k) is _ABSENT)
+    bad = sorted(k for k in set(want) - keys if not sweep.cells or cell_value(sweep.cells[0], k) is _ABSENT)
     if bad:
         raise ConfigError(f"sweep.only: {bad} not among the grid keys {sorted(keys)} (nor config keys)")
-    have = {k: list(dict.fromkeys(str(_cell_value(c, k)) for c in sweep.cells)) for k in want}
+    have = {k: list(dict.fromkeys(str(cell_value(c, k)) for c in sweep.cells)) for k in want}
     for k, vals in want.items():
-        missing = sorted(v for v in vals if not any(_same(_cell_value(c, k), v) for c in sweep.cells))
+        missing = sorted(v for v in vals if not any(_same(cell_value(c, k), v) for c in sweep.cells))
         if missing:
             raise ConfigError(f"sweep.only={sweep.options.only}: {k}={'|'.join(missing)} matches no cell; "
                               f"the grid's values of {k}: {'|'.join(have[k])}")
     chosen = [c for c in sweep.cells
-              if all(any(_same(_cell_value(c, k), v) for v in vals) for k, vals in want.items())]
+              if all(any(_same(cell_value(c, k), v) for v in vals) for k, vals in want.items())]
     if not chosen:
         grid = "; ".join(f"{k}: {'|'.join(v)}" for k, v in have.items())
         raise ConfigError(f"sweep.only={sweep.options.only}: no cell has all of these values together ({grid})")
@@ -225,6 +228,15 @@ def _resolve_base(base: str | None, sweep_file: Path) -> str | None:
             return str(cand)
     raise ConfigError(f"sweep {sweep_file}: base preset {base!r} not found (looked in the current folder and "
                       "beside the sweep file)")
+
+
+def _resolve_file(name: str, sweep_file: Path, key: str) -> Path:
+    """A file a sweep names (``tuned:``): from the current folder, else beside the sweep file."""
+    for cand in (Path(name), sweep_file.parent / name):
+        if cand.is_file():
+            return cand
+    raise ConfigError(f"sweep {sweep_file}: {key} file {name!r} not found (looked in the current folder and beside "
+                      "the sweep file)")
 
 
 def _method_entry(name: str, v: Any, where: str) -> tuple[list[str], str | None]:
@@ -306,21 +318,35 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None, _including:
     for m in grid["method"]:
         if m not in methods:
             raise ConfigError(f"sweep {path}: unknown method {m!r}; known: {', '.join(methods)}")
+    tune = parse_tune(spec["tune"], f"sweep {path}") if spec.get("tune") is not None else None
+    if tune is not None and set(tune.keys) & set(keys):
+        raise ConfigError(f"sweep {path}: {sorted(set(tune.keys) & set(keys))} are in both grid and tune.grid; "
+                          "keep each in one")
+    tuned = tuned_path = None
+    if spec.get("tuned"):
+        tuned_path = _resolve_file(str(spec["tuned"]), path, "tuned")
+        tuned = read_picks(tuned_path)
     cells = []
-    for combo in itertools.product(*values):
+    for combo, setting in itertools.product(itertools.product(*values), tune.settings() if tune else [{}]):
         v = dict(zip(keys, combo, strict=True))
         method = v.pop("method")
         grid_over = [f"{k}={val}" for k, val in v.items()]
         fam = v.get("family") or (load_yaml(base).get("family") if base else None) or Config().family
-        ov = common + fam_over.get(str(fam), []) + methods[method] + grid_over + cell_over
+        own = common + fam_over.get(str(fam), []) + methods[method]
         try:
             cell_base = (_resolve_base(method_preset[method].replace("{family}", str(fam)), path)
                          if method in method_preset else base)
-            cfg = make_config(cell_base, ov)
+            if tuned is not None:  # the group's picked setting, after the method's overrides
+                pre = make_config(cell_base, own + grid_over + cell_over)
+                own = own + picked_overrides(tuned, tuned_path, method, v, pre, keys)
+            head = own + grid_over + setting_overrides(setting)
+            # a tuning cell's own evaluation is its selection score (lpdt.tune): those overrides come last
+            select = selection_overrides(tune, make_config(cell_base, head + cell_over)) if tune is not None else []
+            cfg = make_config(cell_base, head + cell_over + select)
+            id_cfg = cfg if cell_over_id == cell_over else make_config(cell_base, head + cell_over_id + select)
         except ConfigError as e:
-            raise ConfigError(f"sweep {path}, cell {method} {v}: {e}") from None
-        id_cfg = (cfg if cell_over_id == cell_over
-                  else make_config(cell_base, ov[: len(ov) - len(cell_over)] + cell_over_id))
+            raise ConfigError(f"sweep {path}, cell {method} {v}{' ' + str(setting) if setting else ''}: {e}") from None
+        v.update(setting)
         t = cfg.train
         cell_name = (f"{method}_{_fmt(cfg.family)}_{t.quality}-r{t.ratio}_{config_hash(id_cfg)}_s{t.seed}")
         cfg = config_from_dict({**to_dict(cfg), "name": cell_name, "method": method,
@@ -331,7 +357,7 @@ def load_sweep(path: str | Path, overrides: list[str] | None = None, _including:
         dup = sorted({n for n in names if names.count(n) > 1})
         raise ConfigError(f"sweep {path}: cells {dup[:3]} have the same config; remove the duplicate grid values")
     families = list(dict.fromkeys(c.config.family for c in cells))
-    return Sweep(name, path, cells, options, bool(spec.get("collect", False)), families)
+    return Sweep(name, path, cells, options, bool(spec.get("collect", False)), families, tune)
 
 
 def _union_sweep(path: Path, spec: dict[str, Any], name: str, sweep_over: dict[str, Any],
@@ -477,7 +503,7 @@ def _sizes(cfg: Config) -> tuple[int, int]:
     sequences, CORRO's transitions) and env steps of its evaluation (what its cost scales with)."""
     from lpdt.envs import family_from_config
     fam = family_from_config(cfg)
-    batch = registry.get_learner(cfg).step_batch(cfg, len(fam.train_tasks))
+    batch = registry.get_learner(cfg).step_batch(cfg, len(fam.training_tasks(cfg.train.holdout)))
     return batch, len(fam.test_tasks) * cfg.eval.episodes * len(cfg.eval.seeds) * fam.max_episode_steps
 
 

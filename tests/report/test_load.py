@@ -68,7 +68,8 @@ def test_cli_lists_skipped_files_and_fails_only_when_nothing_is_reportable(
     out, err = capsys.readouterr()
     assert err.strip() == f"skipped: {bad}/eval/last.json: not valid JSON (Expecting property name enclosed in " \
                           "double quotes at line 1, column 2); re-run `lpdt eval " + f"{bad}`"
-    assert "| prompt-dt | point_robot | expert, 1 | 1 (0) | -8.00 ± 0.00 [-8.00, -8.00]† | n/a |" in out
+    assert ("| prompt-dt | point_robot | expert, 1 | 0.0001, 10,000, 50,000 | 1 (0) | -8.00 ± 0.00 [-8.00, -8.00]† "
+            "| n/a |") in out
 
     assert main(["report", "--runs-dir", str(tmp_path), "--json", "--reps", "50"]) == 0
     rep = json.loads(capsys.readouterr().out)

@@ -62,9 +62,18 @@ def test_cells_table_lists_every_cell_with_seeds_and_notes(tmp_path: Path) -> No
     t = cells_table(_grid(tmp_path))
     assert len(t.rows) == 5
     md = markdown([t])
-    assert "| prompt-dt | point_robot | expert, 0.5 | 3 (0, 1, 2) | -9.00 ± 0.00 [-9.00, -9.00] | n/a |" in md
+    assert ("| prompt-dt | point_robot | expert, 0.5 | 0.0001, 10,000, 50,000 | 3 (0, 1, 2) | -9.00 ± 0.00 "
+            "[-9.00, -9.00] | n/a |") in md
     assert "prompt-dt on cheetah_vel (expert, 1): only 1 training seed (< 3)" in md
     assert "no reference returns in its eval file" in md
+
+
+def test_every_cell_row_says_the_lr_warm_up_and_steps_it_trained_with(tmp_path: Path) -> None:
+    for s in range(2):  # a tuned setting (lr, warm-up) and the LM's own lr
+        make_run(tmp_path, f"t_{s}", {"45": -7.0}, "train.lr=0.0003", "train.lm_lr=0.001", "train.warmup_steps=200",
+                 "train.steps=3000", seed=s)
+    (row,) = cells_table(build_cells(load_runs([tmp_path]).runs, reps=50)).rows
+    assert row[3].text == "0.0003 (LM 0.001), 200, 3,000"
 
 
 def test_latex_escape() -> None:

@@ -120,6 +120,34 @@ class TaskFamily(ABC):
         """Every task id of the family (train and test, without duplicates, sorted)."""
         return sorted(set(self.train_tasks) | set(self.test_tasks))
 
+    def holdout_tasks(self, n: int) -> list[int]:
+        """The ``n`` training tasks that ``train.holdout=n`` keeps out of training for model selection: evenly
+        spaced through :attr:`train_tasks` (the middle of each of ``n`` equal stretches), so they spread over the
+        family's task parameters as the test tasks do. ``n=0``: none.
+
+        Raises ConfigError where the family cannot spare them: its training tasks are also its test tasks
+        (Cheetah-dir's two: select on evaluation seeds there), or fewer than 2 training tasks would remain.
+        """
+        n = int(n)
+        if n <= 0:
+            return []
+        train = list(self.train_tasks)
+        shared = sorted(set(train) & set(self.test_tasks))
+        if shared:
+            raise ConfigError(f"train.holdout={n}: family {self.name!r}'s training tasks {shared} are also its test "
+                              "tasks, so holding some out would train on fewer tasks than the reported runs see; "
+                              "select on evaluation seeds disjoint from the reported ones instead (lpdt tune "
+                              "does so for this family)")
+        if len(train) - n < 2:
+            raise ConfigError(f"train.holdout={n}: family {self.name!r} has {len(train)} training tasks, and at least "
+                              f"2 must remain to train on; hold out at most {max(len(train) - 2, 0)}")
+        return [train[int((i + 0.5) * len(train) / n)] for i in range(n)]
+
+    def training_tasks(self, holdout: int = 0) -> list[int]:
+        """The tasks a run trains on: :attr:`train_tasks` less the ``holdout`` held out (:meth:`holdout_tasks`)."""
+        held = set(self.holdout_tasks(holdout))
+        return [t for t in self.train_tasks if t not in held]
+
     def check_task(self, task_id: int) -> None:
         """Raise a clear ``ValueError`` for a task id outside the family."""
         if int(task_id) not in self.all_tasks:

@@ -89,6 +89,17 @@ def result_label(cfg: Config, ecfg: EvalConfig) -> str:
     return get_learner(cfg).result_label(cfg, ecfg)
 
 
+def eval_tasks(fam: TaskFamily, cfg: Config, ecfg: EvalConfig) -> list[int]:
+    """The tasks ``ecfg.tasks`` names: the family's test tasks, or the training tasks this run held out
+    (``train.holdout``; ConfigError for a run that held none out)."""
+    if ecfg.tasks == "test":
+        return list(fam.test_tasks)
+    if cfg.train.holdout <= 0:
+        raise ConfigError("eval.tasks=holdout evaluates on the training tasks a run held out of training, but this "
+                          "run held none out (train.holdout=0); use eval.tasks=test, or train with train.holdout=N")
+    return fam.holdout_tasks(cfg.train.holdout)
+
+
 def evaluate_model(
     model: torch.nn.Module, cfg: Config, info: RunInfo, ecfg: EvalConfig, data_dir: str | None = None,
     device: torch.device | str = "cpu", tasks: list[int] | None = None, run_label: str = "this run",
@@ -111,7 +122,7 @@ def evaluate_model(
             f"run {bad[1]}, family {bad[2]}); its task file was {info.tasks_file or 'none (seeded tasks)'} — restore "
             "that file, or retrain"
         )
-    tasks = list(tasks if tasks is not None else fam.test_tasks)
+    tasks = list(tasks if tasks is not None else eval_tasks(fam, cfg, ecfg))
     check_task_params(data_dir or cfg.data_dir, fam, tasks)
     prompts = load_prompts(data_dir or cfg.data_dir, fam, tasks)
     norm = StateNorm.from_dict(info.norm)
@@ -158,6 +169,7 @@ def evaluate_model(
         "episodes": ecfg.episodes, "checkpoint": str(ecfg.checkpoint),
         "train_seed": cfg.train.seed, "quality": cfg.train.quality, "ratio": cfg.train.ratio,
         "variant": cfg.model.variant, "prompt": ecfg.prompt,
+        **({"task_set": "holdout", "holdout": cfg.train.holdout} if ecfg.tasks == "holdout" else {}),
         **({"method": cfg.method} if cfg.method else {}),
         "seeds": per_seed, "mean": float(np.mean(scores)), "std": float(np.std(scores)),
         "prompt_digest": episodes_digest(prompts),  # the test tasks' prompt sets drawn from (cf. run.json's data)

@@ -133,6 +133,14 @@ def table3(cells: Sequence[Cell]) -> list[Table]:
     return out
 
 
+def training_setting(c: Cell) -> str:
+    """The learning rate (and the LM side's where it differs), warm-up and steps a cell's runs trained with: the
+    setting ``lpdt tune`` picks, shown on every row (runs of one cell share them)."""
+    t = c.runs[0].cfg.train
+    lr = f"{t.lr:g}" + (f" (LM {t.lm_lr:g})" if t.lm_lr is not None and t.lm_lr != t.lr else "")
+    return f"{lr}, {t.warmup_steps:,}, {t.steps:,}"
+
+
 def cells_table(cells: Sequence[Cell]) -> Table:
     """Every cell: its setting, seeds, return mean ± std [95 % CI] and normalised score."""
     rows, notes = [], []
@@ -140,12 +148,13 @@ def cells_table(cells: Sequence[Cell]) -> Table:
         norm = (Entry(mean=c.norm_mean, std=c.norm_std, ci=c.norm_ci, few=c.few_seeds)
                 if c.norm_mean is not None else Entry(text="n/a"))
         rows.append([Entry(text=c.label), Entry(text=c.family), Entry(text=f"{c.quality}, {c.ratio:g}"),
-                     Entry(text=f"{c.n} ({', '.join(map(str, c.seeds))})"), stat(c), norm])
+                     Entry(text=training_setting(c)), Entry(text=f"{c.n} ({', '.join(map(str, c.seeds))})"), stat(c),
+                     norm])
         notes += [f"{c.label} on {c.family} ({c.quality}, {c.ratio:g}): {n}" for n in c.notes]
         if c.norm_note:
             notes.append(f"{c.label} on {c.family} ({c.quality}, {c.ratio:g}): {c.norm_note}")
     t = Table("Runs by cell (runs equal but for the training seed)",
-              ["method", "family", "data, ratio", "seeds", "return (mean ± std [95% CI])",
+              ["method", "family", "data, ratio", "lr, warm-up, steps", "seeds", "return (mean ± std [95% CI])",
                "normalised (0 random, 100 expert)"], rows, notes)
     t.notes.insert(0, "mean ± std (ddof=0) over training seeds of each run's mean return over test tasks (itself a "
                       "mean over eval episodes and eval seeds); [95% CI]: percentile bootstrap over training seeds.")

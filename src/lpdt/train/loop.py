@@ -76,9 +76,10 @@ def make_optimizer(model: nn.Module, cfg: Config) -> torch.optim.Optimizer:
 
 
 def load_training_data(cfg: Config) -> TrainingData:
-    """The training tasks' episodes (``train.quality``, ``train.ratio``) and prompts, checked against the family."""
+    """The training tasks' episodes (``train.quality``, ``train.ratio``) and prompts, checked against the family
+    (less the ``train.holdout`` tasks kept for model selection)."""
     fam = family_from_config(cfg)
-    tasks = list(fam.train_tasks)
+    tasks = fam.training_tasks(cfg.train.holdout)
     check_task_params(cfg.data_dir, fam)
     episodes = load_episodes(cfg.data_dir, fam, cfg.train.quality, tasks, cfg.train.ratio)
     prompts = load_prompts(cfg.data_dir, fam, tasks)

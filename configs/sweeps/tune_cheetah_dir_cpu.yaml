@@ -1,0 +1,24 @@
+# The fair test's tuning grid (issue 54, item 3), Cheetah-dir at 10 % of the data: one budget for every method.
+# Prompt-DT and LPDT-Classifier on fidelity round two's set-up and budget (configs/sweeps/cheetah_cpu_r2.yaml:
+# 2,000 steps, batch 8 x 2 tasks, SmolLM2-135M's first 2 layers, LoRA r 64), each at every learning rate x
+# warm-up of the grid, 3 training seeds. Cheetah-dir's test tasks are its training tasks, so the selection score
+# is the return at evaluation seeds 100-102 (20 episodes each), disjoint from the reported seeds 0-2; nothing
+# is held out. `lpdt tune` picks per method the best mean over training seeds and writes
+# runs/tune-cheetah-dir-cpu/tune.json (results/... for the committed copy: runs_dir=results).
+#   OMP_NUM_THREADS=1 lpdt tune -c configs/sweeps/tune_cheetah_dir_cpu.yaml            # train, then pick
+#   lpdt tune -c configs/sweeps/tune_cheetah_dir_cpu.yaml --pick runs_dir=results      # pick from the committed cells
+# Cost, one torch thread, two cells at a time: ~21 min an LPDT cell, ~8 min a Prompt-DT cell (round two's).
+extends: cheetah_cpu_r2.yaml
+name: tune-cheetah-dir-cpu
+tune:
+  grid:
+    train.lr: [1.0e-4, 3.0e-4, 1.0e-3]
+    train.warmup_steps: [200, 2000]
+  holdout: 5
+  seeds: [100, 101, 102]
+grid:
+  family: [cheetah_dir]
+  train.ratio: [0.1]
+  train.seed: [0, 1, 2]
+  method: [prompt-dt, lpdt-classifier]
+sweep: {executor: process, workers: 2}
