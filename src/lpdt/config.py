@@ -53,7 +53,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "model.backbone.dtype": ("float32", "bfloat16", "float16"),
     "model.backbone.final_norm": ("keep", "drop"),
     "train.quality": ("medium", "expert", "mixed", "replay"),
-    "train.amp": ("auto", "bf16", "none"),
+    "train.amp": ("auto", "fast", "bf16", "none"),
     "train.wandb_mode": ("offline", "online", "disabled"),
     "eval.prompt": ("random", "select"),
     "eval.tasks": ("test", "holdout"),
@@ -480,7 +480,11 @@ class TrainConfig(_Checked):
     tensorboard: bool = False
     """Also log to TensorBoard (needs the ``viz`` extra)."""
     amp: str = "auto"
-    """Mixed precision: ``auto`` (bf16 autocast on CUDA, none on CPU), ``bf16`` or ``none``."""
+    """Mixed precision of the training steps: ``auto`` (bf16 autocast on CUDA, none on CPU), ``fast`` (bf16 where
+    it is fast: CUDA, or a CPU whose flags have ``avx512_bf16`` / ``amx_bf16``; float32 elsewhere, where bf16 is
+    emulated and ~20x slower), ``bf16`` or ``none``. The precision a run's steps use is decided when it starts,
+    recorded in run.json (``amp``) and kept when it is resumed, on any machine (sequence models; the context
+    learners train in float32)."""
     compile: bool = False
     """Wrap the model in ``torch.compile``."""
     eval_every: int = 0

@@ -64,6 +64,39 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def cpu_flags() -> set[str]:
+    """The CPU's feature flags (``/proc/cpuinfo``'s ``flags`` line; empty where there is none, e.g. macOS)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                return set(line.partition(":")[2].split())
+    except OSError:
+        pass
+    return set()
+
+
+def cpu_has_fast_bf16() -> bool:
+    """Whether this CPU multiplies bf16 in hardware (``avx512_bf16`` or ``amx_bf16``): there bf16 autocast is
+    fast (a 2-layer LPDT step 2.2x fp32 on the AMD family-26 VM, results/roofline/); elsewhere torch emulates it
+    and it is ~20x slower than fp32 (the AVX2-only VM, results/depth-probe/)."""
+    return bool(cpu_flags() & {"avx512_bf16", "amx_bf16"})
+
+
+def resolve_amp(amp: str, device_type: str) -> str:
+    """The precision ``train.amp`` means on this device: ``bf16`` (autocast) or ``none`` (float32).
+
+    ``auto``: bf16 on CUDA, none on CPU; ``fast``: bf16 where it is fast (CUDA, or a CPU with
+    :func:`cpu_has_fast_bf16`), none elsewhere; ``bf16`` and ``none`` as they say.
+    """
+    if amp in ("bf16", "none"):
+        return amp
+    if amp == "auto":
+        return "bf16" if device_type == "cuda" else "none"
+    if amp == "fast":
+        return "bf16" if device_type == "cuda" or cpu_has_fast_bf16() else "none"
+    raise ConfigError(f"train.amp={amp!r} is not one of auto, fast, bf16, none")
+
+
 def device_name(device: torch.device | str) -> str:
     """``cpu``, or ``cuda:0 (NVIDIA H100 80GB HBM3)``: the device and, for a GPU, its model (for reports)."""
     dev = torch.device(device)

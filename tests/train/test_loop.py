@@ -434,3 +434,73 @@ def test_a_warm_up_longer_than_training_is_warned(tmp_path, fake_data, capsys):
     assert "warning: train.warmup_steps=10 is longer than train.steps=6" in capsys.readouterr().err
     loop.train(tiny_cfg(tmp_path, "name=short", "train.warmup_steps=6"), progress=False)
     assert "warning" not in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- train.amp=fast
+
+
+@pytest.mark.parametrize(("amp", "device", "fast_cpu", "want"), [
+    ("auto", "cpu", True, "none"), ("auto", "cuda", False, "bf16"), ("fast", "cpu", True, "bf16"),
+    ("fast", "cpu", False, "none"), ("fast", "cuda", False, "bf16"), ("bf16", "cpu", False, "bf16"),
+    ("none", "cuda", True, "none"),
+])
+def test_resolve_amp_reads_the_cpus_bf16_flags_only_for_fast(monkeypatch, amp, device, fast_cpu, want):
+    import lpdt.utils as ut
+
+    monkeypatch.setattr(ut, "cpu_flags", lambda: {"avx2", "avx512f"} | ({"avx512_bf16"} if fast_cpu else set()))
+    assert ut.resolve_amp(amp, device) == want
+
+
+def _spy_step_precision(monkeypatch):
+    """The ``train.amp`` every training step of the DT learner sees, and whether it ran under autocast."""
+    seen = []
+    real = dtl.train_step
+
+    def spy(cfg, fwd, batch, *a, **k):
+        seen.append((cfg.train.amp, dtl._autocast(cfg, torch.device("cpu")) is not None))
+        return real(cfg, fwd, batch, *a, **k)
+
+    monkeypatch.setattr(dtl, "train_step", spy)
+    return seen
+
+
+def test_amp_fast_is_decided_when_a_run_starts_recorded_and_kept_on_resume(tmp_path, fake_data, monkeypatch, capsys):
+    import lpdt.utils as ut
+
+    seen = _spy_step_precision(monkeypatch)
+    monkeypatch.setattr(ut, "cpu_has_fast_bf16", lambda: True)  # started where bf16 is fast: bf16 steps
+    run = loop.train(tiny_cfg(tmp_path, "train.amp=fast", "train.steps=3"), progress=False)
+    assert json.loads((run / "run.json").read_text())["amp"] == "bf16"
+    assert seen == [("bf16", True)] * 3
+    assert "amp: fast" in (run / "config.yaml").read_text()  # the config keeps what was asked for
+    seen.clear()
+    monkeypatch.setattr(ut, "cpu_has_fast_bf16", lambda: False)  # resumed where it is not: still bf16, warned
+    loop.train(loop.resume_config(run, ["train.steps=6"]), resume=True, progress=False)
+    assert seen == [("bf16", True)] * 3 and json.loads((run / "run.json").read_text())["amp"] == "bf16"
+    assert "trained in bf16 so far" in capsys.readouterr().err
+    # the other way round: started in float32, it stays float32 on a bf16 machine
+    seen.clear()
+    other = loop.train(tiny_cfg(tmp_path, "name=o", "train.amp=fast", "train.steps=3"), progress=False)
+    monkeypatch.setattr(ut, "cpu_has_fast_bf16", lambda: True)
+    loop.train(loop.resume_config(other, ["train.steps=6"]), resume=True, progress=False)
+    assert seen == [("none", False)] * 6 and json.loads((other / "run.json").read_text())["amp"] == "none"
+
+
+def test_amp_fast_without_fast_bf16_is_float32_bit_for_bit(tmp_path, fake_data, monkeypatch):
+    import lpdt.utils as ut
+
+    monkeypatch.setattr(ut, "cpu_has_fast_bf16", lambda: False)
+    a = loop.train(tiny_cfg(tmp_path, "name=a", "train.amp=fast"), progress=False)
+    b = loop.train(tiny_cfg(tmp_path, "name=b", "train.amp=none"), progress=False)
+    assert _losses(a) == _losses(b)
+
+
+def test_bf16_steps_give_the_float32_loss_curve_within_bf16_rounding(tmp_path, fake_data):
+    """The same tiny run in bf16 autocast and in float32: every logged loss within 3 % (bf16 keeps 8 bits of
+    mantissa, ~0.4 % per op; the optimiser sees float32 master weights), and not bit-identical (it did run in
+    bf16)."""
+    cfg = ["train.steps=12", "train.ckpt_every=12", "model.backbone.hidden=48", "model.backbone.n_head=4"]
+    a = _losses(loop.train(tiny_cfg(tmp_path, "name=a", "train.amp=none", *cfg), progress=False))
+    b = _losses(loop.train(tiny_cfg(tmp_path, "name=b", "train.amp=bf16", *cfg), progress=False))
+    assert len(a) == len(b) == 12 and a != b
+    assert np.allclose(b, a, rtol=0.03), np.max(np.abs(np.array(b) / np.array(a) - 1))

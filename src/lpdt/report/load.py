@@ -43,6 +43,9 @@ class RunRecord:
     params: dict[str, Any] | None = None
     data_digests: list[str] = field(default_factory=list)
     """run.json's ``data_digests`` (the data it trained on; empty when run.json predates them or is unreadable)."""
+    amp: str = ""
+    """run.json's ``amp``: the precision its training steps ran in (``bf16`` | ``none``; empty in older runs, which
+    ran as their ``train.amp`` says: float32 on a CPU)."""
 
     @property
     def train_seed(self) -> int:
@@ -162,18 +165,19 @@ def load_run(run_dir: Path, checkpoint: str = "last") -> tuple[RunRecord, list[s
         name=run_dir.name, path=run_dir, eval_path=ev_path, cfg=cfg, eval=data, per_task=per_task,
         score=float(sum(per_task.values()) / len(per_task)),
         metrics=_read_metrics(run_dir / "metrics.jsonl", notes), params=_read_params(run_dir / PARAMS_FILE, notes),
-        data_digests=_read_digests(run_dir),
+        **_read_info(run_dir),
     )
     return rec, notes
 
 
-def _read_digests(run_dir: Path) -> list[str]:
-    """``data_digests`` of a run's run.json (:func:`lpdt.runs.read_run_info`); [] when it has none or cannot be
-    read (the report needs it only for :func:`data_notes`)."""
+def _read_info(run_dir: Path) -> dict[str, Any]:
+    """``data_digests`` and ``amp`` of a run's run.json (:func:`lpdt.runs.read_run_info`); empty when it has none
+    or cannot be read (the report needs them only for notes: :func:`data_notes`, the precision)."""
     try:
-        return [str(d) for d in read_run_info(run_dir).data_digests]
+        info = read_run_info(run_dir)
     except DataError:
-        return []
+        return {"data_digests": [], "amp": ""}
+    return {"data_digests": [str(d) for d in info.data_digests], "amp": str(info.amp)}
 
 
 def data_notes(records: Sequence[RunRecord]) -> list[str]:

@@ -135,10 +135,14 @@ def table3(cells: Sequence[Cell]) -> list[Table]:
 
 def training_setting(c: Cell) -> str:
     """The learning rate (and the LM side's where it differs), warm-up and steps a cell's runs trained with: the
-    setting ``lpdt tune`` picks, shown on every row (runs of one cell share them)."""
+    setting ``lpdt tune`` picks, shown on every row (runs of one cell share them); and ``bf16`` where its runs'
+    steps ran in bf16 (run.json's ``amp``; ``bf16/fp32`` where its seeds differ: ``train.amp=fast`` on machines
+    of two kinds)."""
     t = c.runs[0].cfg.train
     lr = f"{t.lr:g}" + (f" (LM {t.lm_lr:g})" if t.lm_lr is not None and t.lm_lr != t.lr else "")
-    return f"{lr}, {t.warmup_steps:,}, {t.steps:,}"
+    amps = {"bf16" if r.amp == "bf16" or (not r.amp and r.cfg.train.amp == "bf16") else "fp32" for r in c.runs}
+    prec = "" if amps == {"fp32"} else ", bf16" if amps == {"bf16"} else ", bf16/fp32"
+    return f"{lr}, {t.warmup_steps:,}, {t.steps:,}{prec}"
 
 
 def cells_table(cells: Sequence[Cell]) -> Table:
@@ -154,8 +158,8 @@ def cells_table(cells: Sequence[Cell]) -> Table:
         if c.norm_note:
             notes.append(f"{c.label} on {c.family} ({c.quality}, {c.ratio:g}): {c.norm_note}")
     t = Table("Runs by cell (runs equal but for the training seed)",
-              ["method", "family", "data, ratio", "lr, warm-up, steps", "seeds", "return (mean ± std [95% CI])",
-               "normalised (0 random, 100 expert)"], rows, notes)
+              ["method", "family", "data, ratio", "lr, warm-up, steps[, precision]", "seeds",
+               "return (mean ± std [95% CI])", "normalised (0 random, 100 expert)"], rows, notes)
     t.notes.insert(0, "mean ± std (ddof=0) over training seeds of each run's mean return over test tasks (itself a "
                       "mean over eval episodes and eval seeds); [95% CI]: percentile bootstrap over training seeds.")
     return t

@@ -60,6 +60,9 @@ class RunInfo:
     run trained on, in order: one entry for a run that trained on one dataset throughout, a second when it was
     resumed on data that differ (collected again, e.g. on another CPU type); :data:`UNKNOWN_DATA` first when it
     was resumed from a run.json older than this field; empty in such older runs."""
+    amp: str = ""
+    """The precision the training steps ran in, ``bf16`` or ``none`` (``train.amp`` resolved on the machine that
+    started the run, :func:`lpdt.utils.resolve_amp`; a resume keeps it); empty in runs older than this field."""
 
     def to_json(self) -> dict[str, Any]:
         return dict(self.__dict__)

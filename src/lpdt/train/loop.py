@@ -44,7 +44,14 @@ from lpdt.runs.checkpoint import (
     save_checkpoint,
     saved_steps,
 )
-from lpdt.utils import atomic_write_json, atomic_write_text, device_name, resolve_device, seed_everything
+from lpdt.utils import (
+    atomic_write_json,
+    atomic_write_text,
+    device_name,
+    resolve_amp,
+    resolve_device,
+    seed_everything,
+)
 
 
 def resolve_seeds(cfg: Config) -> Config:
@@ -270,11 +277,35 @@ def fit(cfg: Config, resume: bool = False, progress: bool = True) -> tuple[Path,
     atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
     if resume and (start > 0 or _stage_dirs(run_dir)):  # steps (or a stage) already trained, maybe on other data
         info.data_digests = _data_history(run_dir, info, cfg.data_dir)
+    info.amp = run_precision(run_dir, cfg, device, resume)
     atomic_write_json(run_dir / "run.json", info.to_json())
     write_params(run_dir, learner.param_counts(model), device)
     learner.prepare(cfg, model, sampler, run_dir, device, progress)  # stages before the main one, resumable
-    train_steps(cfg, model, sampler, optimizer, scheduler, run_dir, start, device, progress, info)
+    # the steps run in the recorded precision (train.amp=fast is decided once, when the run starts)
+    step_cfg = cfg if cfg.train.amp == info.amp else replace(cfg, **{"train.amp": info.amp})
+    train_steps(step_cfg, model, sampler, optimizer, scheduler, run_dir, start, device, progress, info)
     return run_dir, model
+
+
+def run_precision(run_dir: Path, cfg: Config, device: torch.device, resume: bool) -> str:
+    """The precision of a run's training steps (``bf16`` | ``none``): ``train.amp`` resolved on this machine
+    (:func:`lpdt.utils.resolve_amp`) when the run starts; on resume, the one its run.json recorded, so a run
+    started where bf16 is fast keeps bf16 on a machine where it is not (with a warning: it will be slow there),
+    and the other way round keeps float32."""
+    here = resolve_amp(cfg.train.amp, device.type)
+    if not resume:
+        return here
+    try:
+        before = runs.read_run_info(run_dir).amp
+    except DataError:  # no or damaged run.json: runs before the field trained as train.amp said (auto/bf16/none)
+        before = ""
+    if not before or before == here:
+        return before or here
+    if before == "bf16" and device.type == "cpu":
+        print(f"warning: {run_dir} trained in bf16 so far (train.amp={cfg.train.amp} where bf16 was fast) and keeps "
+              "it, but this CPU has no avx512_bf16: its steps will be many times slower here", file=sys.stderr,
+              flush=True)
+    return before
 
 
 def _stage_dirs(run_dir: Path) -> list[str]:

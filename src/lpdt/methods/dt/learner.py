@@ -30,6 +30,7 @@ from lpdt.methods.dt.prompt_selection import draw_candidates, select_prompts
 from lpdt.methods.dt.reinformer import PromptReinformer
 from lpdt.methods.dt.sampler import PromptBatchSampler
 from lpdt.registry import get_learner
+from lpdt.utils import resolve_amp
 
 if TYPE_CHECKING:
     from lpdt.data.storage import Episode
@@ -81,7 +82,9 @@ def warmup_schedule(optimizer: torch.optim.Optimizer, warmup_steps: int) -> torc
 
 
 def _autocast(cfg: Config, device: torch.device) -> torch.autocast | None:
-    use = cfg.train.amp == "bf16" or (cfg.train.amp == "auto" and device.type == "cuda")
+    """bf16 autocast where ``train.amp`` resolves to bf16 on ``device`` (the loop passes a run's recorded
+    precision as ``bf16`` / ``none``), else None."""
+    use = resolve_amp(cfg.train.amp, device.type) == "bf16"
     return torch.autocast(device.type, dtype=torch.bfloat16) if use else None
 
 
