@@ -28,3 +28,28 @@ def test_no_other_module_writes_files_with_its_own_mkstemp() -> None:
     src = Path(__file__).resolve().parents[1] / "src" / "lpdt"
     users = sorted(str(p.relative_to(src)) for p in src.rglob("*.py") if "mkstemp" in p.read_text())
     assert users == ["utils.py"]
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
+def test_atomic_writes_respect_the_umask_as_open_and_mkdir_would(tmp_path: Path, umask: int) -> None:
+    import os
+    import stat
+
+    from lpdt.utils import atomic_dir
+
+    old = os.umask(umask)
+    try:
+        atomic_write_json(tmp_path / "a.json", {"x": 1})
+        atomic_write_text(tmp_path / "b.txt", "b")
+        with atomic_dir(tmp_path / "d") as d:
+            (d / "inner").write_text("i")
+        (tmp_path / "plain.txt").write_text("p")  # what open() gives under this umask
+        os.mkdir(tmp_path / "plain_dir")
+    finally:
+        os.umask(old)
+
+    def mode(p: Path) -> int:
+        return stat.S_IMODE(p.stat().st_mode)
+
+    assert mode(tmp_path / "a.json") == mode(tmp_path / "b.txt") == mode(tmp_path / "plain.txt") == 0o666 & ~umask
+    assert mode(tmp_path / "d") == mode(tmp_path / "plain_dir") == 0o777 & ~umask
