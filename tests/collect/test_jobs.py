@@ -93,3 +93,35 @@ def test_collecting_into_data_of_other_task_params_is_a_data_error(tmp_path: Pat
     assert jobs.load_task_checkpoints(m).meta["task_params"] == filed.task_params(2)
     with pytest.raises(DataError, match=r"collected for task parameters .* but the family now has"):
         collect(tiny(tmp_path / "data"), progress=False)
+
+
+def test_every_rollout_of_a_collection_gets_its_max_envs_and_noise(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``collect.max_envs`` (memory: the envs open at once) and ``collect.rollout_noise`` reach the batched
+    rollout of every quality, the prompt set and the checkpoint scoring."""
+    from lpdt.config import CollectConfig
+
+    calls = []
+
+    class Ck:
+        steps = [10]
+        actor = {10: None}
+        episodes: list = []
+
+        def policy(self, step):
+            return step
+
+    def fake_rollout(pol, fam, tasks, n, deterministic, seeds, envs, noise_scale=1.0, max_envs=None):
+        calls.append({"n": n, "deterministic": deterministic, "noise_scale": noise_scale, "max_envs": max_envs})
+        return [[type("E", (), {"ret": 0.0})()] * n for _ in tasks]
+
+    monkeypatch.setattr(jobs, "rollout", fake_rollout)
+    monkeypatch.setattr(jobs.Policy, "stack", staticmethod(lambda pols: pols))
+    c = CollectConfig(max_envs=7, rollout_noise=0.5, episodes=4, prompt_episodes=2, mixed_expert_share=0.5, seed=3)
+    cks = {0: Ck(), 1: Ck()}
+    needed = {0: ["medium", "expert", "mixed", "prompt"], 1: ["expert", "prompt"]}
+    got = jobs.roll_out(None, cks, {0: 10, 1: 10}, {0: 10, 1: 10}, [0, 1], needed, c, {})
+    assert len(got["mixed"][0]) == 4 and len(got["expert"][1]) == 4
+    assert len(calls) == 5 and all(k["max_envs"] == 7 and k["noise_scale"] == 0.5 for k in calls)
+    calls.clear()
+    jobs.score_checkpoints(None, cks, [0, 1], 2, 3, {}, max_envs=7)
+    assert calls == [{"n": 2, "deterministic": True, "noise_scale": 1.0, "max_envs": 7}]

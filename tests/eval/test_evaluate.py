@@ -127,3 +127,42 @@ def test_ant_control_splits_a_return_into_progress_control_cost_and_survival(mon
     assert out["return"] == pytest.approx(out["forward"] - out["ctrl_cost"] + T)
     assert out["sq_action"] == pytest.approx(1.5)
     assert out["saturated"] == pytest.approx(1 / 16)
+
+
+LPDT_FORM = ["model.backbone.kind=pretrained", "model.backbone.lm=smollm2-135m", "model.reg=classifier"]
+
+
+@pytest.mark.parametrize(("overrides", "form"), [
+    (LPDT_FORM, ("window", "random")),           # LPDT's code: the window's own return-to-go, a random window
+    ([], ("episode", "end")),                    # Prompt-DT's: the episode's return-to-go, the window at the end
+    (["model.prompt_rtg=window", "model.prompt_window=end"], ("window", "end")),
+])
+@pytest.mark.parametrize("prompt", ["random", "select"])
+def test_the_test_prompt_has_the_form_the_run_trained_on(overrides, form, prompt, monkeypatch):
+    """The evaluation's prompt windows are cut as the run's training sampler cut them (model.prompt_rtg /
+    prompt_window, ``auto`` resolved per method), for eval.prompt=random and for select's candidates."""
+    from lpdt.config import replace
+    from lpdt.data.storage import Episode
+    from lpdt.methods.dt import learner as dtl
+    from lpdt.methods.dt.learner import resolve_prompt_form
+    from lpdt.methods.dt.policy import prompt_window
+    from lpdt.registry import get_learner
+
+    cfg = make_config(None, ["model.prompt_len=4", *overrides])
+    assert resolve_prompt_form(cfg.model) == form
+    rng = np.random.default_rng(0)
+    ep = Episode(rng.normal(size=(12, 2)).astype(np.float32), rng.normal(size=(12, 2)).astype(np.float32),
+                 np.arange(1, 13, dtype=np.float32), 45)  # rewards 1..12: every window and rtg mode differs
+    forms = {(r, w): prompt_window(ep, 4, np.random.default_rng(5), r, w)
+             for r in ("window", "episode") for w in ("random", "end")}
+    assert len({tuple(f["rtg"]) for f in forms.values()}) == 4
+    ecfg = replace(cfg.eval, prompt=prompt, select_candidates=1)
+    if prompt == "select":  # one candidate: the chosen prompt is it, whatever its online score
+        monkeypatch.setattr(dtl, "select_prompts", lambda fam, tasks, cands, *a, **k: type(
+            "Sel", (), {"chosen": {t: c[0] for t, c in cands.items()}, "online_episodes": 0, "index": {},
+                        "scores": {}})())
+    got = get_learner(cfg).test_prompts(None, cfg, ecfg, None, {45: [ep]}, [45], np.random.default_rng(5), 0,
+                                        None, None, 0.0, None, None)
+    want = forms[form]
+    assert got.windows[45]["rtg"].tolist() == want["rtg"].tolist()
+    assert got.windows[45]["timesteps"].tolist() == want["timesteps"].tolist()

@@ -222,3 +222,28 @@ def test_own_rollout_results_are_saved_beside_the_demo_results(tmp_path, toy_sto
     ev.evaluate_run(run, loop.replace(cfg.eval, episodes=1, seeds=(0,), metadt_prompt_source="own",
                                       metadt_own_episodes=1), device="cpu")
     assert sorted(p.name for p in (run / "eval").iterdir()) == ["last.json", "last_own.json"]
+
+
+def test_own_rollouts_condition_each_env_on_its_own_tasks_target(trained, monkeypatch):
+    """eval.target=dataset_max gives one target per test task; the own rollouts run n envs per task, task-major
+    (task 0's n envs, then task 1's), so each env's target is its task's, repeated n times, not the list tiled."""
+    import lpdt.methods.metadt.policy as em
+
+    model, cfg, info = trained()
+    ecfg = loop.replace(cfg.eval, episodes=1, seeds=(0,), metadt_prompt_source="own", metadt_own_episodes=2)
+    fam = get_family("point_robot")
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def spy(model_, prompts, norm, rtg_scale, target, *a, **k):
+        seen["target"] = np.asarray(target).tolist()
+        seen["envs"] = len(prompts)
+        raise Stop
+
+    monkeypatch.setattr(em, "MetaDTPolicy", spy)
+    with pytest.raises(Stop):
+        em.own_rollout_prompts(model, cfg, ecfg, fam, StateNorm.from_dict(info.norm), info.rtg_scale,
+                               np.array([-5.0, -7.0, -9.0], np.float32), [45, 46, 47], np.random.default_rng(0), 0)
+    assert seen == {"target": [-5.0, -5.0, -7.0, -7.0, -9.0, -9.0], "envs": 6}

@@ -85,9 +85,20 @@ def test_train_then_load_gives_identical_actions_and_eval_runs(tmp_path, point_d
         pol.reset(2)
         acts.append(pol.act(obs, 0))
     np.testing.assert_array_equal(acts[0], acts[1])
-    assert np.all(np.abs(acts[0]) <= 0.1 + 1e-6)
-    res = evaluate_model(reloaded, saved_cfg, info, loop.replace(saved_cfg.eval, episodes=1, seeds=(0,)))
-    assert res["variant"] == variant and np.isfinite(res["mean"])
+    # each env acts on its own context and observation: swapping both swaps the actions, and the two differ
+    pol = get_learner(saved_cfg).make_policy(reloaded, saved_cfg.model, saved_cfg.eval, ctx[::-1], None, 1.0, 0.0,
+                                             20, 2, "cpu")
+    pol.reset(2)
+    np.testing.assert_allclose(pol.act(obs[::-1].copy(), 0), acts[0][::-1], rtol=1e-5, atol=1e-6)
+    assert not np.allclose(acts[0][0], acts[0][1])
+    ecfg = loop.replace(saved_cfg.eval, episodes=1, seeds=(0, 1))
+    res = evaluate_model(reloaded, saved_cfg, info, ecfg)
+    assert res["variant"] == variant and res["tasks"] == [45, 46, 47, 48, 49]
+    assert res["mean"] == pytest.approx(np.mean([s["score"] for s in res["seeds"]]))
+    for s in res["seeds"]:  # a seed's score is the mean of its tasks' returns
+        assert s["score"] == pytest.approx(np.mean([float(v) for v in s["per_task"].values()]))
+    again = evaluate_model(reloaded, saved_cfg, info, ecfg)  # seeded: the same evaluation again
+    assert [s["per_task"] for s in again["seeds"]] == [s["per_task"] for s in res["seeds"]]
     with pytest.raises(Exception, match="select"):
         evaluate_model(reloaded, saved_cfg, info, loop.replace(saved_cfg.eval, episodes=1, seeds=(0,), prompt="select"))
 
@@ -121,10 +132,31 @@ def test_corro_stages_freeze_the_encoder_and_cvae_and_the_main_stage_trains_the_
         assert torch.equal(p, after_stages[f"encoder.{n}"])
 
 
-def test_corro_reward_negatives_need_no_cvae(tmp_path, point_data):
-    cfg = _cfg(tmp_path, "corro", "model.corro.negatives=reward")
+def test_corro_reward_negatives_perturb_each_querys_own_reward_and_need_no_cvae(tmp_path, point_data, monkeypatch):
+    """negatives=reward: every encoder step's negatives keep each query's (s, a, s') and draw its reward from
+    r + N(0, reward_std²), negatives_n of them; no CVAE is built or trained."""
+    import lpdt.methods.context.corro as cm
+
+    calls = []
+    real = cm.reward_randomisation_negatives
+
+    def spy(s, a, r, s2, n, std=0.5, generator=None):
+        out = real(s, a, r, s2, n, std=std, generator=generator)
+        calls.append((r, s2, n, std, *out))
+        return out
+
+    monkeypatch.setattr(cm, "reward_randomisation_negatives", spy)
+    cfg = _cfg(tmp_path, "corro", "model.corro.negatives=reward", "model.corro.reward_std=0.3",
+               "model.corro.negatives_n=64")
     run, model = loop.fit(cfg, progress=False)
     assert model.cvae is None and not (run / "cvae").exists() and (run / "encoder" / "checkpoints").is_dir()
+    c = cfg.model.corro
+    assert len(calls) == c.encoder_steps
+    for r, s2, n, std, r_neg, s2_neg in calls:
+        assert (n, std) == (64, 0.3) and r_neg.shape == (c.encoder_batch_size, 64, 1)
+        assert torch.equal(s2_neg, s2.unsqueeze(1).expand_as(s2_neg))  # the query's own next state
+        noise = r_neg - r.reshape(-1, 1, 1)  # around the query's own reward
+        assert abs(float(noise.mean())) < 0.1 and float(noise.std()) == pytest.approx(0.3, rel=0.25)
 
 
 def test_csro_update_gives_each_part_only_its_own_loss(tmp_path, point_data):

@@ -102,3 +102,21 @@ def test_total_loss_adds_lambda_times_regulariser():
     assert math.isclose(parts["classifier_loss"], math.log(2), rel_tol=1e-6)
     loss, parts = total_loss(out, batch, ModelConfig(reg="none"))
     assert float(loss) == 1.0 and "classifier_loss" not in parts
+
+
+def test_total_loss_passes_the_configs_infonce_pairs_and_temperature():
+    """``model.infonce_pairs`` and ``model.infonce_temperature`` reach the loss: ``all`` and ``per_task`` differ on
+    these rows, and each equals infonce_loss called with that mode (a resumed older run may carry ``all``)."""
+    tasks = torch.tensor([1, 1, 0, 0, 1])
+    z = torch.tensor([[1.0, 0.0], [5.0, 5.0], [0.0, 1.0], [-3.0, 2.0], [7.0, -1.0]])
+    zp = torch.tensor([[0.6, 0.8], [1.0, 1.0], [-0.8, 0.6], [2.0, 0.0], [0.0, -1.0]])
+    out = {"action": torch.zeros(5, 1, 1), "z": z, "z_pos": zp}
+    batch = {"actions": torch.zeros(5, 1, 1), "mask": torch.ones(5, 1), "task_index": tasks}
+    got = {}
+    for pairs in ("per_task", "all"):
+        for tau in (0.1, 0.7):
+            _, parts = total_loss(out, batch, ModelConfig(reg="infonce", infonce_pairs=pairs,
+                                                          infonce_temperature=tau))
+            got[pairs, tau] = parts["infonce_loss"]
+            assert math.isclose(got[pairs, tau], float(infonce_loss(z, zp, tasks, tau, pairs)), rel_tol=1e-6)
+    assert len({round(v, 6) for v in got.values()}) == 4
