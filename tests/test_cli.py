@@ -24,12 +24,13 @@ def test_whole_pipeline_through_the_cli(tmp_path, capsys):
     assert main(["collect", data, *TINY_COLLECT]) == 0  # resumes: nothing to do
     assert "skipping 50" in capsys.readouterr().out
 
-    assert main(["train", data, runs, "name=r_s0", "model.reg=classifier", *TINY_TRAIN]) == 0
+    assert main(["train", data, runs, "name=r_s0", "model.reg=classifier", *TINY_TRAIN, "eval.episodes=2",
+                 "eval.seeds=[0,1]"]) == 0
     run = tmp_path / "runs" / "r_s0"
     assert main(["train", "--resume", str(run), "train.steps=6"]) == 0
     steps = [json.loads(ln)["step"] for ln in (run / "metrics.jsonl").read_text().splitlines()]
     assert steps == [2, 4, 6]
-    assert main(["eval", str(run), "eval.episodes=2", "eval.seeds=[0,1]"]) == 0
+    assert main(["eval", str(run)]) == 0  # the run's own settings (its config's eval section)
     res = json.loads((run / "eval" / "last.json").read_text())
     assert res["tasks"] == [45, 46, 47, 48, 49] and len(res["seeds"]) == 2
     assert sorted(res["references"]["expert"]) == ["45", "46", "47", "48", "49"]  # from the collection's manifest
@@ -239,4 +240,4 @@ def test_eval_takes_data_dir_and_names_it_when_the_data_moved(tmp_path, capsys, 
     monkeypatch.setattr(ev, "load_prompts", lambda d, f, ts: seen.append(d) or prompts(d, f, ts))
     (tmp_path / "moved" / "point_robot").mkdir(parents=True)
     assert main(["eval", "eval.episodes=1", str(run), f"data_dir={tmp_path}/moved", "eval.seeds=[0]"]) == 0
-    assert seen == [f"{tmp_path}/moved"] and (run / "eval" / "last.json").is_file()
+    assert seen == [f"{tmp_path}/moved"] and (run / "eval" / "last_episodes1-seeds0.json").is_file()

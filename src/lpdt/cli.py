@@ -154,7 +154,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("eval", help="evaluate a trained run on the unseen test tasks",
                        description="Batched rollouts of all test tasks x episodes, for each seed in eval.seeds; "
-                       "results go to RUN/eval/<checkpoint>.json.", epilog=keys_help("eval"),
+                       "results go to RUN/eval/<checkpoint>.json (with the step it evaluated). Settings other "
+                       "than the run's own (its config's eval section: episodes, seeds, target ...) never replace "
+                       "that file: they go to RUN/eval/<checkpoint>_<label>.json, eval.label= or one naming the "
+                       "changed settings (eval.episodes=1 eval.seeds=[3] -> last_episodes1-seeds3.json).",
+                       epilog=keys_help("eval"),
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run", nargs="?", help="run folder (runs/<name>)")
     p.add_argument("--video", metavar="DIR", help="also write one GIF per test task of an evaluation episode "

@@ -4,6 +4,7 @@ benchmarks/ant_control.py's split of an Ant-dir return."""
 from __future__ import annotations
 
 import importlib.util
+import json
 from pathlib import Path
 
 import numpy as np
@@ -166,3 +167,45 @@ def test_the_test_prompt_has_the_form_the_run_trained_on(overrides, form, prompt
     want = forms[form]
     assert got.windows[45]["rtg"].tolist() == want["rtg"].tolist()
     assert got.windows[45]["timesteps"].tolist() == want["timesteps"].tolist()
+
+
+def test_an_evaluation_with_other_settings_keeps_the_runs_own(tmp_path, fake_data, monkeypatch, capsys):
+    """The run's own evaluation (eval/last.json, its config's eval section) is only ever written by an evaluation
+    with those settings; a quick one (fewer episodes, other seeds, another target) goes to its own labelled file,
+    said on stderr; an explicit eval.label names it; options that do not change the measurement do not count."""
+    from lpdt.config import replace
+    from lpdt.eval.evaluate import settings_label
+
+    monkeypatch.setattr(evaluate, "load_prompts", fake_data.load_prompts)
+    cfg = make_config(overrides=[f"runs_dir={tmp_path}/runs", f"data_dir={tmp_path}/data", "name=r", *TINY,
+                                 "eval.episodes=2", "eval.seeds=[0,1]"])
+    run = loop.train(cfg, progress=False)
+    own = evaluate.evaluate_run(run)
+    saved = json.loads((run / "eval" / "last.json").read_text())
+    assert (saved["mean"], saved["step"]) == (own["mean"], cfg.train.steps) and len(saved["seeds"]) == 2
+    before = (run / "eval" / "last.json").read_text()
+    quick = evaluate.evaluate_run(run, replace(cfg.eval, episodes=1, seeds=(3,)))
+    assert (run / "eval" / "last.json").read_text() == before  # the run's own evaluation is kept
+    got = json.loads((run / "eval" / "last_episodes1-seeds3.json").read_text())
+    assert (got["mean"], got["episodes"], [x["seed"] for x in got["seeds"]]) == (quick["mean"], 1, [3])
+    assert "episodes: 2 -> 1; seeds: [0,1] -> [3]" in capsys.readouterr().err
+    evaluate.evaluate_run(run, replace(cfg.eval, episodes=1, label="mine"))
+    assert (run / "eval" / "last_mine.json").is_file() and (run / "eval" / "last.json").read_text() == before
+    evaluate.evaluate_run(run, replace(cfg.eval, vector_env="async", fast=False))  # same measurement: the own file
+    assert sorted(p.name for p in (run / "eval").iterdir()) == ["last.json", "last_episodes1-seeds3.json",
+                                                                 "last_mine.json"]
+    assert settings_label(["target: None -> 1500.0"]) == "target1500.0"
+    assert settings_label([f"seeds: [0] -> [{','.join(map(str, range(40)))}]"]).startswith("settings-")
+
+
+def test_the_report_notes_an_evaluation_older_than_the_runs_newest_checkpoint(tmp_path, fake_data, monkeypatch):
+    from lpdt.report.load import load_runs
+
+    monkeypatch.setattr(evaluate, "load_prompts", fake_data.load_prompts)
+    cfg = make_config(overrides=[f"runs_dir={tmp_path}/runs", f"data_dir={tmp_path}/data", "name=r", *TINY])
+    run = loop.train(cfg, progress=False)
+    evaluate.evaluate_run(run)
+    assert not [n for n in load_runs([run.parent]).notes if "trained on" in n]
+    loop.train(loop.resume_config(run, [f"train.steps={cfg.train.steps + 2}"]), resume=True, progress=False)
+    (note,) = [n for n in load_runs([run.parent]).notes if "trained on" in n]
+    assert f"evaluates step {cfg.train.steps}, but the run has trained on to step {cfg.train.steps + 2}" in note

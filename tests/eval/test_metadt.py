@@ -216,11 +216,10 @@ def test_own_rollout_results_are_saved_beside_the_demo_results(tmp_path, toy_sto
     monkeypatch.setattr(ev, "load_prompts", toy_store.load_prompts)
     monkeypatch.setattr(ev, "check_task_params", lambda *a, **k: None)
     monkeypatch.setattr(ev, "reference_returns", lambda *a, **k: None)
-    run = loop.train(metadt_cfg(tmp_path, "train.steps=2"), progress=False)
+    run = loop.train(metadt_cfg(tmp_path, "train.steps=2", "eval.episodes=1", "eval.seeds=[0]"), progress=False)
     _, cfg, _ = load_run(run)
-    ev.evaluate_run(run, loop.replace(cfg.eval, episodes=1, seeds=(0,)), device="cpu")
-    ev.evaluate_run(run, loop.replace(cfg.eval, episodes=1, seeds=(0,), metadt_prompt_source="own",
-                                      metadt_own_episodes=1), device="cpu")
+    ev.evaluate_run(run, device="cpu")
+    ev.evaluate_run(run, loop.replace(cfg.eval, metadt_prompt_source="own", metadt_own_episodes=1), device="cpu")
     assert sorted(p.name for p in (run / "eval").iterdir()) == ["last.json", "last_own.json"]
 
 

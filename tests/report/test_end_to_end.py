@@ -19,7 +19,8 @@ from lpdt.runs import load_run
 
 TINY = ["train.steps=4", "train.batch_per_task=1", "train.warmup_steps=2", "train.log_every=2",
         "train.ckpt_every=2", "model.backbone.n_layer=1", "model.backbone.hidden=24", "model.backbone.n_head=3",
-        "model.context_len=4", "model.prompt_len=2", "device=cpu", "train.eval_every=2", "eval.curve_episodes=1"]
+        "model.context_len=4", "model.prompt_len=2", "device=cpu", "train.eval_every=2", "eval.curve_episodes=1",
+        "eval.episodes=2", "eval.seeds=[0,1]"]  # the runs' own evaluation: what ecfg below asks
 REFS = {"random": {str(t): -20.0 for t in range(45, 50)}, "expert": {str(t): -5.0 for t in range(45, 50)}}
 
 

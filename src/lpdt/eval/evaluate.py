@@ -24,6 +24,8 @@ size, the device and whether the exact fast path ran (``fast``, ``eval.fast``); 
 
 from __future__ import annotations
 
+import hashlib
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -32,7 +34,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
-from lpdt.config import Config, EvalConfig, ModelConfig
+from lpdt.config import Config, EvalConfig, ModelConfig, replace, to_dict
 from lpdt.data.arrays import StateNorm
 from lpdt.data.references import reference_returns
 from lpdt.data.storage import check_task_params, episodes_digest, load_episodes, load_prompts
@@ -43,6 +45,7 @@ from lpdt.envs.tasks_file import first_mismatch
 from lpdt.errors import ConfigError, DataError
 from lpdt.learners import get_learner
 from lpdt.runs import RunInfo, load_run
+from lpdt.runs.checkpoint import find_checkpoint
 from lpdt.utils import atomic_write_json, device_name, resolve_device
 
 if TYPE_CHECKING:
@@ -62,6 +65,16 @@ def evaluate_run(
     dev = resolve_device(device)
     model, cfg, info = load_run(run_dir, ecfg.checkpoint if ecfg else "last", device=str(dev))
     ecfg = ecfg or cfg.eval
+    # another protocol than the run's own, bound for the run's own file: its own file instead (a select or own-
+    # episode evaluation already has its own: <checkpoint>_select / _own)
+    diffs = settings_differences(cfg.eval, ecfg) if result_label(cfg, ecfg) == result_label(cfg, replace(
+        cfg.eval, checkpoint=ecfg.checkpoint)) else []
+    if diffs and not ecfg.label:
+        ecfg = replace(ecfg, label=settings_label(diffs))
+        if save:
+            print(f"note: evaluation settings differ from the run's own ({'; '.join(diffs)}): results go to "
+                  f"eval/{result_label(cfg, ecfg)}.json; the run's own evaluation is left as it was", file=sys.stderr,
+                  flush=True)
     recorder = None
     if video is not None:
         from lpdt.eval.video import EpisodeRecorder
@@ -73,7 +86,7 @@ def evaluate_run(
         result["video"] = [str(p) for p in written]
         if recorder.error:
             result["video_note"] = recorder.error
-    result = {"run": run_dir.name, **result}
+    result = {"run": run_dir.name, "step": checkpoint_step_of(run_dir, ecfg.checkpoint), **result}
     try:  # the test tasks' reference returns, so the report normalises from the eval file alone
         result["references"] = reference_returns(data_dir or cfg.data_dir, family_from_config(cfg), result["tasks"])
     except DataError as e:  # e.g. no expert data collected: the report says the run has no normalised score
@@ -81,6 +94,42 @@ def evaluate_run(
     if save:
         atomic_write_json(run_dir / "eval" / f"{result_label(cfg, ecfg)}.json", result)
     return result
+
+
+SETTINGS_IGNORED = ("label", "checkpoint", "vector_env", "fast", "curve_episodes")
+"""Evaluation options that do not change what an evaluation measures (where it is filed, how its envs are stepped,
+exact shortcuts, the training curves' episodes): a run evaluated with others than its own goes to its own file."""
+
+
+def settings_differences(own: EvalConfig, ecfg: EvalConfig) -> list[str]:
+    """``["episodes: 20 -> 1", ...]``: where ``ecfg`` measures differently from the run's own ``eval`` section."""
+    a, b = to_dict(own), to_dict(ecfg)
+    return [f"{k}: {_show(a[k])} -> {_show(b[k])}" for k in a if k not in SETTINGS_IGNORED and a[k] != b.get(k)]
+
+
+def _show(v: Any) -> str:
+    return "[" + ",".join(map(str, v)) + "]" if isinstance(v, (list, tuple)) else str(v)
+
+
+def settings_label(diffs: list[str]) -> str:
+    """An ``eval.label`` naming the differing settings (``episodes1-seeds3``; a hash of them when that is long)."""
+    parts = []
+    for d in diffs:
+        key, _, change = d.partition(": ")
+        new = change.split(" -> ", 1)[1]
+        parts.append(key.split("_")[-1] + "".join(ch if ch.isalnum() or ch == "." else "." for ch in new).strip("."))
+    label = "-".join(parts)
+    if len(label) > 40:
+        label = "settings-" + hashlib.sha256("|".join(diffs).encode()).hexdigest()[:8]
+    return label
+
+
+def checkpoint_step_of(run_dir: Path, checkpoint: str | int) -> int | None:
+    """The training step of the checkpoint an evaluation read (None where the run has no such folder name)."""
+    try:
+        return int(find_checkpoint(run_dir, checkpoint).name.removeprefix("step_"))
+    except (DataError, ValueError):
+        return None
 
 
 def result_label(cfg: Config, ecfg: EvalConfig) -> str:

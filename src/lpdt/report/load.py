@@ -122,6 +122,19 @@ def read_config(path: Path) -> Config:
         raise DataError(f"{path}: {e}") from None
 
 
+def _newer_checkpoint(run_dir: Path, ev: dict[str, Any]) -> int | None:
+    """The step of a run's newest checkpoint where it is newer than the one its eval file (of ``last``) evaluated
+    (the eval file's ``step``); None otherwise, or where either is not known (older eval files; copies of runs
+    without checkpoints, as under ``results/``)."""
+    if str(ev.get("checkpoint", "last")) != "last" or not isinstance(ev.get("step"), int):
+        return None
+    try:  # the pointer itself (lpdt.runs.checkpoint's reader would import torch into the report)
+        last = json.loads((run_dir / "checkpoints" / "last.json").read_text())["step"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return last if isinstance(last, int) and last > ev["step"] else None
+
+
 def _read_metrics(path: Path, notes: list[str]) -> list[dict[str, Any]]:
     if not path.is_file():
         return []
@@ -161,6 +174,10 @@ def load_run(run_dir: Path, checkpoint: str = "last") -> tuple[RunRecord, list[s
         raise DataError(f"{ev_path}: {e}; re-run `lpdt eval {run_dir}`") from None
     cfg = read_config(run_dir / "config.yaml")
     notes: list[str] = []
+    newer = _newer_checkpoint(run_dir, data)
+    if newer is not None:
+        notes.append(f"{ev_path}: evaluates step {data['step']}, but the run has trained on to step {newer} since; "
+                     f"evaluate it again: lpdt eval {run_dir}")
     rec = RunRecord(
         name=run_dir.name, path=run_dir, eval_path=ev_path, cfg=cfg, eval=data, per_task=per_task,
         score=float(sum(per_task.values()) / len(per_task)),
