@@ -86,19 +86,34 @@ def test_demo_runs_offline_with_tiny_budgets(tmp_path, capsys):
     assert saved["mean"] == pytest.approx(summary["prompt_dt"]["mean"])
 
 
-def test_help_lists_the_config_keys_a_command_reads(capsys):
+def test_help_is_short_and_points_to_the_keys_of_the_sections_a_command_reads(capsys):
+    """Each command's --help shows its own options and names the config sections it reads; the keys themselves
+    (about 300) are in `lpdt config --fields SECTION`, sweep.* included."""
     from lpdt.cli import keys_help
 
+    for cmd in ("collect", "train", "eval", "sweep", "tune", "report", "demo", "config"):
+        with pytest.raises(SystemExit):
+            main([cmd, "--help"])
+        out = capsys.readouterr().out
+        assert len(out.splitlines()) < 60, f"lpdt {cmd} --help prints {len(out.splitlines())} lines"
     text = keys_help("train")
-    assert "[train]" in text and "train.lr = 0.0001  [>0]" in text and "[model.backbone]" in text
-    assert "model.backbone.finetune = 'lora'  [one of lora, full, frozen]" in text
-    assert "[collect]" not in text  # train does not read the collect section
-    collect = keys_help("collect")
-    assert "collect.sac_steps" in collect and "train.lr" not in collect
+    assert "in the sections model, train, eval" in text and "lpdt config --fields model train" in text
+    assert "collect" not in text.split("(any of")[0]  # train does not read the collect section
+    assert "in the sections collect and the top-level data_dir, device, family, family_tasks" in keys_help("collect")
     with pytest.raises(SystemExit):
-        main(["eval", "--help"])
+        main(["sweep", "--help"])
+    assert "sweep.only=" in capsys.readouterr().out
+    assert main(["config", "--fields", "train", "sweep"]) == 0
     out = capsys.readouterr().out
-    assert "eval.episodes = 20" in out and "train.lr" not in out
+    assert "train.lr = 0.0001  [>0]" in out and "sweep.only = None" in out and "sweep.workers = 1" in out
+    assert "eval.episodes" not in out and "model." not in out
+    assert main(["config", "--fields", "model.backbone"]) == 0
+    out = capsys.readouterr().out
+    assert "model.backbone.finetune = 'lora'  [one of lora, full, frozen]" in out and "train.lr" not in out
+    assert main(["config", "--fields", "top"]) == 0
+    assert "family = 'point_robot'" in capsys.readouterr().out
+    assert main(["config", "--fields", "nope"]) == 2
+    assert "no section 'nope'; sections: top, collect" in capsys.readouterr().err
 
 
 def test_dashed_config_keys_get_a_hint(capsys):

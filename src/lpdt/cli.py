@@ -8,7 +8,8 @@ Every command takes the same configuration: ``--config PRESET.yaml`` and then
     lpdt eval    runs/point_robot_pdt_none_expert-r1.0_s0 eval.episodes=20
     lpdt report
     lpdt data info point_robot  # what a data folder holds (data verify | import | export: see `lpdt data -h`)
-    lpdt config --fields        # every key, its default and what it means
+    lpdt config --fields [SECTION ...]   # every key (of SECTION: train, model.backbone, sweep ...), its default
+                                         # and what it means
 """
 
 from __future__ import annotations
@@ -40,25 +41,52 @@ _TOP_KEYS_READ = {"collect": ("family", "family_tasks", "data_dir", "device"),
 
 
 def keys_help(command: str) -> str:
-    """The config keys ``command`` reads, grouped by section, with defaults, allowed values and docs."""
-    from lpdt.config import allowed, describe_fields
+    """The ``--help`` epilog of a command: which config sections it reads and where their keys are described
+    (``lpdt config --fields SECTION``), not the ~300 keys themselves."""
+    from lpdt.config import describe_fields
 
     sections = COMMAND_SECTIONS.get(command, ())
-    groups: dict[str, list[str]] = {}
-    for key, default, doc in describe_fields():
-        section = key.rsplit(".", 1)[0] if "." in key else ""
-        top = section.split(".")[0] if section else ""
-        if top not in sections and key not in _TOP_KEYS_READ.get(command, ()):
-            continue
-        if not section and command in _TOP_KEYS_READ and key not in _TOP_KEYS_READ[command]:
-            continue
-        rule = allowed(key)
-        groups.setdefault(section or "top level", []).append(
-            f"  {key} = {default}" + (f"  [{rule}]" if rule else "") + f"\n      {doc}")
-    lines = [f"config keys read by `lpdt {command}` (set as KEY=VALUE):"]
-    for section, rows in groups.items():
-        lines += [f"\n[{section}]", *rows]
+    keys = [k for k, _, _ in describe_fields()
+            if (k.split(".")[0] in sections if "." in k else
+                ("" in sections and command not in _TOP_KEYS_READ) or k in _TOP_KEYS_READ.get(command, ()))]
+    named = [s for s in sections if s] + (["sweep"] if command in ("sweep", "tune") else [])
+    top = sorted(k for k in keys if "." not in k)
+    lines = [f"config keys read by `lpdt {command}` (set as KEY=VALUE): {len(keys)} keys"
+             + (f" in the sections {', '.join(named)}" if named else "")
+             + (f" and the top-level {', '.join(top)}" if top else "") + ".",
+             "Every key with its default, allowed values and meaning: lpdt config --fields "
+             + (" ".join(named[:2]) if named else "top") + "  (any of: "
+             + ", ".join(["top", *_field_sections()]) + ")."]
     return "\n".join(lines) + "\n\n" + EPILOG
+
+
+def _field_sections() -> list[str]:
+    """The sections ``lpdt config --fields SECTION`` takes: every dotted key's prefixes, and ``sweep``."""
+    from lpdt.config import describe_fields
+
+    out: dict[str, None] = {}
+    for k, _, _ in describe_fields():
+        parts = k.split(".")[:-1]
+        for i in range(1, len(parts) + 1):
+            out[".".join(parts[:i])] = None
+    return [*out, "sweep"]
+
+
+def field_rows(sections: list[str]) -> list[tuple[str, str, str, str]]:
+    """``(key, default, allowed, doc)`` of every config key (and the ``sweep.*`` keys of ``lpdt sweep`` / ``lpdt
+    tune``) under ``sections`` (``top``: the top-level keys; none: all); an unknown section is a ConfigError."""
+    from lpdt.config import allowed, describe_fields
+    from lpdt.sweep import SweepOptions
+
+    rows = [(k, d, allowed(k), doc) for k, d, doc in describe_fields()]
+    rows += [(k, d, "", doc) for k, d, doc in describe_fields(SweepOptions, "sweep.")]
+    if not sections:
+        return rows
+    known = ["top", *_field_sections()]
+    bad = [s for s in sections if s not in known]
+    if bad:
+        raise ConfigError(f"lpdt config --fields: no section {bad[0]!r}; sections: {', '.join(known)}")
+    return [r for r in rows if any(("." not in r[0]) if s == "top" else r[0].startswith(s + ".") for s in sections)]
 
 
 def _option_strings(parser: argparse.ArgumentParser) -> set[str]:
@@ -177,7 +205,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "renaming a cell. A sweep file with include: [A.yaml, ...] is a sweep of other sweeps' "
                        "cells, each in its own study's folder (configs/sweeps/table1_cpu.yaml). "
                        "sweep.executor=process|serial|ray, sweep.workers=N, "
-                       "sweep.ray_address=ADDR set how cells run; other KEY=VALUE apply to every cell. "
+                       "sweep.ray_address=ADDR set how cells run, sweep.only=KEY=VALUE[|VALUE][,KEY=VALUE] runs "
+                       "(or --lists) just the matching cells; other KEY=VALUE apply to every cell. "
                        "Sweep files: configs/sweeps/.", epilog=keys_help("sweep"),
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--config", "-c", metavar="SWEEP", required=True, help="sweep file (configs/sweeps/*.yaml)")
@@ -243,7 +272,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("families", help="list the task families")
     p = sub.add_parser("config", help="print the resolved config (or, with --fields, every key)")
     _add_config_args(p)
-    p.add_argument("--fields", action="store_true", help="list every key with its default and meaning")
+    p.add_argument("--fields", action="store_true",
+                   help="list every key with its default, allowed values and meaning; words after it name sections "
+                   "(lpdt config --fields train model.backbone sweep)")
     return parser
 
 
@@ -351,11 +382,15 @@ def _cmd_data(args: argparse.Namespace) -> int:
 def _cmd_config(args: argparse.Namespace) -> None:
     import yaml
 
-    from lpdt.config import describe_fields, make_config, to_dict
+    from lpdt.config import make_config, to_dict
 
-    if args.fields:
-        for key, default, doc in describe_fields():
-            print(f"{key} = {default}\n    {doc}")
+    if args.fields:  # `lpdt config --fields [SECTION ...]`: the words without "=" name sections
+        bad = [o for o in args.overrides if "=" in o]
+        if bad:
+            raise ConfigError(f"lpdt config --fields takes section names (train, model.backbone, sweep ...), not "
+                              f"overrides: {', '.join(bad)}")
+        for key, default, rule, doc in field_rows(list(args.overrides)):
+            print(f"{key} = {default}" + (f"  [{rule}]" if rule else "") + f"\n    {doc}")
         return
     from lpdt.envs import check_family_name
 
