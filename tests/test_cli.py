@@ -210,7 +210,9 @@ def test_overrides_anywhere_on_the_line(tmp_path, capsys):
     args = _parse(p, ["data", "info", "point_robot", "--json", "cheetah_vel", "data_dir=d"])
     assert args.json and args.items == ["point_robot", "cheetah_vel", "data_dir=d"]
     preset = "configs/cpu/point_robot.yaml"
-    assert main(["config", "train.steps=3", "-c", preset, "train.lr=0.5", "--fields"]) == 0
+    assert main(["config", "train.steps=3", "-c", preset, "--fields"]) == 2  # --fields takes sections
+    assert "takes section names (train, model.backbone, sweep ...), not overrides: train.steps=3" in \
+        capsys.readouterr().err
     assert main(["config", "train.steps=3", "-c", preset, "train.lr=0.5"]) == 0
     out = capsys.readouterr().out
     assert "steps: 3" in out and "lr: 0.5" in out

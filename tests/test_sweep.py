@@ -877,3 +877,13 @@ def test_a_context_learners_cost_scales_with_its_own_batch():
         assert get_learner(c2).cost_key(c2) is None  # never estimated from a DT's cells
     dt = make_config(None, ["family=point_robot", "train.batch_per_task=3"])
     assert sw._sizes(dt)[0] == 3 * 45
+
+
+def test_the_closing_report_hint_keeps_the_sweeps_runs_dir(tmp_path, fake_data, monkeypatch, capsys):
+    import lpdt.eval.evaluate as ev
+
+    monkeypatch.setattr(ev, "load_prompts", fake_data.load_prompts)
+    path = write_sweep(tmp_path, grid={"method": ["prompt-dt"]})
+    sw.run_sweep(sw.load_sweep(path))
+    out = capsys.readouterr().out
+    assert f"(lpdt report --sweep {path} runs_dir={tmp_path}/runs)" in out

@@ -717,6 +717,9 @@ def run_sweep(sweep: Sweep, progress: bool = True) -> list[dict[str, Any]]:
             out.append({"method": c.method, **c.values, "run": c.config.name, "state": "skipped (done)"})
     folders = sorted({str(c.run_dir.parent) for c in sweep.cells})
     where = folders[0] if len(folders) == 1 else f"{len(folders)} study folders ({', '.join(folders[:3])}...)"
+    runs_dirs = sorted({str(Path(c.config.runs_dir).parent) for c in sweep.cells})
+    hint = f"lpdt report --sweep {sweep.path}" + (f" runs_dir={runs_dirs[0]}"
+                                                  if len(runs_dirs) == 1 and runs_dirs != ["runs"] else "")
     print(f"sweep {sweep.name}: {len(summaries)} cell(s) run, {n_done} already done; results under {where} "
-          f"(lpdt report --sweep {sweep.path})", flush=True)
+          f"({hint})", flush=True)
     return out

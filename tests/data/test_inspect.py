@@ -105,7 +105,7 @@ def test_verify_reports_each_problem_on_one_line_and_changes_nothing(tmp_path: P
     assert any("2 episodes, the manifest says 1" in p for p in prompt)
     assert any("episode_1 has observations (21, 3)" in p and "[T+1, 2]" in p for p in prompt)
     assert any("40 steps, the manifest says 20" in p for p in prompt) and len(prompt) == 3
-    assert all("\n" not in p and "re-collect" in p for p in problems)
+    assert all("\n" not in p and "re-make it: `lpdt collect family=point_robot" in p for p in problems)
     assert before == {p: p.read_bytes() for p in fdir.rglob("*") if p.is_file()}  # nothing modified
 
 

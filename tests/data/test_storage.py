@@ -301,3 +301,35 @@ def test_episodes_digest_tells_data_apart_float_for_float():
     for e in (e for es in as64.values() for e in es):
         e.observations = e.observations.astype(np.float64)
     assert st.episodes_digest(as64) == d
+
+
+def test_the_recollect_hint_repeats_the_collections_own_settings(tmp_path: Path, fam) -> None:
+    """The command quoted by data errors is the one that makes these data again: the manifest's collect settings
+    away from their defaults (brackets quoted for the shell), not how the work ran (workers, executor)."""
+    assert st.collect_command(FAM, tmp_path) == f"lpdt collect family={FAM} data_dir={tmp_path}"  # no manifest
+    for t in (0, 45):
+        st.write_task_dataset(tmp_path, fam, t, "expert", make_episodes(t, 2), {})
+    cfg = to_dict(CollectConfig(sac_steps=100, tasks=(0, 45), qualities=("expert",), workers=8, executor="serial",
+                                rollout_noise=0.25))
+    st.write_manifest(tmp_path, fam, cfg)
+    cmd = st.collect_command(FAM, tmp_path)
+    assert cmd == (f"lpdt collect family={FAM} data_dir={tmp_path} 'collect.qualities=[expert]' "
+                   "collect.rollout_noise=0.25 collect.sac_steps=100 'collect.tasks=[0,45]'")
+    # it parses back to those settings
+    from lpdt.config import make_config
+
+    words = [w.strip("'") for w in cmd.split()[2:]]
+    got = make_config(overrides=words).collect
+    assert (got.sac_steps, got.tasks, got.qualities, got.rollout_noise) == (100, (0, 45), ("expert",), 0.25)
+
+
+def test_a_manifest_over_several_corrupt_datasets_names_them_all(tmp_path: Path, fam) -> None:
+    paths = [st.write_task_dataset(tmp_path, fam, t, "expert", make_episodes(t, 2), {}) for t in (0, 1, 45)]
+    for p in paths[:2]:
+        with open(p / "data" / st.DATA_FILE, "ab") as f:
+            f.write(b"x")
+    with pytest.raises(DataError) as e:  # the collection's closing manifest: every bad dataset, not the first
+        st.write_manifest(tmp_path, fam, to_dict(CollectConfig()))
+    msg = str(e.value)
+    assert msg.startswith(f"2 datasets of family '{FAM}' are corrupt") and "task-00-expert" in msg
+    assert "task-01-expert" in msg and "task-45" not in msg and f"lpdt collect family={FAM}" in msg

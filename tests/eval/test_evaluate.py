@@ -209,3 +209,28 @@ def test_the_report_notes_an_evaluation_older_than_the_runs_newest_checkpoint(tm
     loop.train(loop.resume_config(run, [f"train.steps={cfg.train.steps + 2}"]), resume=True, progress=False)
     (note,) = [n for n in load_runs([run.parent]).notes if "trained on" in n]
     assert f"evaluates step {cfg.train.steps}, but the run has trained on to step {cfg.train.steps + 2}" in note
+
+
+def test_eval_of_a_trained_run_without_its_checkpoints_says_so_not_train_it(tmp_path, fake_data, monkeypatch,
+                                                                            capsys):
+    """A copy of a run's small files (results/): trained, evaluated, no checkpoints: the error says that."""
+    import shutil
+
+    from lpdt.cli import main
+
+    monkeypatch.setattr(evaluate, "load_prompts", fake_data.load_prompts)
+    cfg = make_config(overrides=[f"runs_dir={tmp_path}/runs", f"data_dir={tmp_path}/data", "name=r", *TINY])
+    run = loop.train(cfg, progress=False)
+    evaluate.evaluate_run(run)
+    shutil.rmtree(run / "checkpoints")
+    (tmp_path / "data" / "point_robot").mkdir(parents=True)
+    assert main(["eval", str(run)]) == 2
+    err = capsys.readouterr().err
+    assert "was trained (metrics.jsonl logs" in err and "eval/ holds last.json" in err
+    assert "its checkpoints are not in this folder" in err and "train it with" not in err
+    fresh = tmp_path / "runs" / "fresh"
+    fresh.mkdir()
+    from lpdt.runs.checkpoint import find_checkpoint
+
+    with pytest.raises(Exception, match="has no checkpoint yet; train it"):
+        find_checkpoint(fresh)

@@ -37,7 +37,7 @@ import numpy as np
 from lpdt.collect.jobs import fingerprint, run_job, settings_diff, worker_setup
 from lpdt.config import Config, to_dict
 from lpdt.data.references import REFERENCE_EPISODES, REFERENCE_SEEDS, reference_returns
-from lpdt.data.storage import PROMPT, TMP_PREFIX, dataset_info, family_dir, write_manifest
+from lpdt.data.storage import PROMPT, TMP_PREFIX, collect_command, dataset_info, family_dir, write_manifest
 from lpdt.errors import ConfigError, DataError
 from lpdt.executors import run_jobs
 
@@ -88,8 +88,9 @@ def _pending(cfg: Config, fam: Any, tasks: list[int], fp: dict[str, Any]) -> dic
                 diff = settings_diff(old, fp)
                 raise DataError(
                     f"the {q} dataset of task {t} in {family_dir(cfg.data_dir, fam.name)} was collected with other "
-                    f"settings (differ: {'; '.join(diff) or 'unknown'}); delete that folder to re-collect, or use "
-                    f"another data_dir=... (current collect config: {to_dict(cfg.collect)})"
+                    f"settings (differ: {'; '.join(diff) or 'unknown'}); to add to these data, collect with their "
+                    f"settings: `{collect_command(fam.name, cfg.data_dir)}`; else use another data_dir=... (or "
+                    "delete that folder to re-collect it with yours)"
                 )
         if missing:
             needed[t] = missing

@@ -15,7 +15,16 @@ from typing import Any
 
 import numpy as np
 
-from lpdt.data.layout import DATA_FILE, MANIFEST_FILE, META_FILE, PROMPT, QUALITIES, family_dir, minari_root
+from lpdt.data.layout import (
+    DATA_FILE,
+    MANIFEST_FILE,
+    META_FILE,
+    PROMPT,
+    QUALITIES,
+    collect_command,
+    family_dir,
+    minari_root,
+)
 from lpdt.errors import DataError
 
 RATIOS = (1.0, 0.5, 0.1, 0.05, 0.01)
@@ -244,7 +253,8 @@ def verify_family(data_dir: str | Path, family_name: str) -> tuple[int, list[str
         return 0, [f"{family_name}: {e}"]
     fam = m.get("family") or {}
     fdir = family_dir(data_dir, family_name)
-    fix = f"delete its folder under {minari_root(data_dir, family_name)} and re-collect or re-import it"
+    fix = (f"delete its folder under {minari_root(data_dir, family_name)} and re-make it: "
+           f"`{collect_command(family_name, data_dir)}` (or re-import it)")
     problems = []
     datasets = m.get("datasets") or {}
     for ds_id, info in datasets.items():

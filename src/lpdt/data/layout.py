@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from lpdt.config import CollectConfig, to_dict
 from lpdt.errors import ConfigError
 from lpdt.utils import sha256_file  # noqa: F401  (the manifest's checksums; data.storage reads it from here too)
 
@@ -61,13 +62,55 @@ def dataset_path(data_dir: str | Path, family_name: str, task_id: int, quality: 
 
 
 def collect_command(family_name: str, data_dir: str | Path = "data", quality: str | None = None) -> str:
-    """The command that makes a family's datasets (quoted in error messages)."""
+    """The command that makes a family's datasets (quoted in error messages): where its manifest records how
+    they were collected, with those settings (:func:`recorded_collect_overrides`), so that it re-makes deleted
+    datasets beside the others instead of failing on "collected with other settings"."""
     cmd = f"lpdt collect family={family_name}"
     if str(data_dir) not in ("data", "data/"):
         cmd += f" data_dir={data_dir}"
-    if quality == "replay":
-        cmd += " collect.qualities=[medium,expert,mixed,replay]"
+    recorded = recorded_collect_overrides(data_dir, family_name)
+    cmd += "".join(f" {_shell_word(o)}" for o in recorded)
+    if quality == "replay" and not any(o.startswith("collect.qualities=") for o in recorded):
+        cmd += " 'collect.qualities=[medium,expert,mixed,replay]'"
     return cmd
+
+
+RECOLLECT_SKIP = ("workers", "executor", "max_envs", "references", "ray_address")
+"""Collect settings a re-collection need not repeat: how the work ran (processes, Ray, envs open at once), not what
+it made."""
+
+
+def recorded_collect_overrides(data_dir: str | Path, family_name: str) -> list[str]:
+    """``collect.KEY=VALUE`` for every collect setting a family's manifest records away from its default (and
+    ``family_tasks=`` for a task file), i.e. what ``lpdt collect`` needs to make the same data again; [] where the
+    manifest is missing or unreadable."""
+    try:
+        m = json.loads((family_dir(data_dir, family_name) / MANIFEST_FILE).read_text())
+        recorded = m["collect"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+    if not isinstance(recorded, dict):
+        return []
+    default = to_dict(CollectConfig())
+    out = [f"collect.{k}={_value(v)}" for k, v in recorded.items()
+           if k in default and k not in RECOLLECT_SKIP and _value(v) != _value(default[k])]
+    tasks_file = (m.get("family") or {}).get("tasks_file") if isinstance(m.get("family"), dict) else None
+    if isinstance(tasks_file, dict) and tasks_file.get("path"):
+        out.insert(0, f"family_tasks={tasks_file['path']}")
+    return out
+
+
+def _value(v: Any) -> str:
+    if isinstance(v, (list, tuple)):
+        return "[" + ",".join(_value(x) for x in v) + "]"
+    if v is None:
+        return "null"
+    return str(v).lower() if isinstance(v, bool) else str(v)
+
+
+def _shell_word(o: str) -> str:
+    """``o`` quoted where a shell would change it (brackets glob, spaces split)."""
+    return f"'{o}'" if any(ch in o for ch in "[]* ?{}") else o
 
 
 @contextmanager

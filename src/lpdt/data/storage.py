@@ -463,9 +463,14 @@ def write_manifest(
                 kept["references"] = old["references"]
         except (OSError, ValueError):
             pass  # an unreadable old manifest is replaced; its references are recomputed when asked for
-    for ds_id, info in datasets.items():
-        if sha256_file(fdir / info["path"]) != info["sha256"]:
-            raise _corrupt(ds_id, (fdir / info["path"]).parent.parent, "checksum mismatch", fam.name, data_dir)
+    bad = [(ds_id, (fdir / info["path"]).parent.parent) for ds_id, info in datasets.items()
+           if sha256_file(fdir / info["path"]) != info["sha256"]]
+    if len(bad) == 1:
+        raise _corrupt(bad[0][0], bad[0][1], "checksum mismatch", fam.name, data_dir)
+    if bad:  # every one of them, not the first: one deletion and one re-collection mends them all
+        raise DataError(f"{len(bad)} datasets of family {fam.name!r} are corrupt (checksum mismatch): "
+                        f"{', '.join(d for d, _ in bad)}; delete their folders ({' '.join(str(p) for _, p in bad)}) "
+                        f"and re-collect with `{collect_command(fam.name, data_dir)}`")
     manifest = {
         "format": 1,
         "family": fam.describe(),

@@ -136,6 +136,22 @@ def checkpoint_step(run_dir: Path) -> int:
     return int(find_checkpoint(run_dir).name.removeprefix("step_"))
 
 
+def _no_checkpoint(run_dir: Path) -> str:
+    """Why a run has no checkpoint to read, and what to do: train it, or, for a run that was trained (its metrics
+    or evaluations are here) but whose checkpoints are not (a copy of its small files, as under ``results/``),
+    read the run where it was trained or train it again."""
+    logged = [ln for ln in (run_dir / "metrics.jsonl").read_text().splitlines() if ln.strip()] \
+        if (run_dir / "metrics.jsonl").is_file() else []
+    evals = sorted(p.name for p in (run_dir / "eval").glob("*.json")) if (run_dir / "eval").is_dir() else []
+    if not logged and not evals:
+        return f"run {str(run_dir)!r} has no checkpoint yet; train it with `lpdt train`"
+    what = " and ".join(x for x in (f"metrics.jsonl logs {len(logged)} record(s)" if logged else "",
+                                     f"eval/ holds {', '.join(evals[:3])}" if evals else "") if x)
+    return (f"run {str(run_dir)!r} was trained ({what}) but its checkpoints are not in this folder (a copy of a "
+            "run's small files, as under results/, keeps none): evaluate the run folder it was trained in, or train "
+            f"it again into a runs folder (`lpdt train -c {run_dir / 'config.yaml'} runs_dir=runs`, or its sweep)")
+
+
 def find_checkpoint(run_dir: Path, which: str | int = "last") -> Path:
     """The folder of checkpoint ``which`` (``last`` or a step number).
 
@@ -146,7 +162,7 @@ def find_checkpoint(run_dir: Path, which: str | int = "last") -> Path:
     if str(which) == "last":
         ptr = ck / "last.json"
         if not ptr.is_file():
-            raise DataError(f"run {str(run_dir)!r} has no checkpoint yet; train it with `lpdt train`")
+            raise DataError(_no_checkpoint(Path(run_dir)))
         try:
             rec = json.loads(ptr.read_text())
             name = rec["path"]
