@@ -504,3 +504,55 @@ def test_bf16_steps_give_the_float32_loss_curve_within_bf16_rounding(tmp_path, f
     b = _losses(loop.train(tiny_cfg(tmp_path, "name=b", "train.amp=bf16", *cfg), progress=False))
     assert len(a) == len(b) == 12 and a != b
     assert np.allclose(b, a, rtol=0.03), np.max(np.abs(np.array(b) / np.array(a) - 1))
+
+
+# --------------------------------------------------------------------------- a run's config is never mended
+
+
+def test_a_config_cut_short_is_damage_everywhere_and_resume_rewrites_only_what_it_changes(tmp_path, fake_data,
+                                                                                         capsys, monkeypatch):
+    import yaml
+
+    import lpdt.eval.evaluate as ev
+    from lpdt.cli import main
+    from lpdt.report.load import load_runs
+    from lpdt.runs import read_saved_config
+
+    run = loop.train(tiny_cfg(tmp_path, "train.steps=3", "train.lr=0.001"), progress=False)
+    path = run / "config.yaml"
+    text = path.read_text()
+    assert text.startswith("# lpdt run config: ") and " keys, names " in text.splitlines()[0]
+    # a resume that changes train.steps changes that key and nothing else (no key filled in, nothing reordered)
+    loop.train(loop.resume_config(run, ["train.steps=6"]), resume=True, progress=False)
+    after = path.read_text()
+    assert [a for a, b in zip(text.splitlines(), after.splitlines(), strict=True) if a != b] == ["  steps: 3"]
+    assert yaml.safe_load(after)["train"]["steps"] == 6
+    monkeypatch.setattr(ev, "load_prompts", fake_data.load_prompts)
+    ev.evaluate_run(run, loop.replace(loop.resume_config(run).eval, episodes=1, seeds=(0,), label="x"))
+    (run / "eval" / "last_x.json").rename(run / "eval" / "last.json")
+    assert [r.name for r in load_runs([run.parent]).runs] == [run.name]
+    # cut at a line boundary (the train section lost): every reader refuses it, naming what is missing
+    lines = after.splitlines(keepends=True)
+    cut = next(i for i, ln in enumerate(lines) if ln.startswith("train:"))
+    path.write_text("".join(lines[:cut]))
+    with pytest.raises(DataError, match=r"config.yaml: damaged \(\d+ key\(s\) missing: eval\.checkpoint") as e:
+        read_saved_config(run)
+    assert "does not fill in a run's missing settings with defaults" in str(e.value)
+    damaged = path.read_text()
+    with pytest.raises(DataError, match="damaged"):
+        loop.train(loop.resume_config(run, ["train.steps=9"]), resume=True, progress=False)
+    assert path.read_text() == damaged  # refused before anything was written
+    assert [r for r in load_runs([run.parent]).runs if r.name == run.name] == []
+    assert any("config.yaml: damaged" in n for n in load_runs([run.parent]).skipped)
+    assert main(["eval", str(run)]) == 2 and "damaged" in capsys.readouterr().err
+
+
+def test_a_config_without_the_marker_is_an_older_runs_and_is_read_as_before(tmp_path, fake_data):
+    from lpdt.runs import read_run_config
+
+    run = loop.train(tiny_cfg(tmp_path, "train.steps=3"), progress=False)
+    path = run / "config.yaml"
+    path.write_text("".join(path.read_text().splitlines(keepends=True)[1:]))  # as lpdt wrote it before the marker
+    assert read_run_config(run).train.steps == 3
+    loop.train(loop.resume_config(run, ["train.steps=6"]), resume=True, progress=False)
+    assert read_run_config(run).train.steps == 6

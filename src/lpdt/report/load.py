@@ -21,7 +21,7 @@ import yaml
 from lpdt.config import Config, config_from_dict, parse_yaml, saved_run_config, to_dict
 from lpdt.errors import DataError, LpdtError
 from lpdt.report.stats import task_means
-from lpdt.runs import PARAMS_FILE, UNKNOWN_DATA, read_metrics, read_run_info
+from lpdt.runs import PARAMS_FILE, UNKNOWN_DATA, check_complete_config, read_metrics, read_run_info
 
 
 @dataclass
@@ -111,11 +111,13 @@ def read_config(path: Path) -> Config:
     if not path.is_file():
         raise DataError(f"{path}: missing (every run folder has its config.yaml; was the run moved?)")
     try:
-        data = parse_yaml(path.read_text())
+        text = path.read_text()
+        data = parse_yaml(text)
     except (yaml.YAMLError, OSError, UnicodeDecodeError) as e:
         raise DataError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
     if not isinstance(data, dict):
         raise DataError(f"{path}: not a config mapping")
+    check_complete_config(path, text, data)
     try:
         return config_from_dict(saved_run_config(data))
     except LpdtError as e:

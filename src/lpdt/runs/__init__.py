@@ -149,18 +149,72 @@ def read_metrics(path: str | Path) -> list[dict[str, Any]]:
     return out
 
 
+CONFIG_MARKER = "# lpdt run config:"
+"""The first line of every ``config.yaml`` lpdt writes: how many keys follow and a digest of their names, so that a
+reader tells a complete config (every key the writing version had) from a damaged one (a file cut short, a section
+lost), which it must never mend with defaults. Configs written before the marker have none and are read as
+before."""
+
+
+def flat_keys(d: dict[str, Any], prefix: str = "") -> list[str]:
+    """The dotted keys of a nested config dict (``train.lr``, ``model.backbone.lora_r`` ...)."""
+    out: list[str] = []
+    for k, v in d.items():
+        out += flat_keys(v, f"{prefix}{k}.") if isinstance(v, dict) and v else [f"{prefix}{k}"]
+    return out
+
+
+def _keys_digest(keys: list[str]) -> str:
+    return hashlib.sha256("\n".join(sorted(keys)).encode()).hexdigest()[:16]
+
+
+def config_file_text(d: dict[str, Any]) -> str:
+    """A run's ``config.yaml``: the marker line (:data:`CONFIG_MARKER`), then the YAML of ``d``."""
+    keys = flat_keys(d)
+    return (f"{CONFIG_MARKER} {len(keys)} keys, names {_keys_digest(keys)} (a file with fewer is damaged)\n"
+            + yaml.safe_dump(d, sort_keys=False))
+
+
+def check_complete_config(path: Path, text: str, data: dict[str, Any]) -> None:
+    """A DataError where ``text`` (the file at ``path``, parsed to ``data``) carries the marker of
+    :func:`config_file_text` but not all the keys it counts: one line saying which are missing and how to restore
+    the file. Files without the marker (older runs) pass."""
+    first = text.split("\n", 1)[0]
+    if not first.startswith(CONFIG_MARKER):
+        return
+    try:
+        n = int(first[len(CONFIG_MARKER):].split()[0])
+        digest = first.split("names ", 1)[1].split()[0]
+    except (IndexError, ValueError):
+        raise DataError(f"{path}: its first line {first!r} is damaged; restore the file (e.g. from results/ or git) "
+                        "or delete the run folder to train it again") from None
+    have = flat_keys(data)
+    if len(have) == n and _keys_digest(have) == digest:
+        return
+    now = flat_keys(to_dict(Config()))
+    known = _keys_digest(now) == digest  # written by this version: the missing keys are exactly these
+    missing = sorted(set(now) - set(have)) if known else []
+    what = (f"{len(missing)} key(s) missing: {', '.join(missing[:6])}{' ...' if len(missing) > 6 else ''}" if missing
+            else f"it holds {len(have)} of the {n} keys lpdt wrote")
+    raise DataError(f"{path}: damaged ({what}); lpdt does not fill in a run's missing settings with defaults. Restore "
+                    "the file (e.g. from results/ or git, where the run was committed) or delete the run folder to "
+                    "train it again")
+
+
 def read_saved_config(run_dir: str | Path) -> dict[str, Any]:
     """A run's ``config.yaml`` as saved (a dict, no defaults filled in); a DataError when it is missing."""
     path = Path(run_dir) / "config.yaml"
     if not path.is_file():
         raise DataError(f"{str(run_dir)!r} is not an lpdt run folder (no config.yaml); train one with `lpdt train`")
     try:
-        data = parse_yaml(path.read_text()) or {}
+        text = path.read_text()
+        data = parse_yaml(text) or {}
     except (yaml.YAMLError, OSError, UnicodeDecodeError) as e:
         raise DataError(f"{path}: not valid YAML ({str(e).splitlines()[0]}); the run's config is damaged: "
                         "restore it (e.g. from results/ or git) or delete the run folder to train it again") from None
     if not isinstance(data, dict):
         raise DataError(f"{path}: not a config mapping; restore it or delete the run folder to train it again")
+    check_complete_config(path, text, data)
     try:  # valid YAML, but not a config (a section overwritten by a value, a garbled key ...)
         config_from_dict(saved_run_config(data))
     except LpdtError as e:

@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import Any
 
 import torch
-import yaml
 from torch import nn
 from tqdm.auto import tqdm
 
@@ -274,7 +273,10 @@ def fit(cfg: Config, resume: bool = False, progress: bool = True) -> tuple[Path,
     # one) would be logged twice; a torn last line (killed mid-write) is dropped too
     _truncate_metrics(run_dir / "metrics.jsonl", start)
     run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    if resume:  # the run's own file, never mended: only what the resume's overrides changed (train.steps ...)
+        _update_saved_config(run_dir, cfg)
+    else:
+        atomic_write_text(run_dir / "config.yaml", runs.config_file_text(to_dict(cfg)))
     if resume and (start > 0 or _stage_dirs(run_dir)):  # steps (or a stage) already trained, maybe on other data
         info.data_digests = _data_history(run_dir, info, cfg.data_dir)
     info.amp = run_precision(run_dir, cfg, device, resume)
@@ -306,6 +308,24 @@ def run_precision(run_dir: Path, cfg: Config, device: torch.device, resume: bool
               "it, but this CPU has no avx512_bf16: its steps will be many times slower here", file=sys.stderr,
               flush=True)
     return before
+
+
+def _update_saved_config(run_dir: Path, cfg: Config) -> None:
+    """On resume: write into the run's saved ``config.yaml`` only the keys the resume changed (those a resume may
+    change, :func:`resume_keys`, ``eval.*``, ``collect.*``), and nothing else: no key it lacks is filled in with
+    a default, and an unchanged config is not rewritten."""
+    raw = runs.read_saved_config(run_dir)  # complete, or a DataError before anything is written
+    before, after = _flat(to_dict(runs.read_run_config(run_dir))), _flat(to_dict(cfg))
+    changed = {k: v for k, v in after.items() if v != before.get(k) and _resume_may_change(k)}
+    if not changed:
+        return
+    for key, value in changed.items():
+        node = raw
+        *path, name = key.split(".")
+        for part in path:
+            node = node.setdefault(part, {})
+        node[name] = list(value) if isinstance(value, tuple) else value
+    atomic_write_text(run_dir / "config.yaml", runs.config_file_text(raw))
 
 
 def _stage_dirs(run_dir: Path) -> list[str]:
