@@ -887,3 +887,31 @@ def test_the_closing_report_hint_keeps_the_sweeps_runs_dir(tmp_path, fake_data, 
     sw.run_sweep(sw.load_sweep(path))
     out = capsys.readouterr().out
     assert f"(lpdt report --sweep {path} runs_dir={tmp_path}/runs)" in out
+
+
+def test_eval_steps_evaluate_earlier_checkpoints_and_a_cell_is_done_only_with_all(tmp_path, fake_data, monkeypatch):
+    import lpdt.eval.evaluate as ev
+    import lpdt.train.loop as loop
+    from lpdt.config import make_config
+
+    monkeypatch.setattr(ev, "load_prompts", fake_data.load_prompts)
+    path = write_sweep(tmp_path, grid={"method": ["prompt-dt"]}, overrides=[f"runs_dir={tmp_path}/runs", *TINY,
+                                                                           "eval.steps=[2]"])
+    (cell,) = sw.load_sweep(path).cells
+    sw.run_sweep(sw.load_sweep(path))
+    run = cell.run_dir
+    two, last = (json.loads((run / "eval" / f"{n}.json").read_text()) for n in ("2", "last"))
+    assert (two["step"], two["checkpoint"], last["step"]) == (2, "2", 4) and two["episodes"] == last["episodes"]
+    assert sw.cell_state(cell) == "done"
+    (run / "eval" / "2.json").unlink()
+    assert sw.cell_state(cell) == "stopped"
+    seen = []
+    real = ev.evaluate_run
+    monkeypatch.setattr(ev, "evaluate_run", lambda r, e=None, **k: seen.append(e.checkpoint) or real(r, e, **k))
+    monkeypatch.setattr(loop, "train", lambda *a, **k: pytest.fail("a trained cell was trained again"))
+    sw.run_sweep(sw.load_sweep(path))
+    assert seen == ["2"] and sw.cell_state(cell) == "done"  # only the missing checkpoint was evaluated
+    with pytest.raises(ConfigError, match=r"eval.steps=\[3\]: step 3 is not a checkpoint of this run"):
+        make_config(overrides=["train.steps=4", "train.ckpt_every=2", "eval.steps=[3]"])
+    with pytest.raises(ConfigError, match="step 6 is not a checkpoint"):
+        make_config(overrides=["train.steps=4", "train.ckpt_every=2", "eval.steps=[2,6]"])

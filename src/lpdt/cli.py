@@ -248,9 +248,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="runs_dir=DIR: the same as --runs-dir DIR (the only config key a report reads)")
     p.add_argument("--checkpoint", default="last", help="which evaluation to report (default: last; e.g. last_select)")
     p.add_argument("--format", choices=("markdown", "latex"), default="markdown")
-    p.add_argument("--table", choices=("1", "3", "7", "agg", "cells", "all"), default="all",
+    p.add_argument("--table", choices=("1", "3", "7", "agg", "cells", "budget", "all"), default="all",
                    help="1: families x methods, the paper's numbers and the full-data aggregates; 3: data ratios x "
-                   "methods; 7: compute; agg: aggregates (IQM, mean, P(> Prompt-DT)); cells: every cell; "
+                   "methods; 7: compute; agg: aggregates (IQM, mean, P(> Prompt-DT)); cells: every cell; budget: "
+                   "return against training steps (runs with eval.steps); "
                    "all (default). Only what the tables show is computed (profiles: --plots, --json)")
     p.add_argument("--plots", metavar="DIR", help="also write PNG plots into DIR")
     p.add_argument("--json", action="store_true", help="print the whole report as JSON instead of tables")
@@ -455,7 +456,11 @@ def main(argv: list[str] | None = None) -> int:
             run_dir = train(cfg, resume=bool(args.resume))
             print(f"run saved in {run_dir}")
             if args.eval:
+                from lpdt.eval.evaluate import evaluate_steps
+                from lpdt.runs import read_run_config
+
                 _eval(run_dir, [])
+                evaluate_steps(run_dir, read_run_config(run_dir), device=cfg.device)  # eval.steps, if any
         elif args.command == "eval":
             run, overrides = _eval_target(args)
             _eval(run, overrides, video=args.video)

@@ -85,7 +85,7 @@ _RANGES: dict[str, str] = {
     "train.ratio": "(0,1]", "train.lr": ">0", "train.lm_lr": ">0", "train.grad_clip": ">0",
     **{f"eval.{k}": ">=1" for k in ("episodes", "curve_episodes", "select_candidates", "select_episodes", "edt_lengths",
                                      "edt_length_step", "metadt_own_episodes", "csro_own_steps",
-                                     "csro_explore_trajs")},
+                                     "csro_explore_trajs", "steps")},
     "eval.seeds": ">=0",
 }
 """Numeric fields and their allowed range: ``>=1``, ``>0``, ``[0,1]``, ``(0,1]`` ... (a tuple
@@ -535,6 +535,11 @@ class EvalConfig(_Checked):
     """edt: step s between searched history lengths when ``edt_lengths`` is empty."""
     checkpoint: str = "last"
     """Which checkpoint of the run to evaluate (``last`` or a step number)."""
+    steps: tuple[int, ...] = ()
+    """Also evaluate the checkpoints of these training steps, each with these same settings into
+    ``eval/<step>.json``, when a sweep cell (or ``lpdt train --eval``) finishes: return against training budget.
+    Each must be a step the run checkpoints (a multiple of ``train.ckpt_every``, or ``train.steps``) and at most
+    ``train.steps``; a sweep cell is done when all of them are evaluated."""
     tasks: str = "test"
     """Which tasks an evaluation runs on: ``test`` (the family's unseen test tasks: every reported number) or
     ``holdout`` (the ``train.holdout`` training tasks this run did not train on: a tuning score, ``lpdt tune``,
@@ -618,6 +623,16 @@ class Config(_Checked):
     """Training."""
     eval: EvalConfig = field(default_factory=EvalConfig)
     """Evaluation."""
+
+    def __post_init__(self) -> None:
+        """Check fields; ``eval.steps`` must name checkpoints the run will have."""
+        super().__post_init__()
+        t = self.train
+        bad = [s for s in self.eval.steps if s > t.steps or (s % t.ckpt_every and s != t.steps)]
+        if bad:
+            raise ConfigError(f"eval.steps={list(self.eval.steps)}: step {bad[0]} is not a checkpoint of this run "
+                              f"(train.ckpt_every={t.ckpt_every}, train.steps={t.steps}); use multiples of "
+                              "train.ckpt_every up to train.steps")
 
 
 # --------------------------------------------------------------------------- building

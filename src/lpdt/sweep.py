@@ -468,7 +468,10 @@ def cell_state(cell: Cell) -> str:
             "sweep another name (or move that folder away)"
         )
     ev = run / "eval" / f"{cell.config.eval.checkpoint}.json"
-    if ev.is_file():
+    learner = registry.get_learner(cell.config)  # eval.steps: done when each of those checkpoints is evaluated too
+    ecfgs = [dataclasses.replace(cell.config.eval, checkpoint=str(s)) for s in cell.config.eval.steps]
+    steps = [run / "eval" / f"{learner.result_label(cell.config, e)}.json" for e in ecfgs]
+    if ev.is_file() and all(p.is_file() for p in steps):
         try:
             ok = isinstance(json.loads(ev.read_text()), dict)
         except (json.JSONDecodeError, UnicodeDecodeError, OSError):
@@ -643,7 +646,7 @@ def run_cell(config: dict[str, Any], progress: Any = None) -> dict[str, Any]:
     """Train (or resume) and evaluate one cell; a picklable job for every executor."""
     import torch
 
-    from lpdt.eval.evaluate import evaluate_run
+    from lpdt.eval.evaluate import evaluate_run, evaluate_steps, result_label
     from lpdt.runs.checkpoint import find_checkpoint
     from lpdt.train.loop import train
 
@@ -656,7 +659,9 @@ def run_cell(config: dict[str, Any], progress: Any = None) -> dict[str, Any]:
     if steps_done < cfg.train.steps:
         train(cfg, resume=(run / "config.yaml").is_file(), progress=False)
     train_s = time.perf_counter() - tic
-    res = evaluate_run(run, cfg.eval, device=cfg.device)
+    own = run / "eval" / f"{result_label(cfg, cfg.eval)}.json"
+    res = json.loads(own.read_text()) if own.is_file() else evaluate_run(run, cfg.eval, device=cfg.device)
+    evaluate_steps(run, cfg, device=cfg.device)  # eval.steps: the earlier checkpoints, return against budget
     return {"run": cfg.name, "mean": res["mean"], "std": res["std"], "resumed_from": steps_done,
             "train_s": train_s, "total_s": time.perf_counter() - tic, "threads": torch.get_num_threads()}
 

@@ -96,7 +96,7 @@ def evaluate_run(
     return result
 
 
-SETTINGS_IGNORED = ("label", "checkpoint", "vector_env", "fast", "curve_episodes")
+SETTINGS_IGNORED = ("label", "checkpoint", "vector_env", "fast", "curve_episodes", "steps")
 """Evaluation options that do not change what an evaluation measures (where it is filed, how its envs are stepped,
 exact shortcuts, the training curves' episodes): a run evaluated with others than its own goes to its own file."""
 
@@ -136,6 +136,21 @@ def result_label(cfg: Config, ecfg: EvalConfig) -> str:
     """The name (without ``.json``) of an evaluation's file under ``runs/<name>/eval/``: the run's learner's
     :meth:`~lpdt.learners.base.Learner.result_label` (``<checkpoint>[_select|_own][_<eval.label>]``)."""
     return get_learner(cfg).result_label(cfg, ecfg)
+
+
+def step_labels(cfg: Config) -> dict[int, str]:
+    """``eval.steps`` -> the name of each step's eval file (``2000`` for ``eval/2000.json``)."""
+    return {int(s): result_label(cfg, replace(cfg.eval, checkpoint=str(s))) for s in cfg.eval.steps}
+
+
+def evaluate_steps(run_dir: str | Path, cfg: Config, device: str = "auto") -> list[dict[str, Any]]:
+    """Evaluate each checkpoint of ``cfg.eval.steps`` not yet evaluated (``eval/<step>.json``) with the run's own
+    settings; returns the new results (return against training budget)."""
+    out = []
+    for step, label in step_labels(cfg).items():
+        if not (Path(run_dir) / "eval" / f"{label}.json").is_file():
+            out.append(evaluate_run(run_dir, replace(cfg.eval, checkpoint=str(step)), device=device))
+    return out
 
 
 def eval_tasks(fam: TaskFamily, cfg: Config, ecfg: EvalConfig) -> list[int]:

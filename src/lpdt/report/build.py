@@ -10,12 +10,13 @@ from typing import Any
 from lpdt.errors import ConfigError, DataError
 from lpdt.report import tables as T
 from lpdt.report.aggregate import Aggregates, aggregate
+from lpdt.report.budget import budget_table
 from lpdt.report.cells import Cell, build_cells
 from lpdt.report.compute import ComputeRow, compute_rows, rows_to_json
 from lpdt.report.load import Loaded, load_runs
 from lpdt.report.stats import DEFAULT_REPS, DEFAULT_SEED
 
-TABLES = ("cells", "1", "3", "7", "agg", "all")
+TABLES = ("cells", "1", "3", "7", "agg", "budget", "all")
 """What ``--table`` can ask for (``7`` is the compute table, ``agg`` the rliable aggregates)."""
 
 
@@ -128,6 +129,13 @@ def tables_of(rep: Report, which: str = "all") -> list[T.Table]:
         else:
             rep.notes.append("aggregates: no cell has normalised scores (no references in the eval files)")
             rep.notes.extend(rep.agg.notes)
+    if which in ("budget", "all"):
+        bt = budget_table(rep.cells)
+        if bt is not None:
+            out.append(bt)
+        elif which == "budget":
+            rep.notes.append("return against budget: no cell has full evaluations at two or more steps (train with "
+                             "eval.steps=[...], e.g. configs/sweeps/budget_cheetah_dir_cpu.yaml)")
     if which in ("7", "all"):
         out.append(T.compute_table(rep.compute))
     return out

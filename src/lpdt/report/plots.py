@@ -5,7 +5,11 @@
   95 % percentile-bootstrap band over seeds; methods without such records are listed in the notes;
 - ``ratio_<family>_<quality>.png``: return against the data ratio (log axis), 95 % CI error bars;
 - ``aggregate_<setting>.png``: IQM and mean normalised score per method with 95 % stratified CIs;
-- ``profile_<setting>.png``: performance profiles (share of runs × families above τ) with CI bands.
+- ``profile_<setting>.png``: performance profiles (share of runs × families above τ) with CI bands;
+- ``budget_<family>_<setting>.png`` and ``loss_<family>_<setting>.png``: return against training budget (the full
+  evaluations of ``eval.steps``) and the training loss, 95 % bands over seeds (:mod:`lpdt.report.budget`).
+
+Each method keeps one colour in every plot (:func:`method_colour`).
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ import numpy as np
 
 from lpdt.errors import MissingDependency
 from lpdt.report.aggregate import Aggregates, setting_name
+from lpdt.report.budget import budget_curve, loss_curve
 from lpdt.report.cells import Cell
 from lpdt.report.stats import DEFAULT_REPS, DEFAULT_SEED, bootstrap_ci
 from lpdt.utils import atomic_path
@@ -45,6 +50,26 @@ def _save(fig: Any, path: Path) -> Path:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png")
     return path
+
+
+METHOD_COLOURS = {
+    "prompt-dt": "#1f77b4", "lpdt-classifier": "#d62728", "lpdt-infonce": "#ff7f0e", "random-init": "#7f7f7f",
+    "meta-dt": "#2ca02c", "corro": "#9467bd", "csro": "#8c564b", "prompt-rein": "#17becf",
+    "lpdt-rein-classifier": "#e377c2", "lpdt-rein-infonce": "#bcbd22",
+}
+"""The built-in named methods' colours (matplotlib's tab10), the same in every plot of every report."""
+
+_OTHER_COLOURS = ("#393b79", "#637939", "#8c6d31", "#843c39", "#7b4173", "#3182bd", "#e6550d", "#31a354",
+                  "#756bb1", "#636363", "#6baed6", "#fd8d3c")
+
+
+def method_colour(label: str) -> str:
+    """A method's colour: its own (:data:`METHOD_COLOURS`, by the label's name before any ``(...)``), else one
+    fixed by the label's text (the same in every plot and every report, whatever else is drawn)."""
+    base = label.split(" (")[0]
+    if base in METHOD_COLOURS:
+        return METHOD_COLOURS[base]
+    return _OTHER_COLOURS[sum(map(ord, label)) % len(_OTHER_COLOURS)]
 
 
 def curve(cell: Cell, reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED) -> dict[str, list[float]] | None:
@@ -79,8 +104,8 @@ def learning_curves(cells: Sequence[Cell], out: Path, notes: list[str], reps: in
         fig = _figure()
         ax = fig.add_subplot()
         for m, v in sorted(drawn.items()):
-            (line,) = ax.plot(v["step"], v["mean"], label=m)
-            ax.fill_between(v["step"], v["lo"], v["hi"], color=line.get_color(), alpha=0.2)
+            ax.plot(v["step"], v["mean"], label=m, color=method_colour(m))
+            ax.fill_between(v["step"], v["lo"], v["hi"], color=method_colour(m), alpha=0.2)
         ax.set(xlabel="training step", ylabel="return on test tasks (band: 95% CI over seeds)",
                title=f"{fam} ({setting})")
         ax.legend(fontsize=8)
@@ -106,7 +131,7 @@ def ratio_plots(cells: Sequence[Cell], out: Path, notes: list[str]) -> list[Path
             mc = sorted(mc, key=lambda c: c.ratio)
             x, y = [c.ratio for c in mc], np.array([c.mean for c in mc])
             err = np.array([[c.mean - c.ci[0] for c in mc], [c.ci[1] - c.mean for c in mc]])  # [2, n]
-            ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=m)
+            ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=m, color=method_colour(m))
         ax.set_xscale("log")
         ax.set(xlabel="data ratio", ylabel="return on test tasks", title=f"{fam} ({q} data)")
         ax.legend(fontsize=8)
@@ -146,12 +171,43 @@ def profile_plots(agg: Aggregates, out: Path) -> list[Path]:
     return paths
 
 
+def budget_plots(cells: Sequence[Cell], out: Path, reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED) -> list[Path]:
+    """``budget_<family>_<setting>.png`` (return against training steps) and ``loss_<family>_<setting>.png`` for
+    each family and data setting with at least one budget curve (:func:`lpdt.report.budget.budget_curve`)."""
+    groups: dict[tuple[str, str], list[Cell]] = defaultdict(list)
+    for c in cells:
+        groups[(c.family, setting_name(c.quality, c.ratio))].append(c)
+    paths = []
+    for (fam, setting), cs in sorted(groups.items()):
+        ret = {c.label: v for c in cs if (v := budget_curve(c, reps, seed)) is not None}
+        if not ret:
+            continue
+        loss = {c.label: v for c in cs if c.label in ret and (v := loss_curve(c, reps, seed)) is not None}
+        for kind, data, ylabel in (("budget", ret, "return on test tasks (band: 95% CI over seeds)"),
+                                   ("loss", loss, "training loss (band: 95% CI over seeds)")):
+            if not data:
+                continue
+            fig = _figure()
+            ax = fig.add_subplot()
+            for m, v in sorted(data.items()):
+                ax.plot(v["step"], v["mean"], marker="o" if kind == "budget" else None, color=method_colour(m),
+                        label=m)
+                ax.fill_between(v["step"], v["lo"], v["hi"], color=method_colour(m), alpha=0.2)
+            ax.set(xlabel="training step", ylabel=ylabel, title=f"{fam} ({setting})")
+            if kind == "loss":
+                ax.set_yscale("log")
+            ax.legend(fontsize=8)
+            paths.append(_save(fig, out / f"{kind}_{_slug(fam)}_{_slug(setting)}.png"))
+    return paths
+
+
 def write_plots(out: str | Path, cells: Sequence[Cell], agg: Aggregates | None, notes: list[str],
                 reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED) -> list[Path]:
     """Every plot into ``out`` (created); returns the files written, appends what was not drawn to ``notes``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    paths = learning_curves(cells, out, notes, reps, seed) + ratio_plots(cells, out, notes)
+    paths = learning_curves(cells, out, notes, reps, seed) + ratio_plots(cells, out, notes) + \
+        budget_plots(cells, out, reps, seed)
     if agg is not None and agg.rows:
         paths += aggregate_plots(agg, out) + profile_plots(agg, out)
     else:

@@ -1,0 +1,69 @@
+"""Return against training budget: the table and curves from the full evaluations of a run's checkpoints."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from lpdt.report.budget import budget_curve, budget_table, run_points
+from lpdt.report.cells import build_cells
+from lpdt.report.load import load_runs
+from tests.report.helpers import LPDT_CLS, make_run
+
+
+def _step_eval(run: Path, step: int, mean: float) -> None:
+    (run / "eval" / f"{step}.json").write_text(json.dumps({"mean": mean, "checkpoint": str(step), "step": step}))
+
+
+def _cells(tmp_path: Path):
+    # Prompt-DT: 10 at step 2000, 20 at 5000, final -8 + 1 - s (its own eval, at train.steps 50,000)
+    for s in range(3):
+        r = make_run(tmp_path, f"pdt_{s}", {"45": -8.0 - s + 1}, seed=s)
+        _step_eval(r, 2000, 10.0 + s)
+        _step_eval(r, 5000, 20.0)
+        (r / "eval" / "last_target1500.json").write_text(json.dumps({"mean": 99.0}))  # not a step: ignored
+        l_ = make_run(tmp_path, f"lpdt_{s}", {"45": -6.0}, *LPDT_CLS, seed=s)
+        _step_eval(l_, 2000, 30.0)
+        if s < 2:
+            _step_eval(l_, 5000, 40.0)  # one seed's 5000 is missing: shown over the two that have it
+    make_run(tmp_path, "flat", {"45": -1.0}, "train.ratio=0.5")  # no step evaluations: no curve
+    return {c.label + f"@{c.ratio:g}": c for c in build_cells(load_runs([tmp_path]).runs, reps=200)}
+
+
+def test_run_points_are_its_step_evaluations_and_its_own_at_its_last_step(tmp_path: Path) -> None:
+    r = make_run(tmp_path, "r", {"45": -3.0})
+    _step_eval(r, 2000, 1.5)
+    (r / "eval" / "2500.json").write_text("{torn")
+    assert run_points(r, {"mean": -3.0}, 4000) == {2000: 1.5, 4000: -3.0}
+    assert run_points(r, {"mean": -3.0, "step": 3000}, 4000) == {2000: 1.5, 3000: -3.0}
+
+
+def test_budget_curve_is_mean_std_and_ci_over_seeds_per_step(tmp_path: Path) -> None:
+    cells = _cells(tmp_path)
+    v = budget_curve(cells["prompt-dt@1"])
+    assert v["step"] == [2000, 5000, 50000] and v["n"] == [3, 3, 3]
+    assert v["mean"] == pytest.approx([11.0, 20.0, -8.0]) and v["std"][0] == pytest.approx((2 / 3) ** 0.5)
+    assert v["lo"][0] <= 11.0 <= v["hi"][0] and v["lo"][1] == v["hi"][1] == 20.0
+    w = budget_curve(cells["lpdt-classifier@1"])
+    assert w["n"] == [3, 2, 3] and w["mean"][1] == 40.0
+    assert budget_curve(cells["prompt-dt@0.5"]) is None
+
+
+def test_budget_table_has_a_column_per_step_and_marks_the_best_per_family_and_setting(tmp_path: Path) -> None:
+    t = budget_table(list(_cells(tmp_path).values()), reps=200)
+    assert t.header == ["method", "family", "data, ratio", "step 2,000", "step 5,000", "step 50,000"]
+    rows = {r[0].text: r for r in t.rows}
+    assert set(rows) == {"prompt-dt", "lpdt-classifier"}  # the cell without step evaluations has no row
+    assert rows["lpdt-classifier"][3].mean == 30.0 and rows["lpdt-classifier"][3].mark == "best"
+    assert rows["prompt-dt"][3].mark == "second" and rows["lpdt-classifier"][4].few  # 2 seeds at step 5,000
+    assert budget_table([]) is None
+
+
+def test_each_method_keeps_its_colour_in_every_plot() -> None:
+    from lpdt.report.plots import method_colour
+
+    assert method_colour("csro") != method_colour("corro")
+    assert method_colour("prompt-dt") == method_colour("prompt-dt (train.lr=0.001)")
+    assert method_colour("my-method") == method_colour("my-method")
