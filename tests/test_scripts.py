@@ -184,3 +184,37 @@ def test_table1_cost_adds_up_a_cells_parts_and_the_committed_table(tmp_path: Pat
     table = mod.markdown(res)
     assert table.splitlines()[0].startswith("| method | ant_dir | cheetah_dir")
     assert f"| {res['total_hours']:.2f} |" in table
+
+
+def test_fair_test_script_evaluates_every_step_at_target_1500_once_and_exports(tmp_path: Path) -> None:
+    """benchmarks/fair_test.sh budget, with a stand-in lpdt that logs its calls: the sweep, then a target-1500
+    evaluation of each evaluated step that lacks one (last and 5000 here, not 2000), the export, the report."""
+    import os
+    import shutil
+
+    root = tmp_path / "study"
+    (root / "scripts").mkdir(parents=True)
+    shutil.copy(ROOT / "scripts" / "export_results.sh", root / "scripts")
+    run = root / "runs" / "budget-cheetah-dir-cpu" / "lpdt-classifier_x_s0"
+    (run / "eval").mkdir(parents=True)
+    (run / "config.yaml").write_text("{}\n")
+    for name in ("last", "2000", "2000_target1500", "5000"):
+        (run / "eval" / f"{name}.json").write_text('{"mean": 1.0}')
+    log = tmp_path / "calls.txt"
+    fake = tmp_path / "lpdt"
+    fake.write_text(f'#!/usr/bin/env bash\necho "$*" >> {log}\n')
+    fake.chmod(0o755)
+    env = {**os.environ, "STUDY_ROOT": str(root), "LPDT": str(fake)}
+    res = subprocess.run(["bash", str(ROOT / "benchmarks" / "fair_test.sh"), "budget", "sweep.workers=1"], env=env,
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    calls = log.read_text().splitlines()
+    assert calls[0] == "sweep -c configs/sweeps/budget_cheetah_dir_cpu.yaml sweep.workers=1"
+    evals = sorted(c for c in calls if c.startswith("eval "))
+    rel = run.relative_to(root)
+    assert evals == [f"eval {rel} eval.checkpoint={s} eval.target=1500 eval.label=target1500" for s in ("5000", "last")]
+    assert calls[-1].startswith("report --runs-dir results/budget-cheetah-dir-cpu --table all")
+    assert (root / "results" / "budget-cheetah-dir-cpu" / run.name / "eval" / "2000.json").is_file()
+    bad = subprocess.run(["bash", str(ROOT / "benchmarks" / "fair_test.sh"), "nope"], env=env, capture_output=True,
+                         text=True)
+    assert bad.returncode == 2 and "unknown piece nope" in bad.stderr

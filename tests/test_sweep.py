@@ -218,6 +218,11 @@ def test_shipped_sweeps_build():
     assert {f.stem for f in files} >= {"smoke", "table1_cpu", "table1_paper", "table2_cpu", "table2_paper",
                                         "table3_cpu", "table3_paper", "table4_cpu", "table4_paper"}
     for f in files:
+        tuned = (yaml.safe_load(f.read_text()) or {}).get("tuned")
+        if tuned and not (f.parent / tuned).is_file():  # a study at picks not committed yet: says so, names the file
+            with pytest.raises(ConfigError, match=f"tuned file {re.escape(repr(tuned))} not found"):
+                sw.load_sweep(f)
+            continue
         s = sw.load_sweep(f)
         assert s.cells, f
     t3 = sw.load_sweep(root / "configs" / "sweeps" / "table3_cpu.yaml")

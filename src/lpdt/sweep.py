@@ -235,8 +235,10 @@ def _resolve_file(name: str, sweep_file: Path, key: str) -> Path:
     for cand in (Path(name), sweep_file.parent / name):
         if cand.is_file():
             return cand
+    how = " (a tuning sweep's picks: `lpdt tune -c TUNING_SWEEP` writes them, `--pick runs_dir=results` from the " \
+          "committed cells)" if key == "tuned" else ""
     raise ConfigError(f"sweep {sweep_file}: {key} file {name!r} not found (looked in the current folder and beside "
-                      "the sweep file)")
+                      f"the sweep file){how}")
 
 
 def _method_entry(name: str, v: Any, where: str) -> tuple[list[str], str | None]:
