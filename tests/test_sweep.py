@@ -300,6 +300,10 @@ def test_every_committed_run_is_a_done_cell_of_its_sweep(tmp_path, monkeypatch):
 
     by_name = defaultdict(list)
     for f in sorted((ROOT / "configs" / "sweeps").glob("*.yaml")):
+        tuned = (yaml.safe_load(f.read_text()) or {}).get("tuned")
+        if tuned and not (f.parent / tuned).is_file():  # a study at picks not committed yet has no committed cell
+            assert not (ROOT / "results" / (yaml.safe_load(f.read_text())["name"])).exists(), f
+            continue
         s = sw.load_sweep(f)
         by_name[s.name].extend(s.cells)
     results = ROOT / "results"
@@ -789,13 +793,20 @@ def test_a_sweep_of_sweeps_runs_cells_of_one_config_in_two_studies_apart(tmp_pat
 
 
 def test_table1_cpu_is_the_union_of_the_family_studies():
-    """configs/sweeps/table1_cpu.yaml: Table 1's seven methods at ratio 1.0, expert data, 3 seeds, on all five
-    families; every cell is a cell of its family's study sweep (so committed ones are
+    """configs/sweeps/table1_cpu.yaml: every row of the paper's Table 1 (its nine methods) at ratio 1.0, expert data,
+    3 seeds, on all five families; every cell is a cell of its family's study sweep (so committed ones are
     done), and the cells committed under results/ are those the studies ran."""
+    from lpdt.report.paper import PAPER_TABLE1
+
     sweeps = ROOT / "configs" / "sweeps"
     t = sw.load_sweep(sweeps / "table1_cpu.yaml")
     assert {c.config.train.ratio for c in t.cells} == {1.0} and {c.config.train.quality for c in t.cells} == {"expert"}
-    methods = {"prompt-dt", "prompt-rein", "corro", "csro", "meta-dt", "lpdt-classifier", "lpdt-infonce"}
+    methods = {"prompt-dt", "prompt-rein", "corro", "csro", "meta-dt", "lpdt-classifier", "lpdt-infonce", "lpdt-rein",
+               "lpdt-rein-infonce"}
+    assert methods == set(PAPER_TABLE1)  # no paper row left out
+    rein = [c for c in t.cells if c.method.startswith("lpdt-rein")]
+    assert {(c.config.model.variant, c.config.model.reg) for c in rein} == {("reinformer", "classifier"),
+                                                                             ("reinformer", "infonce")}
     fams = ["point_robot", "cheetah_dir", "cheetah_vel", "ant_dir", "reach"]
     assert t.families == fams and t.collect
     for fam in fams:
@@ -806,7 +817,7 @@ def test_table1_cpu_is_the_union_of_the_family_studies():
             assert sorted(c.config.train.seed for c in mine if c.method == m) == [0, 1, 2], (fam, m)
     r2 = {c.run_dir for c in sw.load_sweep(sweeps / "cheetah_cpu_r2.yaml").cells}
     dt_cheetah = [c for c in t.cells if c.config.family.startswith("cheetah")
-                  and c.method not in ("corro", "csro", "prompt-rein")]
+                  and c.method not in ("corro", "csro", "prompt-rein", "lpdt-rein", "lpdt-rein-infonce")]
     assert dt_cheetah and all(c.run_dir in r2 for c in dt_cheetah)
     dt = [c for c in t.cells if c.method not in ("corro", "csro")]
     assert {c.config.train.steps for c in dt} == {2000} and {c.config.eval.episodes for c in dt} == {20}

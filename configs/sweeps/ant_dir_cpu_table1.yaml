@@ -36,7 +36,7 @@ overrides:
   - eval.target=dataset_max
   - model.metadt.wm_steps=2000
   - model.metadt.no_prompt_steps=400
-methods:   # lpdt-classifier, lpdt-infonce: Reach's (SmolLM2's first 2 layers, LoRA r 64)
+methods:   # lpdt-classifier, lpdt-infonce, lpdt-rein, lpdt-rein-infonce: Reach's (SmolLM2's first 2 layers, LoRA r 64)
   corro: [model.backbone.kind=scratch, model.variant=corro, model.reg=none, model.corro.cvae_hidden=128,
           model.corro.cvae_latent=64, train.steps=2000, model.corro.cvae_steps=2000,
           model.corro.encoder_steps=2000]
@@ -45,5 +45,5 @@ methods:   # lpdt-classifier, lpdt-infonce: Reach's (SmolLM2's first 2 layers, L
 grid:
   family: [ant_dir]
   train.seed: [0, 1, 2]
-  method: [prompt-dt, prompt-rein, corro, csro, meta-dt, lpdt-classifier, lpdt-infonce]
+  method: [prompt-dt, prompt-rein, corro, csro, meta-dt, lpdt-classifier, lpdt-infonce, lpdt-rein, lpdt-rein-infonce]
 sweep: {executor: process, workers: 2}

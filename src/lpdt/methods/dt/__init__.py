@@ -40,5 +40,6 @@ for _name, _overrides in {
     "random-init-lora": _LM + ["model.backbone.init=random", "model.backbone.finetune=lora", "model.reg=classifier"],
     "prompt-rein": ["model.backbone.kind=scratch", "model.variant=reinformer", "model.reg=none"],
     "lpdt-rein": _LORA + ["model.variant=reinformer", "model.reg=classifier"],
+    "lpdt-rein-infonce": _LORA + ["model.variant=reinformer", "model.reg=infonce"],
 }.items():
     register_named(_name, _overrides, family=__name__)
