@@ -931,3 +931,16 @@ def test_eval_steps_evaluate_earlier_checkpoints_and_a_cell_is_done_only_with_al
         make_config(overrides=["train.steps=4", "train.ckpt_every=2", "eval.steps=[3]"])
     with pytest.raises(ConfigError, match="step 6 is not a checkpoint"):
         make_config(overrides=["train.steps=4", "train.ckpt_every=2", "eval.steps=[2,6]"])
+
+
+def test_a_sweep_cell_says_what_it_does_as_it_goes(tmp_path, fake_data, monkeypatch, capsys):
+    import lpdt.eval.evaluate as ev
+
+    monkeypatch.setattr(ev, "load_prompts", fake_data.load_prompts)
+    path = write_sweep(tmp_path, grid={"method": ["prompt-dt"]})
+    (cell,) = sw.load_sweep(path).cells
+    sw.run_sweep(sw.load_sweep(path), progress=False)
+    out = capsys.readouterr().out
+    name = cell.config.name
+    assert f"{name}: training steps 1-4" in out and f"{name}: step 4/4 (" in out
+    assert f"{name}: evaluating (1 seeds x 1 episodes a task)" in out

@@ -644,7 +644,7 @@ def _eval(run_dir: Path, overrides: list[str], video: str | None = None) -> None
                         + ("check data_dir=..." if moved else f"if the run's data moved, point at it with "
                            f"`lpdt eval {run_dir} data_dir=NEW`; else collect it with `lpdt collect -c "
                            f"{run_dir / 'config.yaml'}`"))
-    res = evaluate_run(run_dir, cfg.eval, data_dir=cfg.data_dir, device=cfg.device, video=video)
+    res = evaluate_run(run_dir, cfg.eval, data_dir=cfg.data_dir, device=cfg.device, video=video, progress=True)
     print(f"{res['run']}: return {res['mean']:.2f} ± {res['std']:.2f} over seeds {list(cfg.eval.seeds)} "
           f"on tasks {res['tasks']} ({res['episodes']} episodes each)")
     for path in res.get("video", []):

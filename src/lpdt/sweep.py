@@ -659,9 +659,13 @@ def run_cell(config: dict[str, Any], progress: Any = None) -> dict[str, Any]:
     if (run / "checkpoints" / "last.json").is_file():
         steps_done = int(find_checkpoint(run).name.split("_")[-1])
     if steps_done < cfg.train.steps:
-        train(cfg, resume=(run / "config.yaml").is_file(), progress=False)
+        print(f"{cfg.name}: training steps {steps_done + 1:,}-{cfg.train.steps:,}", flush=True)
+        train(cfg, resume=(run / "config.yaml").is_file(), progress="lines")
     train_s = time.perf_counter() - tic
     own = run / "eval" / f"{result_label(cfg, cfg.eval)}.json"
+    if not own.is_file():
+        print(f"{cfg.name}: evaluating ({len(cfg.eval.seeds)} seeds x {cfg.eval.episodes} episodes a task)",
+              flush=True)
     res = json.loads(own.read_text()) if own.is_file() else evaluate_run(run, cfg.eval, device=cfg.device)
     evaluate_steps(run, cfg, device=cfg.device)  # eval.steps: the earlier checkpoints, return against budget
     return {"run": cfg.name, "mean": res["mean"], "std": res["std"], "resumed_from": steps_done,

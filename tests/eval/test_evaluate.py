@@ -234,3 +234,17 @@ def test_eval_of_a_trained_run_without_its_checkpoints_says_so_not_train_it(tmp_
 
     with pytest.raises(Exception, match="has no checkpoint yet; train it"):
         find_checkpoint(fresh)
+
+
+def test_an_evaluations_progress_bar_shows_its_steps_and_changes_nothing(tmp_path, fake_data, monkeypatch, capsys):
+    monkeypatch.setattr(evaluate, "load_prompts", fake_data.load_prompts)
+    cfg = make_config(overrides=[f"runs_dir={tmp_path}/runs", f"data_dir={tmp_path}/data", "name=r", *TINY,
+                                 "eval.episodes=1", "eval.seeds=[0,1]"])
+    run = loop.train(cfg, progress=False)
+    capsys.readouterr()
+    shown = evaluate.evaluate_run(run, save=False, progress=True)
+    err = capsys.readouterr().err
+    assert "eval 5 tasks x 1" in err and "40/40" in err  # 2 seeds x Point-robot's 20 steps
+    quiet = evaluate.evaluate_run(run, save=False)
+    assert [s["per_task"] for s in shown["seeds"]] == [s["per_task"] for s in quiet["seeds"]]
+    assert capsys.readouterr().err == ""

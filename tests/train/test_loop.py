@@ -556,3 +556,12 @@ def test_a_config_without_the_marker_is_an_older_runs_and_is_read_as_before(tmp_
     assert read_run_config(run).train.steps == 3
     loop.train(loop.resume_config(run, ["train.steps=6"]), resume=True, progress=False)
     assert read_run_config(run).train.steps == 6
+
+
+def test_progress_lines_say_each_tenth_of_the_steps_with_the_time_left(tmp_path, fake_data, capsys):
+    a = loop.train(tiny_cfg(tmp_path, "name=a", "train.steps=20", "train.ckpt_every=10"), progress="lines")
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("a: step ")]
+    assert [ln.split()[2] for ln in lines] == [f"{s}/20" for s in range(2, 21, 2)]
+    assert all("steps/s" in ln and " left)" in ln for ln in lines)
+    b = loop.train(tiny_cfg(tmp_path, "name=b", "train.steps=20", "train.ckpt_every=10"), progress=False)
+    assert _losses(a) == _losses(b)  # the lines change nothing

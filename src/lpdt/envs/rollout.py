@@ -11,7 +11,7 @@ The envs are stepped one after another here, or in parallel subprocesses with
 from __future__ import annotations
 
 import functools
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
@@ -59,6 +59,7 @@ def _async_envs(family: TaskFamily, tasks: list[int], episodes: int) -> gym.vect
 def run_batched(
     family: TaskFamily, tasks: Sequence[int], episodes: int, policy: Policy, seed: int,
     vector_env: str = "sync", recorder: EpisodeRecorder | None = None,
+    on_step: Callable[[], None] | None = None,
 ) -> RolloutResult:
     """Roll ``policy`` out on ``episodes`` episodes of every task, all envs stepped together.
 
@@ -67,7 +68,8 @@ def run_batched(
     out (the async envs keep being stepped until all have ended) and its observation is frozen.
     ``recorder`` (:class:`lpdt.eval.video.EpisodeRecorder`) records episode 0 of every task: those
     envs are made for rendering and reported after each step (the envs are then stepped in-process;
-    rendering changes no return).
+    rendering changes no return). ``on_step()`` is called after each step of the envs (all of them at once):
+    a progress bar's hook; it changes nothing.
     """
     if vector_env not in VECTOR_ENVS:
         raise ValueError(f"vector_env must be one of {', '.join(VECTOR_ENVS)}, got {vector_env!r}")
@@ -107,6 +109,8 @@ def run_batched(
                 active &= ~(np.asarray(term) | np.asarray(trunc))
             ret += rewards
             policy.observe(rewards)
+            if on_step is not None:
+                on_step()
             if not active.any():
                 break
     finally:

@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
+from tqdm.auto import tqdm
 
 from lpdt.config import Config, EvalConfig, ModelConfig, replace, to_dict
 from lpdt.data.arrays import StateNorm
@@ -55,6 +56,7 @@ if TYPE_CHECKING:
 def evaluate_run(
     run_dir: str | Path, ecfg: EvalConfig | None = None, data_dir: str | None = None,
     device: str = "auto", tasks: list[int] | None = None, save: bool = True, video: str | Path | None = None,
+    progress: bool = False,
 ) -> dict[str, Any]:
     """Evaluate checkpoint ``ecfg.checkpoint`` of a run; returns (and saves) the results.
 
@@ -80,7 +82,8 @@ def evaluate_run(
         from lpdt.eval.video import EpisodeRecorder
 
         recorder = EpisodeRecorder(family_from_config(cfg), video)
-    result = evaluate_model(model, cfg, info, ecfg, data_dir, dev, tasks, run_label=str(run_dir), recorder=recorder)
+    result = evaluate_model(model, cfg, info, ecfg, data_dir, dev, tasks, run_label=str(run_dir), recorder=recorder,
+                            progress=progress)
     if recorder is not None:
         written = recorder.finish()
         result["video"] = [str(p) for p in written]
@@ -168,6 +171,7 @@ def evaluate_model(
     model: torch.nn.Module, cfg: Config, info: RunInfo, ecfg: EvalConfig, data_dir: str | None = None,
     device: torch.device | str = "cpu", tasks: list[int] | None = None, run_label: str = "this run",
     wrap_policy: Callable[[Policy], Policy] | None = None, recorder: EpisodeRecorder | None = None,
+    progress: bool = False,
 ) -> dict[str, Any]:
     """Evaluate a model in memory (eval mode is the caller's business) under ``ecfg``; nothing is saved.
 
@@ -175,7 +179,8 @@ def evaluate_model(
     ``wrap_policy``, if given, wraps each seed's evaluated policy (not the prompt-selection
     candidates) before its rollout, e.g. to record what it sees (``benchmarks/dt_tracking.py``); a
     wrapper that passes ``act``/``observe`` through leaves every return unchanged. ``recorder``
-    (:mod:`lpdt.eval.video`) records episode 0 of every task on the first seed.
+    (:mod:`lpdt.eval.video`) records episode 0 of every task on the first seed. ``progress``: a bar over the
+    evaluation's steps (every seed's episode steps, all envs at once) with its rate and time left, on stderr.
     """
     dev = torch.device(device)
     fam = family_from_config(cfg)
@@ -208,6 +213,8 @@ def evaluate_model(
                                    fam.max_episode_steps, fam.act_dim, dev)
 
     per_seed = []
+    bar = tqdm(total=len(ecfg.seeds) * fam.max_episode_steps, desc=f"eval {len(tasks)} tasks x {ecfg.episodes}",
+               unit="step", disable=not progress, dynamic_ncols=True)
     for seed in ecfg.seeds:
         rng = np.random.default_rng(seed)
         chosen = learner.test_prompts(model, cfg, ecfg, fam, prompts, tasks, rng, seed, norm, info, target, dev,
@@ -218,14 +225,17 @@ def evaluate_model(
         if wrap_policy is not None:
             pol = wrap_policy(pol)
         tic = time.perf_counter()
+        done = bar.n
         res = run_batched(fam, tasks, ecfg.episodes, pol, seed, vector_env=ecfg.vector_env,
-                          recorder=recorder if seed == ecfg.seeds[0] else None)
+                          recorder=recorder if seed == ecfg.seeds[0] else None, on_step=lambda: bar.update(1))
+        bar.update(done + fam.max_episode_steps - bar.n)  # an early end of every episode: the seed is done
         entry = {"seed": seed, "score": res.score, "per_task": res.per_task(),
                  "online_episodes_used": chosen.online_episodes, "rollout_s": time.perf_counter() - tic, "fast": fast}
         if chosen.prompt_s is not None:
             entry["prompt_s"] = chosen.prompt_s
         entry.update(chosen.extra)
         per_seed.append(entry)
+    bar.close()
     scores = [s["score"] for s in per_seed]
     result = {
         "family": fam.name, "tasks": tasks, "target": "dataset_max" if task_targets is not None else target,

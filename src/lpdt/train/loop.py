@@ -227,15 +227,18 @@ def _check_resumable(run_dir: Path, cfg: Config) -> None:
         )
 
 
-def train(cfg: Config, resume: bool = False, progress: bool = True) -> Path:
+def train(cfg: Config, resume: bool = False, progress: bool | str = True) -> Path:
     """Train (or, with ``resume``, continue) a run; returns its folder ``runs_dir/<name>``.
+
+    ``progress``: True, a bar; ``"lines"``, one line per tenth of the steps with the rate and the time left (a
+    sweep's cells, whose bars would interleave); False, nothing.
 
     To resume, pass the run's own config (:func:`resume_config`).
     """
     return fit(cfg, resume, progress)[0]
 
 
-def fit(cfg: Config, resume: bool = False, progress: bool = True) -> tuple[Path, nn.Module]:
+def fit(cfg: Config, resume: bool = False, progress: bool | str = True) -> tuple[Path, nn.Module]:
     """:func:`train`, also returning the trained model as it is in memory (in training mode)."""
     learner = get_learner(cfg)
     run_dir = Path(cfg.runs_dir) / run_name(cfg)
@@ -282,7 +285,7 @@ def fit(cfg: Config, resume: bool = False, progress: bool = True) -> tuple[Path,
     info.amp = run_precision(run_dir, cfg, device, resume)
     atomic_write_json(run_dir / "run.json", info.to_json())
     write_params(run_dir, learner.param_counts(model), device)
-    learner.prepare(cfg, model, sampler, run_dir, device, progress)  # stages before the main one, resumable
+    learner.prepare(cfg, model, sampler, run_dir, device, progress is True)  # stages before the main one
     # the steps run in the recorded precision (train.amp=fast is decided once, when the run starts)
     step_cfg = cfg if cfg.train.amp == info.amp else replace(cfg, **{"train.amp": info.amp})
     train_steps(step_cfg, model, sampler, optimizer, scheduler, run_dir, start, device, progress, info)
@@ -344,7 +347,7 @@ def _truncate_metrics(path: Path, step: int) -> None:
 
 def train_steps(
     cfg: Config, model: nn.Module, sampler: BatchSampler, optimizer: torch.optim.Optimizer,
-    scheduler: Any, run_dir: Path, start: int, device: torch.device, progress: bool = True,
+    scheduler: Any, run_dir: Path, start: int, device: torch.device, progress: bool | str = True,
     info: RunInfo | None = None,
 ) -> None:
     """Steps ``start+1 .. cfg.train.steps`` with logging, checkpoints and (``eval_every``) eval curves."""
@@ -354,8 +357,18 @@ def train_steps(
     curve = _CurveEval(cfg, info, device) if t.eval_every and info is not None else None
     update = get_learner(cfg).make_update(cfg, model, optimizer, device)
     model.train()
-    bar = tqdm(total=t.steps, initial=start, desc="train", unit="step", disable=not progress, dynamic_ncols=True)
+    bar = tqdm(total=t.steps, initial=start, desc="train", unit="step", disable=progress is not True,
+               dynamic_ncols=True)
     tic, window = time.perf_counter(), []
+    began = time.perf_counter()
+
+    def progress_line(step: int) -> None:
+        """``progress="lines"``: one line at each tenth of the steps (rate since this start, time left)."""
+        if progress != "lines" or step * 10 // t.steps == (step - 1) * 10 // t.steps:
+            return
+        rate = (step - start) / max(time.perf_counter() - began, 1e-9)
+        print(f"{run_dir.name}: step {step:,}/{t.steps:,} ({rate:.2f} steps/s, "
+              f"{_duration((t.steps - step) / rate)} left)", flush=True)
 
     def log_record(rec: dict[str, Any]) -> None:
         log.write(json.dumps(rec) + "\n")
@@ -375,6 +388,7 @@ def train_steps(
                 scheduler.step()
             window.append(parts["loss"])
             bar.update(1)
+            progress_line(step)
             if step % t.log_every == 0 or step == t.steps:  # the only host <-> device syncs of a step
                 rate = len(window) / max(time.perf_counter() - tic, 1e-9)
                 log_record({"step": step, **{k: float(v) for k, v in parts.items()},
@@ -394,6 +408,11 @@ def train_steps(
         writer.close()
     if wb is not None:
         wb.finish()
+
+
+def _duration(seconds: float) -> str:
+    return f"{seconds / 3600:.1f} h" if seconds >= 3600 else f"{seconds / 60:.0f} min" if seconds >= 60 else \
+        f"{seconds:.0f} s"
 
 
 class _CurveEval:
