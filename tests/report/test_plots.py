@@ -51,4 +51,36 @@ def test_report_plots_are_valid_png_files(tmp_path: Path, capsys: pytest.Capture
         img = mpimg.imread(p)
         assert img.ndim == 3 and img.shape[0] > 100 and np.ptp(img) > 0  # something was drawn
     assert "no eval-during-training records for lpdt-classifier" in text
+    assert "the bands of prompt-dt come from fewer than 3 training seeds at some steps" in text  # 2 seeds here
     assert f"plot: {out / 'ratio_point_robot_expert.png'}" in text
+
+
+def test_budget_plots_draw_return_and_loss_against_steps(tmp_path: Path) -> None:
+    import json
+
+    from lpdt.report.plots import budget_plots
+
+    for s in range(3):
+        r = make_run(tmp_path / "runs", f"b{s}", {"45": -5.0 - s}, seed=s, references=R,
+                     metrics=[{"step": k, "loss": 1.0 / k} for k in (1, 2, 3)])
+        (r / "eval" / "2.json").write_text(json.dumps({"mean": -9.0}))
+    cells = build_cells(load_runs([tmp_path / "runs"]).runs, reps=50)
+    paths = budget_plots(cells, tmp_path / "plots", reps=50)
+    assert sorted(p.name for p in paths) == ["budget_point_robot_expert-data-ratio-1.png",
+                                             "loss_point_robot_expert-data-ratio-1.png"]
+    assert all(p.read_bytes()[:8] == PNG for p in paths)
+
+
+def test_an_empty_report_of_a_sweep_of_sweeps_folder_points_to_its_sweep(tmp_path: Path, monkeypatch) -> None:
+    from lpdt.report.build import NothingToReport, build_report
+
+    (tmp_path / "configs" / "sweeps").mkdir(parents=True)
+    (tmp_path / "configs" / "sweeps" / "t1.yaml").write_text("name: t1-cpu\ninclude: [a.yaml]\n")
+    (tmp_path / "results" / "t1-cpu").mkdir(parents=True)
+    (tmp_path / "results" / "t1-cpu" / "report.md").write_text("tables\n")
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(NothingToReport, match=r"`lpdt report --sweep configs/sweeps/t1.yaml runs_dir=results`"):
+        build_report(["results/t1-cpu"])
+    (tmp_path / "other").mkdir()
+    with pytest.raises(NothingToReport, match="evaluate runs with `lpdt eval RUN`"):
+        build_report(["other"])

@@ -80,21 +80,35 @@ def test_latex_escape() -> None:
     assert latex_escape("a_b & 5% #1 ±") == r"a\_b \& 5\% \#1 $\pm$"
 
 
-def test_paper_table1_sits_beside_ours_on_the_same_rows_and_columns(tmp_path: Path) -> None:
+def test_the_paper_table1_is_printed_whole_with_its_own_highlights_and_ours_in_its_shape(tmp_path: Path) -> None:
+    """The paper's Table 1 as it prints it: all nine rows in its order, its five columns under its names, its
+    own best / second best (not re-ranked among the rows we have: LPDT-Rein-Classifier stays best on Cheetah-dir);
+    ours in the same row and column order beside it, marked among ours."""
     from lpdt.report.paper import PAPER_TABLE1
-    from lpdt.report.tables import paper_table1
+    from lpdt.report.tables import paper_table1, table1_paper_order
 
     cells = _grid(tmp_path)
     t = paper_table1(cells)
-    assert t is not None and t.header == ["method", "cheetah_vel", "point_robot"]
-    assert [row[0].text for row in t.rows] == ["prompt-dt", "lpdt-classifier"]
-    (pdt_cv, pdt_pr), (lpdt_cv, lpdt_pr) = [row[1:] for row in t.rows]
-    assert (pdt_cv.mean, pdt_cv.std) == PAPER_TABLE1["prompt-dt"]["cheetah_vel"] == (-133.78, 18.24)
-    assert (lpdt_cv.mean, lpdt_cv.mark, pdt_cv.mark) == (-55.15, "best", "second")  # recomputed on these rows
-    assert (pdt_pr.mean, pdt_pr.mark, lpdt_pr.mean) == (-7.99, "best", -8.19)
-    assert pdt_cv.ci is None
-    assert any("paper rows not in our table: corro, csro" in n for n in t.notes)
-    assert "| lpdt-classifier | **-55.15 ± 15.82** | <u>-8.19 ± 0.46</u> |" in markdown([t])
+    assert t.header == ["Method", "Cheetah-dir", "Cheetah-vel", "Ant-dir", "Point-robot", "MW Reach-v2"]
+    assert [row[0].text for row in t.rows] == ["Prompt-DT", "Prompt-Rein", "CORRO", "CSRO", "Meta-DT",
+                                               "LPDT-Classifier", "LPDT-InfoNCE", "LPDT-Rein-Classifier",
+                                               "LPDT-Rein-InfoNCE"]
+    rows = {row[0].text: row[1:] for row in t.rows}
+    assert (rows["Prompt-DT"][1].mean, rows["Prompt-DT"][1].std) == PAPER_TABLE1["prompt-dt"]["cheetah_vel"]
+    assert rows["LPDT-Rein-Classifier"][0].mark == "best" and rows["LPDT-Classifier"][0].mark == "second"
+    assert rows["Meta-DT"][1].mark == "best" and rows["LPDT-Classifier"][1].mark == "second"
+    assert rows["LPDT-Rein-Classifier"][4].mark == "best" and rows["Prompt-Rein"][4].mark == "second"
+    assert rows["CORRO"][4].text == "–" and rows["Prompt-DT"][1].ci is None
+    # every mark the paper prints is its column's best / second over all nine rows
+    for j in range(5):
+        vals = sorted((r[j].mean for r in rows.values() if r[j].mean is not None), reverse=True)
+        assert {r[j].mark: r[j].mean for r in rows.values() if r[j].mark} == {"best": vals[0], "second": vals[1]}
+    assert any("paper rows not in our table: Prompt-Rein, CORRO, CSRO, Meta-DT" in n for n in t.notes)
+    (ours,) = table1_paper_order(cells)
+    assert ours.header == ["Method", "Cheetah-vel", "Point-robot"]
+    assert [row[0].text for row in ours.rows] == ["Prompt-DT", "LPDT-Classifier"]
+    assert (ours.rows[1][1].mean, ours.rows[1][1].mark) == (-60.0, "second")
+    assert "| LPDT-Classifier | <u>-60.00 ± 0.00</u>" in markdown([ours])
 
 
 def test_report_table1_brings_the_paper_and_the_full_data_aggregates(tmp_path: Path) -> None:

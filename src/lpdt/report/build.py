@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from lpdt.config import parse_yaml
 from lpdt.errors import ConfigError, DataError
 from lpdt.report import tables as T
 from lpdt.report.aggregate import Aggregates, aggregate
@@ -79,7 +80,7 @@ def build_report(
         detail = f"; {len(loaded.skipped)} file(s) or run(s) could not be used (listed above)" if loaded.skipped \
             else ""
         raise NothingToReport(f"nothing to report under {where} (no readable eval/{checkpoint}.json){detail}; "
-                              "evaluate runs with `lpdt eval RUN`", loaded.skipped)
+                              + _what_to_report(runs_dirs), loaded.skipped)
     cells = build_cells(loaded.runs, reps=reps, seed=seed)
     notes = list(loaded.notes)
     agg = None
@@ -91,6 +92,22 @@ def build_report(
 
         rep.plots = write_plots(plots, cells, agg, rep.notes, reps, seed)
     return rep
+
+
+def _what_to_report(runs_dirs: Sequence[str | Path]) -> str:
+    """The hint of an empty report: a folder named like a sweep of sweeps (``results/table1-cpu``, which holds that
+    sweep's report, its cells being in their studies' folders) is reported with ``--sweep``; else evaluate runs."""
+    sweeps = Path("configs") / "sweeps"
+    for d in runs_dirs:
+        for f in sorted(sweeps.glob("*.yaml")) if sweeps.is_dir() else []:
+            try:
+                spec = parse_yaml(f.read_text()) or {}
+            except Exception:  # noqa: BLE001 - a hint only: an unreadable sweep file is no candidate
+                continue
+            if isinstance(spec, dict) and spec.get("name") == Path(d).name and spec.get("include"):
+                return (f"{d} is where sweep {f} keeps its report; its cells are in their own studies' folders: "
+                        f"`lpdt report --sweep {f} runs_dir={Path(d).parent}`")
+    return "evaluate runs with `lpdt eval RUN`"
 
 
 def needs(which: str, json: bool = False, plots: bool = False) -> dict[str, bool]:
@@ -114,8 +131,9 @@ def tables_of(rep: Report, which: str = "all") -> list[T.Table]:
             rep.notes.append("Table 1: no cell on the full data (train.ratio=1.0)")
         out += t1
         paper = T.paper_table1(rep.cells)
-        if paper is not None:
+        if paper is not None:  # the paper's table whole, then ours in its shape, to read side by side
             out.append(paper)
+            out += T.table1_paper_order(rep.cells)
         if which == "1" and rep.agg is not None and any(r.setting.endswith("ratio 1") for r in rep.agg.rows):
             out.append(T.aggregates_table(rep.agg, ratio=1.0))
     if which in ("3", "all"):

@@ -32,3 +32,24 @@ PAPER_TABLE1: dict[str, dict[str, tuple[float, float]]] = {
 
 PAPER_TABLE1_SOURCE = ("the paper's Table 1 (3 seeds, full data, K* = 5; its Prompt-DT, CORRO, CSRO and Meta-DT "
                        "rows are the Meta-DT paper's numbers, its MW Reach-v2 column LPDT's reproduction)")
+
+PAPER_ROWS: dict[str, str] = {
+    "prompt-dt": "Prompt-DT", "prompt-rein": "Prompt-Rein", "corro": "CORRO", "csro": "CSRO", "meta-dt": "Meta-DT",
+    "lpdt-classifier": "LPDT-Classifier", "lpdt-infonce": "LPDT-InfoNCE", "lpdt-rein": "LPDT-Rein-Classifier",
+    "lpdt-rein-infonce": "LPDT-Rein-InfoNCE",
+}
+"""lpdt's method name -> the paper's row name, in the paper's row order."""
+
+PAPER_COLUMNS: dict[str, str] = {"cheetah_dir": "Cheetah-dir", "cheetah_vel": "Cheetah-vel", "ant_dir": "Ant-dir",
+                                 "point_robot": "Point-robot", "reach": "MW Reach-v2"}
+"""lpdt's family -> the paper's column name, in the paper's column order."""
+
+PAPER_MARKS: dict[tuple[str, str], str] = {
+    ("lpdt-rein", "cheetah_dir"): "best", ("lpdt-classifier", "cheetah_dir"): "second",
+    ("meta-dt", "cheetah_vel"): "best", ("lpdt-classifier", "cheetah_vel"): "second",
+    ("meta-dt", "ant_dir"): "best", ("lpdt-classifier", "ant_dir"): "second",
+    ("meta-dt", "point_robot"): "best", ("lpdt-rein", "point_robot"): "second",
+    ("lpdt-rein", "reach"): "best", ("prompt-rein", "reach"): "second",
+}
+"""The paper's own highlights in its Table 1 (``\\bestSc`` green, ``\\secondbestSc`` blue), as printed."""
+

@@ -101,6 +101,10 @@ def learning_curves(cells: Sequence[Cell], out: Path, notes: list[str], reps: in
         drawn = {m: v for m, v in curves.items() if v is not None}
         if not drawn:
             continue
+        few = sorted(m for m, v in drawn.items() if min(v["n"]) < 3)
+        if few:
+            notes.append(f"learning curves ({fam}, {setting}): the bands of {', '.join(few)} come from fewer than 3 "
+                         "training seeds at some steps: the 95% CI there is not reliable")
         fig = _figure()
         ax = fig.add_subplot()
         for m, v in sorted(drawn.items()):

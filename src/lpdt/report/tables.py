@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from lpdt.report.aggregate import Aggregates, setting_name
 from lpdt.report.cells import Cell
 from lpdt.report.compute import ComputeRow, fmt_duration
-from lpdt.report.paper import PAPER_TABLE1, PAPER_TABLE1_SOURCE
+from lpdt.report.paper import PAPER_COLUMNS, PAPER_MARKS, PAPER_ROWS, PAPER_TABLE1, PAPER_TABLE1_SOURCE
 from lpdt.report.stats import MIN_SEEDS
 
 FAMILY_ORDER = ("cheetah_dir", "cheetah_vel", "ant_dir", "point_robot", "reach")
@@ -97,26 +97,42 @@ def table1(cells: Sequence[Cell]) -> list[Table]:
 
 
 def paper_table1(cells: Sequence[Cell]) -> Table | None:
-    """The paper's own Table 1 on the rows and columns of ours (same order), for reading side by side.
-
-    Rows: the methods of our Table 1 the paper reports; columns: our Table 1's families. Marks (best,
-    second best) are recomputed over the rows shown. None when no method of ours is in the paper.
-    """
-    cs = [c for c in cells if c.ratio == 1.0]
-    fams = sorted({c.family for c in cs}, key=family_key)
-    labels = [m for m in sorted({c.label for c in cs}, key=lambda m: method_key(cs, m)) if m in PAPER_TABLE1]
-    if not labels or not fams:
+    """The paper's own Table 1, whole: every row in its order, every column under its name, its own highlights
+    (:data:`~lpdt.report.paper.PAPER_MARKS`), for reading beside ours (:func:`table1_paper_order`). None when no
+    method of ours is in the paper."""
+    if not any(c.label in PAPER_TABLE1 for c in cells):
         return None
-    body = [[Entry(text=m)] + [Entry(mean=PAPER_TABLE1[m][f][0], std=PAPER_TABLE1[m][f][1])
-                               if f in PAPER_TABLE1[m] else Entry(text="–") for f in fams] for m in labels]
-    for j in range(1, len(fams) + 1):
-        mark_best([row[j] for row in body])
-    left = sorted(set(PAPER_TABLE1) - set(labels))
-    notes = [f"from {PAPER_TABLE1_SOURCE}; mean ± std, no CI. Their data (SAC replay buffers, the paper's budgets) "
-             "are not ours: compare rankings, not values."]
+    body = [[Entry(text=name)] + [Entry(mean=PAPER_TABLE1[m][f][0], std=PAPER_TABLE1[m][f][1],
+                                        mark=PAPER_MARKS.get((m, f), "")) if f in PAPER_TABLE1[m] else Entry(text="–")
+                                  for f in PAPER_COLUMNS] for m, name in PAPER_ROWS.items()]
+    ours = {c.label for c in cells if c.ratio == 1.0}
+    notes = [f"from {PAPER_TABLE1_SOURCE}; mean ± std, no CI; best and second best as the paper marks them. Their "
+             "data (SAC replay buffers, the paper's budgets) are not ours: compare rankings, not values."]
+    left = [PAPER_ROWS[m] for m in PAPER_ROWS if m not in ours]
     if left:
         notes.append(f"paper rows not in our table: {', '.join(left)}")
-    return Table("Table 1 as published (the paper's numbers)", ["method"] + fams, body, notes)
+    return Table("Table 1 as published (the paper's numbers)", ["Method", *PAPER_COLUMNS.values()], body, notes)
+
+
+def table1_paper_order(cells: Sequence[Cell]) -> list[Table]:
+    """Our Table 1 in the paper's shape: its rows in the paper's order under the paper's names (then any method of
+    ours the paper lacks), its columns under the paper's names, best and second marked among our rows; one table
+    per data quality, full data."""
+    out = []
+    for q in sorted({c.quality for c in cells}):
+        cs = [c for c in cells if c.quality == q and c.ratio == 1.0]
+        if not cs:
+            continue
+        labels = [m for m in PAPER_ROWS if any(c.label == m for c in cs)]
+        labels += sorted({c.label for c in cs} - set(labels), key=lambda m: method_key(cs, m))
+        fams = [f for f in PAPER_COLUMNS if any(c.family == f for c in cs)]
+        fams += sorted({c.family for c in cs} - set(fams), key=family_key)
+        t = _grid(f"Table 1, ours in the paper's shape ({q} data, ratio 1.0)", "Method", labels, fams,
+                  {(c.label, c.family): c for c in cs}, PAPER_COLUMNS)
+        for row in t.rows:
+            row[0] = Entry(text=PAPER_ROWS.get(row[0].text, row[0].text))
+        out.append(t)
+    return out
 
 
 def table3(cells: Sequence[Cell]) -> list[Table]:
