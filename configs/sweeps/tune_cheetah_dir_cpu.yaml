@@ -7,9 +7,25 @@
 # runs/tune-cheetah-dir-cpu/tune.json (results/... for the committed copy: runs_dir=results).
 #   OMP_NUM_THREADS=1 lpdt tune -c configs/sweeps/tune_cheetah_dir_cpu.yaml            # train, then pick
 #   lpdt tune -c configs/sweeps/tune_cheetah_dir_cpu.yaml --pick runs_dir=results      # pick from the committed cells
-# Cost, one torch thread, two cells at a time: ~21 min an LPDT cell, ~8 min a Prompt-DT cell (round two's).
+# Cost, one torch thread, two cells at a time, fp32: ~21 min an LPDT cell, ~8 min a Prompt-DT cell (round two's);
+# bf16 on avx512_bf16: ~10 min of training an LPDT cell plus ~5 min of evaluation.
+# Precision: bf16 where the CPU has avx512_bf16 (train.amp=fast; on round two's LPDT cell 2.4x the fp32 step
+# rate, its loss curve within 3 % and its return within the fp32 seeds' spread: docs/results.md), fp32 elsewhere.
 extends: cheetah_cpu_r2.yaml
 name: tune-cheetah-dir-cpu
+overrides:   # cheetah_cpu_r2.yaml's, in the precision above
+  - data_dir=data/cpu-study
+  - train.quality=expert
+  - train.steps=2000
+  - train.warmup_steps=200
+  - train.lr=1.0e-3
+  - train.log_every=50
+  - train.ckpt_every=500
+  - train.eval_every=500
+  - train.amp=fast
+  - eval.curve_episodes=5
+  - eval.episodes=20
+  - eval.seeds=[0,1,2]
 tune:
   grid:
     train.lr: [1.0e-4, 3.0e-4, 1.0e-3]
