@@ -43,6 +43,13 @@ def test_choice_is_printed_one_line_per_task(capsys: pytest.CaptureFixture) -> N
     lines: list[str] = []
     jobs.choose_medium_expert({3: {10: 1.0, 20: 2.0}}, 1.0, report=lines.append)
     assert lines == ["task 03: medium step 20 (2.0), expert step 20 (2.0)"]
+    # past FOLD_TASKS tasks (Ant-dir's 50), one summary line instead of a line per task
+    many = {t: {100: -1.0 - t, 200: 1.0 + t} for t in range(jobs.FOLD_TASKS + 4)}
+    lines.clear()
+    med, exp = jobs.choose_medium_expert(many, 0.5, report=lines.append)
+    assert set(exp.values()) == {200} and len(lines) == 1
+    assert lines[0].startswith("tasks 00-11 (12): expert steps 200-200 (scores 1.0 to 12.0), medium steps ")
+    assert lines[0].endswith("; per task: lpdt data info")
 
 
 def test_corrupt_checkpoint_is_reported_and_retrained(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:

@@ -243,19 +243,34 @@ def score_checkpoints(fam: Any, cks: dict[int, TaskCheckpoints], tasks: list[int
     return scores
 
 
+FOLD_TASKS = 8
+"""A job choosing checkpoints for more tasks than this reports one summary line, not one line per task (the
+per-task choice is in the manifest: ``lpdt data info``)."""
+
+
 def choose_medium_expert(scores: dict[int, dict[int, float]], medium_fraction: float,
                          report: Callable[[str], None] | None = _say) -> tuple[dict[int, int], dict[int, int]]:
-    """Stage 3: ``(medium step, expert step)`` per task (:func:`choose_checkpoints`), one report line per task.
+    """Stage 3: ``(medium step, expert step)`` per task (:func:`choose_checkpoints`), reported per task.
 
-    The line reads ``task 07: medium step 800 (-9.1), expert step 2000 (-5.2)`` (scores in brackets).
+    The line reads ``task 07: medium step 800 (-9.1), expert step 2000 (-5.2)`` (scores in brackets); past
+    :data:`FOLD_TASKS` tasks one line sums them up (the range of the chosen scores and steps).
     """
     med, exp = {}, {}
     for t, by_step in scores.items():
         st = sorted(by_step)
         med[t], exp[t] = choose_checkpoints(st, [by_step[s] for s in st], medium_fraction)
-        if report is not None:
+    if report is None or not scores:
+        return med, exp
+    if len(scores) <= FOLD_TASKS:
+        for t, by_step in scores.items():
             report(f"task {t:02d}: medium step {med[t]} ({by_step[med[t]]:.1f}), "
                    f"expert step {exp[t]} ({by_step[exp[t]]:.1f})")
+        return med, exp
+    ts = sorted(scores)
+    e_sc, m_sc = [scores[t][exp[t]] for t in ts], [scores[t][med[t]] for t in ts]
+    report(f"tasks {ts[0]:02d}-{ts[-1]:02d} ({len(ts)}): expert steps {min(exp.values())}-{max(exp.values())} "
+           f"(scores {min(e_sc):.1f} to {max(e_sc):.1f}), medium steps {min(med.values())}-{max(med.values())} "
+           f"(scores {min(m_sc):.1f} to {max(m_sc):.1f}); per task: lpdt data info")
     return med, exp
 
 
