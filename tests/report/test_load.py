@@ -118,4 +118,9 @@ def test_runs_on_one_collection_get_no_data_note(tmp_path: Path) -> None:
     _set_digests(make_run(tmp_path, "lpdt0", {"45": -9.0}, seed=1), ["unknown", a], "p" * 64)  # resumed old run
     make_run(tmp_path, "old", {"45": -9.0}, seed=2)
     (tmp_path / "old" / "run.json").write_text("{not json")  # unreadable: no digest, no error
-    assert not [n for n in load_runs([tmp_path]).notes if "collection" in n or "datasets" in n]
+    notes = load_runs([tmp_path]).notes
+    assert not [n for n in notes if "different collections" in n or "datasets" in n]
+    # the run without a record beside those with one: the report says it cannot tell (the README's Intel-data caveat)
+    (older,) = [n for n in notes if "older run(s) do not" in n]
+    assert "2 run(s) record the collection they learnt from (aaaaaaaa) and 1 older run(s) do not (old)" in older
+    assert "cannot tell whether they learnt from the same data" in older

@@ -206,20 +206,24 @@ def data_notes(records: Sequence[RunRecord]) -> list[str]:
     name; when their recorded digests (:func:`lpdt.data.storage.episodes_digest`) differ, the data were collected
     again between them (on another CPU type the same preset gives float-different episodes), and one note names
     each digest's runs; so for the test tasks' prompt sets of their eval files (``prompt_digest``). A run resumed
-    on other data than it started on gets a note of its own. Runs without a digest (older than it) are left out
-    of the comparison.
+    on other data than it started on gets a note of its own. Runs without a digest (older than it) cannot be
+    compared: where they sit beside runs that record one, a note says the report cannot tell whether they learnt
+    from the same collection.
     """
     notes: list[str] = []
     train: dict[tuple[Any, ...], dict[str, list[str]]] = {}
+    unrecorded: dict[tuple[Any, ...], list[str]] = {}
     prompts: dict[tuple[Any, ...], dict[str, list[str]]] = {}
     for r in records:
         known = [d for d in r.data_digests if d != UNKNOWN_DATA]
         if len(set(known)) > 1:
             notes.append(f"run {r.name} trained on {len(set(known))} different datasets: it was resumed on data "
                          f"collected again ({' -> '.join(d[:8] for d in known)})")
+        key = (r.cfg.family, str(r.cfg.data_dir), f"{r.cfg.train.quality} data, ratio {r.cfg.train.ratio}")
         if known:
-            key = (r.cfg.family, str(r.cfg.data_dir), f"{r.cfg.train.quality} data, ratio {r.cfg.train.ratio}")
             train.setdefault(key, {}).setdefault(known[-1], []).append(r.name)
+        else:
+            unrecorded.setdefault(key, []).append(r.name)
         if isinstance(r.eval.get("prompt_digest"), str):
             key = (r.eval.get("family", r.cfg.family), str(r.cfg.data_dir), "test tasks' prompt sets")
             prompts.setdefault(key, {}).setdefault(r.eval["prompt_digest"], []).append(r.name)
@@ -234,6 +238,15 @@ def data_notes(records: Sequence[RunRecord]) -> list[str]:
             notes.append(f"{family} ({which}, {data_dir}): its runs {what} {len(by_digest)} different collections "
                          f"of the same datasets -- {'; '.join(parts)}; the data were collected again between them "
                          "(e.g. on another CPU type), so their scores differ by the data too")
+    for key, names in sorted(unrecorded.items()):
+        if key in train:
+            family, data_dir, which = key
+            digests = ", ".join(d[:8] for d in sorted(train[key]))
+            notes.append(f"{family} ({which}, {data_dir}): {sum(len(v) for v in train[key].values())} run(s) record "
+                         f"the collection they learnt from ({digests}) and {len(names)} older run(s) do not "
+                         f"({', '.join(sorted(names)[:3])}{' ...' if len(names) > 3 else ''}): the report cannot "
+                         "tell whether they learnt from the same data (scripts/record_data_digests.py RUN... writes "
+                         "the older runs' digests where the data on disk are theirs)")
     return notes
 
 
