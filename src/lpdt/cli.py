@@ -535,7 +535,7 @@ def _report(args: argparse.Namespace) -> None:
         check_family_name(fam, what="--target family")
     try:
         rep = build_report(runs_dirs or ["runs"], args.checkpoint, reps=args.reps, seed=args.bootstrap_seed,
-                           targets=targets, plots=args.plots,
+                           targets=targets, plots=args.plots, say=lambda line: print(line, file=sys.stderr, flush=True),
                            **needs(args.table, json=args.json, plots=args.plots is not None))
     except NothingToReport as e:
         for line in e.skipped:

@@ -124,3 +124,15 @@ def test_runs_on_one_collection_get_no_data_note(tmp_path: Path) -> None:
     (older,) = [n for n in notes if "older run(s) do not" in n]
     assert "2 run(s) record the collection they learnt from (aaaaaaaa) and 1 older run(s) do not (old)" in older
     assert "cannot tell whether they learnt from the same data" in older
+
+
+def test_a_slow_report_stage_says_so_and_a_fast_one_is_silent(tmp_path: Path, monkeypatch) -> None:
+    import lpdt.report.build as rb
+
+    make_run(tmp_path, "r", {"45": -8.0})
+    said: list[str] = []
+    rb.build_report([tmp_path], reps=20, say=said.append)
+    assert said == []
+    monkeypatch.setattr(rb, "SLOW_STAGE_S", -1.0)  # every stage counts as slow
+    rb.build_report([tmp_path], reps=20, say=said.append)
+    assert said[0].startswith("report: reading 1 run(s) took ") and any("cells and their bootstrap" in s for s in said)

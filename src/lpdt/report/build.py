@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,8 @@ from lpdt.report.load import Loaded, load_runs
 from lpdt.report.stats import DEFAULT_REPS, DEFAULT_SEED
 
 TABLES = ("cells", "1", "3", "7", "agg", "budget", "all")
+SLOW_STAGE_S = 2.0
+"""A report stage longer than this says so on stderr (``build_report(say=...)``)."""
 """What ``--table`` can ask for (``7`` is the compute table, ``agg`` the rliable aggregates)."""
 
 
@@ -64,17 +67,29 @@ def parse_targets(items: Sequence[str]) -> dict[str, float]:
 def build_report(
     runs_dirs: Sequence[str | Path], checkpoint: str = "last", reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED,
     targets: Mapping[str, float] | None = None, aggregates: bool = True, plots: str | Path | None = None,
-    profiles: bool = True,
+    profiles: bool = True, say: Callable[[str], None] | None = None,
 ) -> Report:
     """Read every evaluated run under ``runs_dirs`` and compute the report; DataError when nothing is reportable.
 
     ``aggregates=False`` skips the aggregates over families (no table but ``agg`` and ``1`` shows them),
     ``profiles=False`` their performance profiles (only the plots and the JSON show them); the plots
-    need both. :func:`needs` says which a request needs.
+    need both. :func:`needs` says which a request needs. ``say(line)`` hears one line per stage that took longer
+    than :data:`SLOW_STAGE_S` (reading the runs, the cells' bootstraps, the aggregates, the plots), so a long
+    report is not silent; fast ones say nothing.
     """
     if reps < 1:
         raise ConfigError(f"--reps must be >= 1, got {reps}")
+    tic = time.perf_counter()
+
+    def stage(what: str) -> None:
+        nonlocal tic
+        took = time.perf_counter() - tic
+        if say is not None and took > SLOW_STAGE_S:
+            say(f"report: {what} took {took:.1f} s")
+        tic = time.perf_counter()
+
     loaded = load_runs(runs_dirs, checkpoint)
+    stage(f"reading {len(loaded.runs)} run(s)")
     if not loaded.runs:
         where = ", ".join(map(str, runs_dirs))
         detail = f"; {len(loaded.skipped)} file(s) or run(s) could not be used (listed above)" if loaded.skipped \
@@ -82,15 +97,18 @@ def build_report(
         raise NothingToReport(f"nothing to report under {where} (no readable eval/{checkpoint}.json){detail}; "
                               + _what_to_report(runs_dirs), loaded.skipped)
     cells = build_cells(loaded.runs, reps=reps, seed=seed)
+    stage(f"{len(cells)} cells and their bootstrap CIs")
     notes = list(loaded.notes)
     agg = None
     if aggregates or plots is not None:
         agg = aggregate(cells, reps=reps, seed=seed, profiles=profiles or plots is not None)
+        stage("the aggregates over families")
     rep = Report(loaded, cells, agg, compute_rows(cells, targets), reps, seed, notes)
     if plots is not None:
         from lpdt.report.plots import write_plots
 
         rep.plots = write_plots(plots, cells, agg, rep.notes, reps, seed)
+        stage(f"{len(rep.plots)} plots")
     return rep
 
 
