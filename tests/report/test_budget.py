@@ -67,3 +67,8 @@ def test_each_method_keeps_its_colour_in_every_plot() -> None:
     assert method_colour("csro") != method_colour("corro")
     assert method_colour("prompt-dt") == method_colour("prompt-dt (train.lr=0.001)")
     assert method_colour("my-method") == method_colour("my-method")
+    from lpdt.report.plots import method_style
+
+    corro, csro = method_style("corro"), method_style("csro")  # coinciding lines stay apart by marker and dash
+    assert corro["marker"] != csro["marker"] and corro["linestyle"] != csro["linestyle"]
+    assert method_style("prompt-dt") == method_style("prompt-dt (train.lr=0.001)")

@@ -72,6 +72,20 @@ def method_colour(label: str) -> str:
     return _OTHER_COLOURS[sum(map(ord, label)) % len(_OTHER_COLOURS)]
 
 
+_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", ">", "*")
+_LINES = ("-", "--", "-.", ":")
+
+
+def method_style(label: str) -> dict[str, str]:
+    """A method's colour (:func:`method_colour`), marker and line style, the same in every plot: two methods whose
+    lines coincide (CORRO and CSRO at one return on Cheetah-vel) stay apart by marker and dash."""
+    names = list(METHOD_COLOURS)
+    base = label.split(" (")[0]
+    i = names.index(base) if base in names else sum(map(ord, label))
+    return {"color": method_colour(label), "marker": _MARKERS[i % len(_MARKERS)],
+            "linestyle": _LINES[i % len(_LINES)]}
+
+
 def curve(cell: Cell, reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED) -> dict[str, list[float]] | None:
     """Mean and 95 % CI over training seeds of the eval return at each logged step (None without records)."""
     by_step: dict[int, list[float]] = defaultdict(list)
@@ -108,7 +122,7 @@ def learning_curves(cells: Sequence[Cell], out: Path, notes: list[str], reps: in
         fig = _figure()
         ax = fig.add_subplot()
         for m, v in sorted(drawn.items()):
-            ax.plot(v["step"], v["mean"], label=m, color=method_colour(m))
+            ax.plot(v["step"], v["mean"], label=m, markevery=max(1, len(v["step"]) // 8), **method_style(m))
             ax.fill_between(v["step"], v["lo"], v["hi"], color=method_colour(m), alpha=0.2)
         ax.set(xlabel="training step", ylabel="return on test tasks (band: 95% CI over seeds)",
                title=f"{fam} ({setting})")
@@ -135,7 +149,7 @@ def ratio_plots(cells: Sequence[Cell], out: Path, notes: list[str]) -> list[Path
             mc = sorted(mc, key=lambda c: c.ratio)
             x, y = [c.ratio for c in mc], np.array([c.mean for c in mc])
             err = np.array([[c.mean - c.ci[0] for c in mc], [c.ci[1] - c.mean for c in mc]])  # [2, n]
-            ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=m, color=method_colour(m))
+            ax.errorbar(x, y, yerr=err, capsize=3, label=m, **method_style(m))
         ax.set_xscale("log")
         ax.set(xlabel="data ratio", ylabel="return on test tasks", title=f"{fam} ({q} data)")
         ax.legend(fontsize=8)
@@ -194,8 +208,8 @@ def budget_plots(cells: Sequence[Cell], out: Path, reps: int = DEFAULT_REPS, see
             fig = _figure()
             ax = fig.add_subplot()
             for m, v in sorted(data.items()):
-                ax.plot(v["step"], v["mean"], marker="o" if kind == "budget" else None, color=method_colour(m),
-                        label=m)
+                style = method_style(m) if kind == "budget" else {**method_style(m), "marker": ""}
+                ax.plot(v["step"], v["mean"], label=m, **style)
                 ax.fill_between(v["step"], v["lo"], v["hi"], color=method_colour(m), alpha=0.2)
             ax.set(xlabel="training step", ylabel=ylabel, title=f"{fam} ({setting})")
             if kind == "loss":
