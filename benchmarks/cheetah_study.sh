@@ -36,14 +36,16 @@ fi
 "$lpdt" sweep -c "$sweep" "$@"
 for run in "$runs"/*_cheetah_dir_*/; do
   run=${run%/}
-  if [ -f "$run/eval/last.json" ] && [ ! -f "$run/eval/last_target1500.json" ]; then
+  # a committed cell restored without its checkpoints (results/ keeps none) cannot be evaluated again: skipped
+  if [ -f "$run/eval/last.json" ] && [ ! -f "$run/eval/last_target1500.json" ] && [ -f "$run/checkpoints/last.json" ]; then
     "$lpdt" eval "$run" eval.target=1500 eval.label=target1500
   fi
 done
 for run in "$runs"/meta-dt_*/; do
   run=${run%/}
   case "$run" in *_cheetah_dir_*) t=700 ;; *_cheetah_vel_*) t=0 ;; *) continue ;; esac
-  if [ -f "$run/eval/last.json" ] && grep -q '"target": "dataset_max"' "$run/eval/last.json" \
+  if [ -f "$run/eval/last.json" ] && [ -f "$run/checkpoints/last.json" ] \
+     && grep -q '"target": "dataset_max"' "$run/eval/last.json" \
      && [ ! -f "$run/eval/last_target$t.json" ]; then
     "$lpdt" eval "$run" eval.target=$t eval.label=target$t
   fi
