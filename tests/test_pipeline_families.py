@@ -39,7 +39,7 @@ TINY_COLLECT = ["collect.sac_steps=40", "collect.learning_starts=20", "collect.c
                 "collect.references=false"]  # random-policy references take minutes on Meta-World
 TINY_TRAIN = ["train.steps=2", "train.batch_per_task=1", "train.warmup_steps=1", "train.log_every=1",
               "train.ckpt_every=2", "model.backbone.n_layer=1", "model.backbone.hidden=16", "model.context_len=4",
-              "model.prompt_len=2", "device=cpu"]
+              "model.prompt_len=2", "device=cpu", "eval.episodes=1", "eval.seeds=[0]"]  # the run's own evaluation
 
 
 @pytest.fixture
@@ -72,7 +72,7 @@ def test_collect_train_eval_on_family(name: str, tmp_path: Path, monkeypatch: py
     assert main(["collect", "-c", preset, *dirs, f"collect.tasks={tasks}", *TINY_COLLECT]) == 0
     assert main(["train", "-c", preset, *dirs, "name=smoke", *TINY_TRAIN]) == 0
     run = tmp_path / "runs" / "smoke"
-    assert main(["eval", str(run), "eval.episodes=1", "eval.seeds=[0]"]) == 0
+    assert main(["eval", str(run)]) == 0
     res = json.loads((run / "eval" / "last.json").read_text())
     assert res["family"] == name and res["tasks"] == test and res["target"] == fam.eval_target
     per_task = res["seeds"][0]["per_task"]
