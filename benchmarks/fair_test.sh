@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The fair test of LPDT (issue 54, items 3-4), resumable piece by piece; each piece skips what is done:
+# The fair test of LPDT, resumable piece by piece; each piece skips what is done:
 #   tune-dir | tune-vel: the tuning grid configs/sweeps/tune_cheetah_{dir,vel}_cpu.yaml (Prompt-DT and
 #     LPDT-Classifier, lr {1e-4, 3e-4, 1e-3} x warm-up {200, 2000}, 3 seeds): cells committed under
 #     results/<name>/ are restored into runs/<name>/ (done), the rest trained by `lpdt tune` (two cells at a time,

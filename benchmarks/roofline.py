@@ -1,4 +1,4 @@
-"""Training steps against this CPU's own matmul rate, side by side in one process (issue 57).
+"""Training steps against this CPU's own matmul rate, side by side in one process.
 
     .venv/bin/python benchmarks/roofline.py [--models prompt-dt,lpdt-l2,lpdt-l8,meta-dt] [--threads 1,2] \
         [--amp none,bf16] [--steps 7] [--json results/roofline/roofline.json] [--smoke]

@@ -1,4 +1,4 @@
-# train.amp=fast's check (issue 57, item 3): fidelity round two's LPDT-Classifier cell (Cheetah-dir, ratio 0.1,
+# train.amp=fast's check: fidelity round two's LPDT-Classifier cell (Cheetah-dir, ratio 0.1,
 # seed 0; configs/sweeps/cheetah_cpu_r2.yaml) trained again with bf16 autocast where the CPU has avx512_bf16, to
 # compare its loss curve and return with the committed fp32 seeds (docs/results.md, "bf16 on the round-two cell").
 #   OMP_NUM_THREADS=1 lpdt sweep -c configs/sweeps/amp_check_cpu.yaml --list runs_dir=results

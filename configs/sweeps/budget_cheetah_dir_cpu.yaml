@@ -1,4 +1,4 @@
-# Return against training budget (issue 54, item 4): the experiment that says whether LPDT's deficit at 2,000
+# Return against training budget: the experiment that says whether LPDT's deficit at 2,000
 # steps is budget or set-up. Cheetah-dir at 10 % of the data (the paper's largest effect: LPDT-Classifier 750.9
 # against Prompt-DT 193.7), Prompt-DT and LPDT-Classifier each at its tuned learning rate and warm-up (the picks of
 # configs/sweeps/tune_cheetah_dir_cpu.yaml, `tuned:` below: this file loads once they are committed), the

@@ -1,5 +1,5 @@
 # Prompt-Rein (Reinformer's max-return sequence modelling with a prompt; Table 1's row), and LPDT-Rein with the
-# classifier and with InfoNCE (issue 54, item 5; SmolLM2's first 2 layers, LoRA r 64, as round two's LPDT), on both Cheetah
+# classifier and with InfoNCE (SmolLM2's first 2 layers, LoRA r 64, as round two's LPDT), on both Cheetah
 # families at ratio 1.0, on round two's path and budget: its cells sit beside round two's under the same
 # name (runs/cheetah-cpu-r2, results/cheetah-cpu-r2), so the Cheetah columns of Table 1 are one folder.
 #   lpdt sweep -c configs/sweeps/cheetah_cpu_rein.yaml --list runs_dir=results

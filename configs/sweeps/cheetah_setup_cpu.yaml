@@ -1,4 +1,4 @@
-# The fair test's set-up probe (issue 54, item 1): before the return-against-budget study picks its LPDT
+# The fair test's set-up probe: before the return-against-budget study picks its LPDT
 # set-up, two choices the references never faced, measured at round two's budget on the family of the paper's
 # largest effect. LPDT-Classifier on Cheetah-dir at ratio 0.1 (SmolLM2-135M's first 2 layers, LoRA r 64),
 # 2,000 steps, 20 episodes x 3 eval seeds, targets 700 (here) and 1500 (benchmarks/cheetah_study.sh), 3 seeds:

@@ -32,7 +32,7 @@ methods:
   lpdt-infonce: [model.backbone.kind=pretrained, model.backbone.lm=smollm2-135m, model.backbone.n_layers_keep=2,
                  model.backbone.init=pretrained, model.backbone.finetune=lora, model.backbone.lora_r=64,
                  model.backbone.lora_alpha=128, model.reg=infonce]
-  # LPDT-Rein-Classifier and LPDT-Rein-InfoNCE (the paper's Table 1 rows; issue 54, item 5)
+  # LPDT-Rein-Classifier and LPDT-Rein-InfoNCE (the paper's Table 1 rows)
   lpdt-rein: [model.backbone.kind=pretrained, model.backbone.lm=smollm2-135m, model.backbone.n_layers_keep=2,
               model.backbone.init=pretrained, model.backbone.finetune=lora, model.backbone.lora_r=64,
               model.backbone.lora_alpha=128, model.variant=reinformer, model.reg=classifier]

@@ -1,4 +1,4 @@
-# The fair test's tuning grid (issue 54, item 3), Cheetah-vel at full data: one budget for every method.
+# The fair test's tuning grid, Cheetah-vel at full data: one budget for every method.
 # Prompt-DT and LPDT-Classifier on fidelity round two's set-up and budget (configs/sweeps/cheetah_cpu_r2.yaml:
 # 2,000 steps, batch 8 x 2 tasks, SmolLM2-135M's first 2 layers, LoRA r 64), each at every learning rate x
 # warm-up of the grid, 3 training seeds. Cheetah-vel's 5 test tasks are not training tasks: each run trains on
