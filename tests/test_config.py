@@ -85,11 +85,11 @@ def test_prompt_form_resolves_to_each_methods_reference_code():
 def test_a_saved_run_without_the_round_two_keys_reads_as_what_it_ran():
     """Runs made before fidelity round two lack its keys; they ran the pre-round-two forms (the committed
     study's cells keep their names: tests/test_sweep.py::test_committed_cheetah_study_counts_as_done)."""
-    from lpdt.config import LEGACY_VALUES, config_from_dict, saved_run_config, to_dict
+    from lpdt.config import config_from_dict, legacy_values, saved_run_config, to_dict
     from lpdt.runs import config_hash
 
     old = to_dict(make_config(overrides=["model.reg=infonce", "model.reg_hidden=128", "model.infonce_temperature=1.0"]))
-    for key in LEGACY_VALUES:  # every option newer than those runs (any depth: model.backbone.final_norm)
+    for key in legacy_values():  # every option newer than those runs (any depth: model.backbone.final_norm)
         *path, name = key.split(".")
         node = old
         for part in path:
@@ -100,6 +100,7 @@ def test_a_saved_run_without_the_round_two_keys_reads_as_what_it_ran():
     assert (cfg.model.reg_arch, cfg.model.infonce_pairs, cfg.model.prompt_rtg, cfg.model.prompt_window) == (
         "deep", "all", "episode", "random")
     assert cfg.model.reg_head_trainable is True
+    assert (cfg.model.corro.actions, cfg.model.csro.actions) == ("env", "env")  # a method section's own LEGACY
     assert "reg_arch" not in old["model"]  # a copy: the saved dict is left as it was
     # the defaults (the reference forms) name another run than the pre-round-two forms
     new = make_config(overrides=["model.reg=infonce", "model.reg_hidden=128", "model.infonce_temperature=1.0"])

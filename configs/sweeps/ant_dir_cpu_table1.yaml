@@ -36,11 +36,13 @@ overrides:
   - eval.target=dataset_max
   - model.metadt.wm_steps=2000
   - model.metadt.no_prompt_steps=400
+# actions=env: the env's own action units, as these cells ran (before model.<method>.actions; on a [-1, 1] box
+# the same as the default unit)
 methods:   # lpdt-classifier, lpdt-infonce, lpdt-rein, lpdt-rein-infonce: Reach's (SmolLM2's first 2 layers, LoRA r 64)
-  corro: [model.backbone.kind=scratch, model.variant=corro, model.reg=none, model.corro.cvae_hidden=128,
+  corro: [model.backbone.kind=scratch, model.variant=corro, model.reg=none, model.corro.actions=env, model.corro.cvae_hidden=128,
           model.corro.cvae_latent=64, train.steps=2000, model.corro.cvae_steps=2000,
           model.corro.encoder_steps=2000]
-  csro: [model.backbone.kind=scratch, model.variant=csro, model.reg=none, model.csro.club_weight=50,
+  csro: [model.backbone.kind=scratch, model.variant=csro, model.reg=none, model.csro.actions=env, model.csro.club_weight=50,
          model.csro.penalty_init=500, model.csro.context_batch=512, model.csro.meta_batch=10, train.steps=500]
 grid:
   family: [ant_dir]

@@ -5,10 +5,12 @@
 #   SWEEP=configs/sweeps/cheetah_vel_cpu_context.yaml benchmarks/cheetah_study.sh
 extends: cheetah_cpu_r2.yaml
 name: cheetah-cpu-context
+# actions=env: the env's own action units, as these cells ran (before model.<method>.actions; on a [-1, 1] box
+# the same as the default unit)
 methods:
-  corro: [model.backbone.kind=scratch, model.variant=corro, model.reg=none, train.steps=2000,
+  corro: [model.backbone.kind=scratch, model.variant=corro, model.reg=none, model.corro.actions=env, train.steps=2000,
           model.corro.cvae_steps=2000, model.corro.encoder_steps=2000]
-  csro: [model.backbone.kind=scratch, model.variant=csro, model.reg=none, train.steps=500]
+  csro: [model.backbone.kind=scratch, model.variant=csro, model.reg=none, model.csro.actions=env, train.steps=500]
 grid:
   family: [cheetah_vel]
   train.seed: [0, 1, 2]

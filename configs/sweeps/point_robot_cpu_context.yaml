@@ -24,10 +24,12 @@ overrides:   # metadt_point_robot_cpu.yaml's, without its pins of the pre-round-
   - model.metadt.wm_steps=1000
   - model.metadt.wm_batch_size=128
   - model.metadt.no_prompt_steps=100
+# actions=env: the env's own action units, as these cells ran (before model.<method>.actions; on a [-1, 1] box
+# the same as the default unit)
 methods:
-  corro: [model.backbone.kind=scratch, model.variant=corro, model.reg=none, train.steps=2000,
+  corro: [model.backbone.kind=scratch, model.variant=corro, model.reg=none, model.corro.actions=env, train.steps=2000,
           "model.corro.hidden=[64,64]", model.corro.cvae_steps=1000, model.corro.encoder_steps=1000]
-  csro: [model.backbone.kind=scratch, model.variant=csro, model.reg=none, train.steps=300, model.csro.club_weight=25,
+  csro: [model.backbone.kind=scratch, model.variant=csro, model.reg=none, model.csro.actions=env, train.steps=300, model.csro.club_weight=25,
          model.csro.brac=false, model.csro.reward_scale=100, model.csro.gamma=0.9, model.csro.context_batch=1024]
 grid:
   family: [point_robot]

@@ -27,6 +27,8 @@ overrides:
   - eval.seeds=[0,1,2]
   - model.metadt.wm_steps=2000
   - model.metadt.no_prompt_steps=400
+# actions=env: the env's own action units, as these cells ran (before model.<method>.actions; on a [-1, 1] box
+# the same as the default unit)
 methods:
   lpdt-classifier: [model.backbone.kind=pretrained, model.backbone.lm=smollm2-135m, model.backbone.n_layers_keep=2,
                     model.backbone.init=pretrained, model.backbone.finetune=lora, model.backbone.lora_r=64,
@@ -34,9 +36,9 @@ methods:
   lpdt-infonce: [model.backbone.kind=pretrained, model.backbone.lm=smollm2-135m, model.backbone.n_layers_keep=2,
                  model.backbone.init=pretrained, model.backbone.finetune=lora, model.backbone.lora_r=64,
                  model.backbone.lora_alpha=128, model.reg=infonce]
-  corro: [model.backbone.kind=scratch, model.variant=corro, model.reg=none, train.steps=2000,
+  corro: [model.backbone.kind=scratch, model.variant=corro, model.reg=none, model.corro.actions=env, train.steps=2000,
           model.corro.cvae_steps=2000, model.corro.encoder_steps=2000]
-  csro: [model.backbone.kind=scratch, model.variant=csro, model.reg=none, train.steps=500]
+  csro: [model.backbone.kind=scratch, model.variant=csro, model.reg=none, model.csro.actions=env, train.steps=500]
   # LPDT-Rein-Classifier and LPDT-Rein-InfoNCE (the paper's Table 1 rows)
   lpdt-rein: [model.backbone.kind=pretrained, model.backbone.lm=smollm2-135m, model.backbone.n_layers_keep=2,
               model.backbone.init=pretrained, model.backbone.finetune=lora, model.backbone.lora_r=64,

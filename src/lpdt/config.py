@@ -160,6 +160,8 @@ class Options(_Checked):
 
     CHOICES: typing.ClassVar[dict[str, tuple[str, ...]]] = {}
     RANGES: typing.ClassVar[dict[str, str]] = {}
+    LEGACY: typing.ClassVar[dict[str, typing.Any]] = {}
+    """Its fields added after runs were made, with the value those runs had (:func:`legacy_values`)."""
 
     def __init_subclass__(cls, section: str = "", **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -838,7 +840,17 @@ return-to-go), whose default is *not* what those runs did, and the fair test's b
 norm, dropout inside a pre-trained LM), whose default is. A saved run config that lacks such a key ran with this
 value: :func:`saved_run_config` fills it in; and :func:`lpdt.runs.config_hash` leaves a key at this value out of
 the hash, so runs made before the option existed keep their names. Every option added to a hashed section needs
-an entry here (else every committed run is renamed; the suite's committed-cells test fails)."""
+an entry here, or a method's options section in its ``LEGACY`` (else every committed run is renamed; the
+suite's committed-cells test fails)."""
+
+
+def legacy_values() -> dict[str, Any]:
+    """:data:`LEGACY_VALUES` and every registered options section's own (``Options.LEGACY``, as
+    ``model.<section>.<field>``): each option newer than some runs, with the value those runs had."""
+    out = dict(LEGACY_VALUES)
+    for sec, cls in registry.sections().items():
+        out.update({f"model.{sec}.{k}": v for k, v in getattr(cls, "LEGACY", {}).items()})
+    return out
 
 
 def saved_run_config(saved: dict[str, Any]) -> dict[str, Any]:
@@ -848,7 +860,7 @@ def saved_run_config(saved: dict[str, Any]) -> dict[str, Any]:
     import copy
 
     out = copy.deepcopy(saved)
-    for key, value in LEGACY_VALUES.items():
+    for key, value in legacy_values().items():
         parts = key.split(".")
         node = out
         for p in parts[:-1]:

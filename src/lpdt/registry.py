@@ -11,6 +11,9 @@ peft maps a method name to its config class and model, or d3rlpy an algorithm to
 - ``check`` — its cross-field rule on the whole ``model`` section (e.g. CORRO has no prompt to regularise);
 - ``eval_keys`` — the ``eval.*`` keys only it reads (e.g. ``eval.csro_context``);
 - ``resume_keys`` — the config keys a resume may change for it (its stages' budgets and logging);
+- ``caveats`` — ``caveats(cfg, metrics) -> [str]``: what a finished run's own metrics say against trusting
+  its result (e.g. CORRO's encoder still at chance); the report marks such cells, training warns. It must
+  import no torch (the report calls it on every run);
 - :func:`register_named` — the named methods (override sets) built on it (``lpdt.methods.METHODS``).
 
 The harness — config, training loop, stage runner, evaluation, run folders, sweep, report — asks this
@@ -52,6 +55,7 @@ class MethodSpec:
     check: Callable[[Any], None] | None = None
     eval_keys: tuple[str, ...] = ()
     resume_keys: tuple[str, ...] = ()
+    caveats: Callable[[Any, list[dict[str, Any]]], list[str]] | None = None
     family: str = ""
     """The module that registered it (for error messages)."""
 
@@ -67,7 +71,9 @@ _ordered: dict[str, MethodSpec] | None = None
 
 def register(variant: str, learner: str | type, *, section: str | None = None, options: type | None = None,
              check: Callable[[Any], None] | None = None, eval_keys: tuple[str, ...] = (),
-             resume_keys: tuple[str, ...] = (), family: str = "") -> MethodSpec:
+             resume_keys: tuple[str, ...] = (),
+             caveats: Callable[[Any, list[dict[str, Any]]], list[str]] | None = None,
+             family: str = "") -> MethodSpec:
     """Register ``model.variant=variant`` (its learner, its options section, its rules; module docstring).
 
     Registering the same spec again (a module imported twice) is a no-op; another learner for a known variant,
@@ -77,7 +83,8 @@ def register(variant: str, learner: str | type, *, section: str | None = None, o
         raise TypeError(f"model.variant name {variant!r} must be letters, digits, '-' or '_'")
     if (section is None) != (options is None):
         raise TypeError(f"variant {variant!r}: give both section= and options=, or neither")
-    spec = MethodSpec(variant, learner, section, options, check, tuple(eval_keys), tuple(resume_keys), family)
+    spec = MethodSpec(variant, learner, section, options, check, tuple(eval_keys), tuple(resume_keys), caveats,
+                      family)
     old = _SPECS.get(variant)
     if old is not None and old != spec:
         raise TypeError(f"model.variant={variant!r} is registered twice: by {old.family or old.learner!r} and "
@@ -135,6 +142,12 @@ def _load() -> None:
 
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         ep.load()
+
+
+def run_caveats(cfg: Any, metrics: list[dict[str, Any]]) -> list[str]:
+    """The registered ``caveats`` of ``cfg.model.variant`` on a run's metrics records ([] without one)."""
+    fn = spec(cfg.model.variant).caveats
+    return list(fn(cfg, metrics)) if fn is not None else []
 
 
 def specs() -> Mapping[str, MethodSpec]:

@@ -424,7 +424,7 @@ def _with_defaults(saved: dict[str, Any], defaults: dict[str, Any]) -> dict[str,
     A key missing from a saved run config is an option added after the run was made. Most options are
     added with a default that keeps the earlier behaviour (``collect.rollout_noise=1.0``, the
     policy's full noise, as before), so the run had that default; those whose default changed the
-    behaviour are in :data:`lpdt.config.LEGACY_VALUES`, filled in first (:func:`saved_run_config`).
+    behaviour are in :func:`lpdt.config.legacy_values`, filled in first (:func:`saved_run_config`).
     Comparing without them would refuse every run older than the option.
     """
     out = dict(saved)

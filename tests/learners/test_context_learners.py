@@ -232,7 +232,12 @@ def test_csro_own_protocol_explores_then_reports_the_last_episode(tmp_path, poin
     class Spy(real):
         def __init__(self, *a, **k):
             super().__init__(*a, **k)
+            self.sent = []
             seen.append(self)
+
+        def act(self, obs, t):
+            self.sent.append(super().act(obs, t))
+            return self.sent[-1]
 
     monkeypatch.setattr(cs, "ExplorePolicy", Spy)
     big = (lambda x: (torch.full((x.shape[0], 2), 50.0), torch.full((x.shape[0], 2), -20.0)))  # tanh(u) = 1
@@ -241,9 +246,10 @@ def test_csro_own_protocol_explores_then_reports_the_last_episode(tmp_path, poin
     contexts, budget = cs.explore_contexts(model, fam, [45, 46], ecfg, 0, "cpu")
     assert budget == 5 and len(contexts) == 4 and all(c["ctx_obs"].shape == (40, 2) for c in contexts)
     assert [p.start for p in seen] == [0, 20]
-    first, second = (np.stack(p.actions, 1) for p in seen)  # [N, 20, act]
-    assert not np.allclose(first, 0.1)  # all 20 steps random (0 + t < 30)
-    assert not np.allclose(second[:, :10], 0.1) and np.allclose(second[:, 10:], 0.1, atol=1e-4)  # then the policy
+    first, second = (np.stack(p.actions, 1) for p in seen)  # [N, 20, act], the networks' units: [-1, 1]
+    assert not np.allclose(first, 1.0) and np.abs(first).max() <= 1 and np.abs(first).max() > 0.5  # all random
+    assert not np.allclose(second[:, :10], 1.0) and np.allclose(second[:, 10:], 1.0, atol=1e-4)  # then the policy
+    np.testing.assert_allclose(np.stack(seen[1].sent, 1), 0.1 * second, rtol=1e-6)  # the env gets its own units
     np.testing.assert_allclose(contexts[0]["ctx_act"][20:], second[0])
     res = evaluate_model(model, cfg, info, ecfg)
     # 5 test tasks x 2 episodes; each env: 2 explorations + 2 evaluations + the last exploration before the reported one
@@ -252,3 +258,27 @@ def test_csro_own_protocol_explores_then_reports_the_last_episode(tmp_path, poin
     assert result_label(cfg, ecfg) == "last_own"
     with pytest.raises(Exception, match="csro_own_steps"):
         cs.explore_contexts(model, fam, [45], loop.replace(ecfg, csro_own_steps=20), 0, "cpu")
+
+
+def test_corro_warns_when_its_encoder_ends_at_chance(tmp_path, point_data, monkeypatch, capsys):
+    """After the encoder stage CORRO reads its own metrics (the stage's logged contrastive losses) through its
+    registered caveats, and prints each as a warning; the caveat's rule is tested in tests/report."""
+    from lpdt.methods.context import corro as co
+
+    seen = []
+
+    def spy(cfg, metrics):
+        seen.append([r for r in metrics if r.get("stage") == "encoder" and "contrastive_loss" in r])
+        return ["CORRO's encoder ended at chance (spy)"]
+
+    monkeypatch.setattr(co, "corro_caveats", spy)
+    cfg = _cfg(tmp_path, "corro", "model.corro.negatives=reward", "model.corro.encoder_steps=4",
+               "model.corro.stage_log_every=2")
+    learner = get_learner(cfg)
+    sampler, info = loop.make_sampler(cfg)
+    model = learner.build_model(cfg, info)
+    run = tmp_path / "run"
+    run.mkdir()
+    learner.prepare(cfg, model, sampler, run, torch.device("cpu"), progress=False)
+    assert [[r["stage_step"] for r in s] for s in seen] == [[2, 4]]
+    assert f"warning: {run}: CORRO's encoder ended at chance (spy)" in capsys.readouterr().err

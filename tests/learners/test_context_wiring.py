@@ -261,7 +261,7 @@ def test_csro_own_protocol_recomputes_the_task_vector_after_the_explore_trajs_th
 # ------------------------------------------------------------------------------------------------- does it learn
 
 
-@pytest.mark.parametrize(("variant", "updates"), [("corro", 120), ("csro", 60)])
+@pytest.mark.parametrize(("variant", "updates"), [("corro", 160), ("csro", 60)])
 def test_the_critic_learns_each_tasks_reward_from_its_context(tmp_path, monkeypatch, variant, updates):
     """Does it learn: training tasks that differ only in their reward (+1 on odd tasks, -1 on even ones, the same
     state and action distributions) and γ = 0, so Q's target is the reward (reward scale 1): after the stages and a

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from lpdt.report.build import build_report, render
 from lpdt.report.cells import build_cells
 from lpdt.report.compute import compute_rows, pretrain_seconds
@@ -41,3 +43,55 @@ def test_a_stored_method_name_is_the_label_and_older_seeds_join_its_cell(tmp_pat
     make_run(runs, "a1", {"45": 2.0}, seed=1)  # a seed run before runs stored their method
     cells = build_cells(load_runs([runs]).runs, reps=200)
     assert [(c.label, c.n) for c in cells] == [("my-prompt-dt", 2)]
+
+
+def _encoder_log(losses: list[float], every: int = 100) -> list[dict]:
+    """CORRO's encoder stage records, one per ``every`` steps, with these contrastive losses."""
+    return [{"step": 0, "stage": "encoder", "stage_step": every * (i + 1), "contrastive_loss": v}
+            for i, v in enumerate(losses)]
+
+
+def test_corro_caveat_reads_the_encoders_last_tenth_against_chance() -> None:
+    """ln(1 + 16) = 2.833: a final loss within 2 % of it is at chance; the final loss is the mean over the last 10 %
+    of the stage's steps (here the last 2 of 20 records), so one early or one lucky batch does not decide it."""
+    import math
+
+    from lpdt.config import make_config
+    from lpdt.methods.context.config import corro_caveats, encoder_final_loss
+    from lpdt.registry import run_caveats
+
+    cfg = make_config(overrides=[*CORRO, "model.corro.encoder_steps=2000"])
+    chance = math.log(17)
+    stuck = _encoder_log([chance] * 18 + [2.80, 2.84])  # tail mean 2.82 > 0.98 * 2.833 = 2.776
+    assert encoder_final_loss(stuck, 2000) == pytest.approx(2.82)
+    [line] = corro_caveats(cfg, stuck)
+    assert "at chance" in line and "2.820" in line and "2.833" in line and "encoder_steps" in line
+    assert run_caveats(cfg, stuck) == [line]
+    left = _encoder_log([chance] * 18 + [2.70, 2.74])  # tail mean 2.72 < 2.776: it left chance
+    assert corro_caveats(cfg, left) == []
+    assert corro_caveats(cfg, _encoder_log([chance] * 19 + [1.0])) == []  # tail mean 1.92
+    assert corro_caveats(cfg, [{"step": 10, "loss": 1.0}]) == []  # no encoder records: nothing to say
+    assert corro_caveats(make_config(overrides=[*CORRO, "model.corro.negatives_n=64"]), stuck) == []  # ln 65 = 4.17
+    assert run_caveats(make_config(), stuck) == []  # Prompt-DT registers none
+
+
+def test_report_marks_a_cell_whose_runs_have_caveats(tmp_path: Path) -> None:
+    import math
+
+    runs = tmp_path / "runs"
+    for s in (0, 1, 2):
+        losses = [math.log(17)] * 20 if s < 2 else [1.0] * 20
+        make_run(runs, f"c{s}", {"45": 1.0 + s, "46": 2.0}, *CORRO, seed=s, metrics=_encoder_log(losses, 100),
+                 params=PARAMS)
+        make_run(runs, f"p{s}", {"45": 3.0, "46": 4.0 + s}, seed=s)
+    rep = build_report([runs], reps=200, aggregates=False)
+    corro = next(c for c in rep.cells if c.label == "corro")
+    assert sorted(corro.caveats) == ["c0", "c1"] and corro.to_json()["caveats"]["c0"][0].startswith("CORRO's")
+    text = render(rep, which="1")
+    [row] = [line for line in text.splitlines() if line.startswith("| corro")]
+    assert row.rstrip(" |").endswith("‡")
+    assert "2 of 3 run(s) (c0, c1): CORRO's encoder ended at chance" in text
+    [pdt] = [line for line in text.splitlines() if line.startswith("| prompt-dt")]
+    assert "‡" not in pdt
+    cells_text = render(rep, which="cells")
+    assert "‡ corro on point_robot" in cells_text

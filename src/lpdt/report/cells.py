@@ -22,6 +22,7 @@ import yaml
 from lpdt.config import Config
 from lpdt.learners import get_learner
 from lpdt.methods import METHODS
+from lpdt.registry import run_caveats
 from lpdt.report.load import RunRecord, cell_config, flat_config
 from lpdt.report.stats import DEFAULT_REPS, DEFAULT_SEED, MIN_SEEDS, bootstrap_ci, mean_std, normalize_tasks
 
@@ -94,6 +95,9 @@ class Cell:
     norm_ci: tuple[float, float] | None = None
     norm_note: str = ""
     notes: list[str] = field(default_factory=list)
+    caveats: dict[str, list[str]] = field(default_factory=dict)
+    """Run name -> what its learner reads in its metrics against trusting it (the registry's ``caveats``: CORRO's
+    encoder at chance ...); tables mark such a cell ``‡``."""
 
     @property
     def n(self) -> int:
@@ -128,8 +132,16 @@ class Cell:
             "per_task": self.per_task(), "normalized": None if self.norm_scores is None else {
                 "scores": self.norm_scores, "mean": self.norm_mean, "std": self.norm_std,
                 "ci95": list(self.norm_ci or ())},
-            "normalized_note": self.norm_note, "notes": self.notes,
+            "normalized_note": self.norm_note, "notes": self.notes, "caveats": self.caveats,
         }
+
+    def caveat_note(self) -> str:
+        """One line for a table's notes: which of its runs have caveats, and what they say ('' without any)."""
+        if not self.caveats:
+            return ""
+        said = sorted({c for cs in self.caveats.values() for c in cs})
+        return (f"{self.label} on {self.family} ({self.quality}, {self.ratio:g}): {len(self.caveats)} of {self.n} "
+                f"run(s) ({', '.join(sorted(self.caveats))}): " + "; ".join(said))
 
 
 def _freeze(d: dict[str, Any]) -> tuple:
@@ -178,6 +190,7 @@ def _show(v: Any) -> str:
 
 def _fill_stats(c: Cell, reps: int, seed: int) -> None:
     c.mean, c.std = mean_std(c.scores)
+    c.caveats = {r.name: found for r in c.runs if (found := run_caveats(r.cfg, r.metrics))}
     c.ci = bootstrap_ci(c.scores, reps=reps, seed=seed)
     if c.few_seeds:
         c.notes.append(f"only {c.n} training seed{'s' if c.n != 1 else ''} (< {MIN_SEEDS}): its std and CI are "

@@ -4,7 +4,8 @@ Table 1: families as columns, methods as rows, full data (ratio 1.0), one table 
 Table 3: data ratios as columns, methods as rows, one table per family and quality. In both, each
 column's best mean is bold and the second best underlined (markdown ``**…**`` and ``<u>…</u>``,
 LaTeX ``\\textbf`` and ``\\underline``); ties share a mark. Entries read ``mean ± std [95 % CI]``
-over training seeds; ``†`` marks a cell with fewer than three training seeds.
+over training seeds; ``†`` marks a cell with fewer than three training seeds, ``‡`` one whose runs' own metrics
+speak against their result (the method's caveats, e.g. CORRO's encoder at chance; named in the notes).
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ FAMILY_ORDER = ("cheetah_dir", "cheetah_vel", "ant_dir", "point_robot", "reach")
 """Column order of the paper's tables; other families follow alphabetically."""
 FEW = "†"
 FEW_NOTE = f"{FEW} fewer than {MIN_SEEDS} training seeds: the std and CI are not reliable."
+CAVEAT = "‡"
+CAVEAT_NOTE = f"{CAVEAT} some of the cell's runs have a caveat from their own metrics (below)"
 
 
 @dataclass
@@ -35,6 +38,8 @@ class Entry:
     few: bool = False
     mark: str = ""
     """``best``, ``second`` or empty."""
+    caveat: str = ""
+    """The cell's caveat line (:meth:`Cell.caveat_note`); non-empty marks the entry ``‡``."""
 
 
 @dataclass
@@ -68,7 +73,13 @@ def mark_best(entries: Sequence[Entry]) -> None:
 
 
 def stat(c: Cell, ci: bool = True) -> Entry:
-    return Entry(mean=c.mean, std=c.std, ci=c.ci if ci else None, few=c.few_seeds)
+    return Entry(mean=c.mean, std=c.std, ci=c.ci if ci else None, few=c.few_seeds, caveat=c.caveat_note())
+
+
+def caveat_notes(rows: Sequence[Sequence[Entry]]) -> list[str]:
+    """:data:`CAVEAT_NOTE` and each marked cell's line, for the notes under a table ([] when none is marked)."""
+    lines = list(dict.fromkeys(e.caveat for row in rows for e in row if e.caveat))
+    return [CAVEAT_NOTE + ":", *lines] if lines else []
 
 
 def _grid(title: str, corner: str, rows: list[str], cols: list[str], get: dict[tuple[str, str], Cell],
@@ -79,6 +90,7 @@ def _grid(title: str, corner: str, rows: list[str], cols: list[str], get: dict[t
     t = Table(title, [corner] + [(col_name or {}).get(c, c) for c in cols], body)
     if any(e.few for row in body for e in row):
         t.notes.append(FEW_NOTE)
+    t.notes += caveat_notes(body)
     return t
 
 
@@ -171,6 +183,8 @@ def cells_table(cells: Sequence[Cell]) -> Table:
                      Entry(text=training_setting(c)), Entry(text=f"{c.n} ({', '.join(map(str, c.seeds))})"), stat(c),
                      norm])
         notes += [f"{c.label} on {c.family} ({c.quality}, {c.ratio:g}): {n}" for n in c.notes]
+        if c.caveats:
+            notes.append(f"{CAVEAT} {c.caveat_note()}")
         if c.norm_note:
             notes.append(f"{c.label} on {c.family} ({c.quality}, {c.ratio:g}): {c.norm_note}")
     t = Table("Runs by cell (runs equal but for the training seed)",
@@ -259,7 +273,7 @@ def _md_entry(e: Entry) -> str:
     s = {"best": f"**{s}**", "second": f"<u>{s}</u>"}.get(e.mark, s)
     if e.ci is not None:
         s += f" [{_num(e.ci[0])}, {_num(e.ci[1])}]"
-    return s + (FEW if e.few else "")
+    return s + (FEW if e.few else "") + (CAVEAT if e.caveat else "")
 
 
 def markdown(tables: Sequence[Table]) -> str:
@@ -277,7 +291,8 @@ def markdown(tables: Sequence[Table]) -> str:
 def latex_escape(s: str) -> str:
     """Escape LaTeX's special characters in plain text."""
     rep = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_", "{": r"\{",
-           "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}", FEW: r"$^\dagger$", "±": r"$\pm$",
+           "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}", FEW: r"$^\dagger$",
+           CAVEAT: r"$^\ddagger$", "±": r"$\pm$",
            "–": "--", "≥": r"$\geq$"}
     return "".join(rep.get(ch, ch) for ch in s)
 
@@ -289,7 +304,7 @@ def _tex_entry(e: Entry) -> str:
     s = {"best": f"\\textbf{{{s}}}", "second": f"\\underline{{{s}}}"}.get(e.mark, s)
     if e.ci is not None:
         s += f" {{\\scriptsize [{_num(e.ci[0])}, {_num(e.ci[1])}]}}"
-    return s + ("$^\\dagger$" if e.few else "")
+    return s + ("$^\\dagger$" if e.few else "") + ("$^\\ddagger$" if e.caveat else "")
 
 
 def latex(tables: Sequence[Table]) -> str:

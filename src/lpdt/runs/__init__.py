@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 
 import yaml
 
-from lpdt.config import LEGACY_VALUES, Config, config_from_dict, parse_yaml, saved_run_config, to_dict
+from lpdt.config import Config, config_from_dict, legacy_values, parse_yaml, saved_run_config, to_dict
 from lpdt.errors import DataError, LpdtError
 from lpdt.registry import foreign_sections, get_learner
 
@@ -89,7 +89,7 @@ def config_hash(cfg: Config, length: int = 6) -> str:
     """
 
     d = to_dict(cfg)
-    for key, legacy in LEGACY_VALUES.items():  # an option at the value runs had before it existed: old names
+    for key, legacy in legacy_values().items():  # an option at the value runs had before it existed: old names
         *path, name = key.split(".")
         node = d
         for part in path:

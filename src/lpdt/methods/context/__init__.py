@@ -11,12 +11,12 @@ exploration, ``eval.csro_context=own``). Named methods: ``corro``, ``csro``.
 
 from __future__ import annotations
 
-from lpdt.methods.context.config import CORROConfig, CSROConfig, check
+from lpdt.methods.context.config import CORROConfig, CSROConfig, check, corro_caveats
 from lpdt.registry import register, register_named
 
 register("corro", "lpdt.methods.context.corro:CORROLearner", section="corro", options=CORROConfig, check=check,
          resume_keys=("model.corro.cvae_steps", "model.corro.encoder_steps", "model.corro.stage_log_every"),
-         family=__name__)
+         caveats=corro_caveats, family=__name__)
 register("csro", "lpdt.methods.context.csro:CSROLearner", section="csro", options=CSROConfig, check=check,
          eval_keys=("csro_context", "csro_own_steps", "csro_explore_trajs"), family=__name__)
 

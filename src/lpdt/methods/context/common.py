@@ -11,7 +11,9 @@ ratios and evaluation as every lpdt method:
   transitions of each (uniform, with replacement) and a context of each — CORRO: one whole random episode of
   the task (``offline_learner.py``'s ``sample_context``), CSRO: ``context_batch`` uniform transitions;
 - :class:`ContextPolicy` — the evaluation policy: each env's context (the test task's prompt episode,
-  :func:`context_of`) encoded once at the start, then deterministic actions ``actor.act(cat(s, z))``.
+  :func:`context_of`) encoded once at the start, then deterministic actions ``actor.act(cat(s, z))``;
+- :class:`ActionMap` — the networks' action units (``model.<section>.actions``): [-1, 1] by default, mapped
+  from and to the env's box at the boundary, as both references' env wrappers do.
 
 Test-time context (both methods, docs/fidelity.md): one random episode of the test task's prompt (expert
 demonstration) set per evaluation seed — the same few-shot information every other lpdt method gets; the
@@ -32,6 +34,7 @@ from lpdt.data.arrays import to_torch
 from lpdt.data.storage import Episode
 from lpdt.errors import ConfigError
 from lpdt.learners.base import Learner, SeededSampler, TestPrompts, TrainingData
+from lpdt.methods.context.config import ACTION_UNITS
 
 if TYPE_CHECKING:
     from lpdt.data.arrays import StateNorm
@@ -41,6 +44,50 @@ if TYPE_CHECKING:
 
 CONTEXT_KEYS = ("ctx_obs", "ctx_act", "ctx_rew", "ctx_next_obs", "ctx_mask")
 """Batch keys of a context: ``[T, N, obs]``, ``[T, N, act]``, ``[T, N, 1]``, ``[T, N, obs]``, ``[T, N]`` (bool)."""
+
+
+class ActionMap:
+    """The affine map between the env's action box ``[low, high]`` and the box every network works in.
+
+    ``units=unit`` (the default): the actor, the critics, the encoders, the CVAE, CLUB and the dual critic all see
+    actions in [-1, 1] — the data's and the contexts' actions come in as ``(a_env - center) / scale``
+    (:meth:`to_net`), and the actor's go out as ``center + scale · a`` (:meth:`to_env`) at the env boundary, as
+    PKU-RL/CORRO's and MoreanP/CSRO's ``NormalizedBoxEnv`` wrappers do. ``units=env``: the env's own units
+    everywhere (Point-robot's ±0.1; the runs made before the option). Where the box is already [-1, 1] (every
+    MuJoCo and Meta-World family) both settings are the identity and the arrays pass through untouched.
+    """
+
+    def __init__(self, low: Sequence[float] | np.ndarray, high: Sequence[float] | np.ndarray,
+                 units: str = "unit") -> None:
+        if units not in ACTION_UNITS:
+            raise ConfigError(f"action units {units!r}: choose one of {', '.join(ACTION_UNITS)}")
+        self.low, self.high = np.asarray(low, np.float32), np.asarray(high, np.float32)
+        if self.low.shape != self.high.shape or not bool((self.high > self.low).all()):
+            raise ValueError(f"action box must have high > low everywhere, got {self.low} / {self.high}")
+        self.units = units
+        self.identity = units == "env" or bool((self.low == -1).all() and (self.high == 1).all())
+        self.center, self.scale = (self.high + self.low) / 2, (self.high - self.low) / 2
+
+    @property
+    def net_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(low, high)`` of the networks' actions: [-1, 1], or the env's box with ``units=env``."""
+        if self.units == "env":
+            return self.low, self.high
+        return -np.ones_like(self.low), np.ones_like(self.high)
+
+    def to_net(self, a: np.ndarray) -> np.ndarray:
+        """Env actions ``[..., act]`` -> the networks' units (float32)."""
+        a = np.asarray(a, np.float32)
+        return a if self.identity else ((a - self.center) / self.scale).astype(np.float32)
+
+    def to_env(self, a: np.ndarray) -> np.ndarray:
+        """The networks' actions ``[..., act]`` -> env actions (float32)."""
+        a = np.asarray(a, np.float32)
+        return a if self.identity else (self.center + self.scale * a).astype(np.float32)
+
+    def context_to_net(self, ctx: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """A context (:data:`CONTEXT_KEYS`) with its ``ctx_act`` in the networks' units (a new dict)."""
+        return {**ctx, "ctx_act": self.to_net(ctx["ctx_act"])}
 
 
 def episode_transitions(ep: Episode) -> dict[str, np.ndarray]:
@@ -76,9 +123,11 @@ def stack_contexts(contexts: Sequence[Mapping[str, np.ndarray]]) -> dict[str, np
 
 
 class TransitionTable:
-    """Every training task's transitions, flat per task, and its episodes' spans (for whole-episode contexts)."""
+    """Every training task's transitions, flat per task, and its episodes' spans (for whole-episode contexts);
+    actions in the networks' units of ``action_map`` (None: as stored)."""
 
-    def __init__(self, episodes: Mapping[int, Sequence[Episode]], tasks: Sequence[int]) -> None:
+    def __init__(self, episodes: Mapping[int, Sequence[Episode]], tasks: Sequence[int],
+                 action_map: ActionMap | None = None) -> None:
         self.tasks = [int(t) for t in tasks]
         self.data: list[dict[str, np.ndarray]] = []
         self.spans: list[np.ndarray] = []  # per task: [n_episodes, 2] start, end
@@ -87,7 +136,10 @@ class TransitionTable:
             if not eps:
                 raise ConfigError(f"training task {t} has no episodes at this train.ratio; raise train.ratio")
             tr = [episode_transitions(e) for e in eps]
-            self.data.append({k: np.concatenate([x[k] for x in tr]) for k in tr[0]})
+            flat = {k: np.concatenate([x[k] for x in tr]) for k in tr[0]}
+            if action_map is not None:
+                flat["act"] = action_map.to_net(flat["act"])
+            self.data.append(flat)
             ends = np.cumsum([len(e) for e in eps])
             self.spans.append(np.stack([ends - np.array([len(e) for e in eps]), ends], axis=1))
 
@@ -163,13 +215,16 @@ def expand_task(z: torch.Tensor, n: int) -> torch.Tensor:
 class ContextPolicy:
     """Deterministic actions of an actor on ``cat(s, z)``, z encoded once per env from its context.
 
-    ``encode(batch) -> z [N, z]`` takes the stacked contexts (:func:`stack_contexts`, as tensors); ``actor`` has
-    ``act(x) -> [N, act]``. Contexts are the env prompts of :meth:`Learner.test_prompts` (one per env).
+    ``encode(batch) -> z [N, z]`` takes the stacked contexts (:func:`stack_contexts`, as tensors, actions in the
+    networks' units); ``actor`` has ``act(x) -> [N, act]`` in those units, mapped to the env's by ``action_map``
+    (None: as they are). Contexts are the env prompts of :meth:`Learner.test_prompts` (one per env).
     """
 
     def __init__(self, encode: Callable[[dict[str, torch.Tensor]], torch.Tensor], actor: nn.Module,
-                 contexts: list[dict[str, np.ndarray]], device: torch.device | str = "cpu") -> None:
+                 contexts: list[dict[str, np.ndarray]], device: torch.device | str = "cpu",
+                 action_map: ActionMap | None = None) -> None:
         self.encode, self.actor, self.device = encode, actor, torch.device(device)
+        self.action_map = action_map
         self.contexts = to_torch(stack_contexts(contexts), self.device)
         self.z: torch.Tensor | None = None
 
@@ -182,7 +237,8 @@ class ContextPolicy:
     @torch.inference_mode()
     def act(self, obs: np.ndarray, t: int) -> np.ndarray:
         x = torch.cat([torch.as_tensor(obs, dtype=torch.float32, device=self.device), self.z], dim=-1)
-        return self.actor.act(x).float().cpu().numpy()
+        a = self.actor.act(x).float().cpu().numpy()
+        return a if self.action_map is None else self.action_map.to_env(a)
 
     def observe(self, rewards: np.ndarray) -> None:
         """Nothing: the task vector stays fixed for the episode (both references' few-shot protocol)."""
@@ -217,15 +273,28 @@ class ContextLearner(Learner):
         return min(c.meta_batch, n_train_tasks) * (c.batch_size + self._context_rows(c))
 
     def make_sampler(self, cfg: Config, data: TrainingData) -> ContextSampler:
+        """The context sampler over the training tasks' transitions, actions in the networks' units."""
         c = self.options(cfg)
-        return ContextSampler(TransitionTable(data.episodes, data.tasks), c.meta_batch, c.batch_size, self.context,
-                              context_batch=self._context_rows(c), seed=cfg.train.seed)
+        amap = ActionMap(*data.family.action_bounds(), units=c.actions)
+        return ContextSampler(TransitionTable(data.episodes, data.tasks, amap), c.meta_batch, c.batch_size,
+                              self.context, context_batch=self._context_rows(c), seed=cfg.train.seed)
+
+    @staticmethod
+    def run_action_map(cfg: Config, info: RunInfo, section: str) -> ActionMap:
+        """The run's :class:`ActionMap`: its family's box (``info``) and ``model.<section>.actions``."""
+        high = np.asarray(info.action_high, np.float32)
+        low = -high if info.action_low is None else np.asarray(info.action_low, np.float32)
+        return ActionMap(low, high, units=getattr(cfg.model, section).actions)
 
     def build_model(self, cfg: Config, info: RunInfo) -> nn.Module:
+        """Every network, the actor's box the networks' (:class:`ActionMap`), which the model keeps as
+        ``model.action_map`` for the test contexts and the policy."""
         torch.manual_seed(cfg.train.seed)
-        high = torch.tensor(info.action_high)
-        low = -high if info.action_low is None else torch.tensor(info.action_low)
-        return self.model_cls(self.options(cfg), info.obs_dim, info.act_dim, low, high)
+        amap = self.run_action_map(cfg, info, self.section)
+        low, high = (torch.from_numpy(b.copy()) for b in amap.net_box)
+        model = self.model_cls(self.options(cfg), info.obs_dim, info.act_dim, low, high)
+        model.action_map = amap
+        return model
 
     def param_counts(self, model: nn.Module) -> dict[str, int]:
         parts = {k: sum(p.numel() for p in m.parameters()) for k, m in model.parts().items()}
@@ -237,10 +306,13 @@ class ContextLearner(Learner):
                      prompts: Mapping[int, Sequence[Episode]], tasks: list[int], rng: np.random.Generator, seed: int,
                      norm: StateNorm, info: RunInfo, target: float | np.ndarray, device: torch.device,
                      policy: Callable[[list[dict[str, np.ndarray]]], Policy]) -> TestPrompts:
-        """One random prompt episode of each test task, whole, as its context (the few-shot protocol)."""
-        return TestPrompts({t: context_of([prompts[t][int(rng.integers(len(prompts[t])))]]) for t in tasks})
+        """One random prompt episode of each test task, whole, as its context (the few-shot protocol), its actions
+        in the networks' units."""
+        amap: ActionMap = model.action_map
+        return TestPrompts({t: amap.context_to_net(context_of([prompts[t][int(rng.integers(len(prompts[t])))]]))
+                            for t in tasks})
 
     def make_policy(self, model: nn.Module, mcfg: ModelConfig, ecfg: EvalConfig,
                     env_prompts: list[dict[str, np.ndarray]], norm: StateNorm, rtg_scale: float,
                     target: float | np.ndarray, max_steps: int, act_dim: int, device: torch.device | str) -> Policy:
-        return ContextPolicy(model.task_vector, model.actor, env_prompts, device)
+        return ContextPolicy(model.task_vector, model.actor, env_prompts, device, action_map=model.action_map)

@@ -7,11 +7,15 @@ the ranges they share are one table (:data:`_COMMON_RANGES`).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from lpdt.config import Options
 from lpdt.errors import ConfigError
+
+ACTION_UNITS = ("unit", "env")
+"""Values of ``actions`` (:class:`lpdt.methods.context.common.ActionMap`, which checks the same tuple)."""
 
 _COMMON_RANGES: dict[str, str] = {**{k: ">=1" for k in ("z_dim", "hidden", "meta_batch", "batch_size")},
                                   "lr": ">0", "gamma": "[0,1]", "tau": "(0,1]"}
@@ -24,7 +28,8 @@ class CORROConfig(Options, section="corro"):
     an attention aggregator and SAC on ``cat(state, task vector)``; defaults are PKU-RL/CORRO's (docs/fidelity.md).
     The offline-RL stage runs ``train.steps`` updates (the reference: 1000 iterations x 200 = 200k)."""
 
-    CHOICES: ClassVar[dict[str, tuple[str, ...]]] = {"negatives": ("generative", "reward")}
+    CHOICES: ClassVar[dict[str, tuple[str, ...]]] = {"negatives": ("generative", "reward"), "actions": ACTION_UNITS}
+    LEGACY: ClassVar[dict[str, Any]] = {"actions": "env"}
     RANGES: ClassVar[dict[str, str]] = {
         **_COMMON_RANGES,
         **{k: ">=1" for k in ("encoder_hidden", "cvae_hidden", "cvae_latent", "cvae_steps", "cvae_batch_size",
@@ -32,6 +37,10 @@ class CORROConfig(Options, section="corro"):
         **{k: ">0" for k in ("cvae_lr", "encoder_lr", "temperature")},
         **{k: ">=0" for k in ("cvae_beta", "reward_std", "alpha", "cql_weight")}}
 
+    actions: str = "unit"
+    """Units of the actions every network sees: ``unit`` — [-1, 1], mapped from and to the env's box at the
+    boundary (both references' ``NormalizedBoxEnv``; on Point-robot, whose box is ±0.1, the data's actions x10);
+    ``env`` — the env's own units (the runs made before this option). The same on a [-1, 1] box (MuJoCo)."""
     z_dim: int = 5
     """Size of a transition's code and of the task vector."""
     encoder_hidden: tuple[int, ...] = (64, 64)
@@ -91,6 +100,8 @@ class CSROConfig(Options, section="csro"):
     penalty) on ``cat(state, task vector)``; defaults are MoreanP/CSRO's Cheetah-vel config (docs/fidelity.md).
     The offline-RL stage runs ``train.steps`` updates (the reference: 105 iterations x 1000 = 105k)."""
 
+    CHOICES: ClassVar[dict[str, tuple[str, ...]]] = {"actions": ACTION_UNITS}
+    LEGACY: ClassVar[dict[str, Any]] = {"actions": "env"}
     RANGES: ClassVar[dict[str, str]] = {
         **_COMMON_RANGES,
         **{k: ">=1" for k in ("encoder_hidden", "club_hidden", "dual_steps", "context_batch")},
@@ -98,6 +109,10 @@ class CSROConfig(Options, section="csro"):
         **{k: ">=0" for k in ("club_weight", "club_fit_weight", "focal_weight", "penalty_init", "penalty_target",
                               "penalty_lr", "gp_weight")}}
 
+    actions: str = "unit"
+    """Units of the actions every network sees: ``unit`` — [-1, 1], mapped from and to the env's box at the
+    boundary (both references' ``NormalizedBoxEnv``; on Point-robot, whose box is ±0.1, the data's actions x10);
+    ``env`` — the env's own units (the runs made before this option). The same on a [-1, 1] box (MuJoCo)."""
     z_dim: int = 20
     """Size of the task vector (the reference's ``latent_size``)."""
     encoder_hidden: tuple[int, ...] = (200, 200, 200)
@@ -152,3 +167,36 @@ def check(model: Any) -> None:
     if model.reg != "none":
         raise ConfigError(f"model.reg={model.reg} regularises a decision transformer's prompt, but "
                           f"model.variant={model.variant} has none; set model.reg=none")
+
+
+CHANCE_MARGIN = 0.02
+"""A contrastive loss within this fraction of chance, ln(1 + negatives), counts as at chance."""
+TAIL_FRACTION = 0.1
+"""The encoder stage's final loss is the mean of its logged losses over this last fraction of its steps."""
+
+
+def encoder_final_loss(metrics: list[dict[str, Any]], steps: int) -> float | None:
+    """The mean ``contrastive_loss`` of CORRO's ``encoder`` stage over its last :data:`TAIL_FRACTION` of steps
+    (at least its last logged record); None when the metrics hold no such record."""
+    recs = [r for r in metrics if r.get("stage") == "encoder" and isinstance(r.get("contrastive_loss"), (int, float))
+            and isinstance(r.get("stage_step"), (int, float))]
+    if not recs:
+        return None
+    last = max(int(r["stage_step"]) for r in recs)
+    tail = [float(r["contrastive_loss"]) for r in recs if int(r["stage_step"]) > last - TAIL_FRACTION * steps]
+    return sum(tail) / len(tail)
+
+
+def corro_caveats(cfg: Any, metrics: list[dict[str, Any]]) -> list[str]:
+    """CORRO whose encoder ended at chance: its final contrastive loss (:func:`encoder_final_loss`) within
+    :data:`CHANCE_MARGIN` of ln(1 + ``negatives_n``), the loss of codes that cannot tell a positive from the
+    negatives. Its task vector then carries no task, and the actor-critic learns a task-blind policy."""
+    c = cfg.model.corro
+    final = encoder_final_loss(metrics, int(c.encoder_steps))
+    chance = math.log(1 + int(c.negatives_n))
+    if final is None or final < (1 - CHANCE_MARGIN) * chance:
+        return []
+    return [f"CORRO's encoder ended at chance: contrastive loss {final:.3f} over its last "
+            f"{TAIL_FRACTION:.0%} of model.corro.encoder_steps={c.encoder_steps} against ln(1 + "
+            f"{c.negatives_n}) = {chance:.3f}, so its task vector tells no task apart (raise "
+            f"model.corro.encoder_steps)"]

@@ -26,6 +26,7 @@ states, as the reference.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -43,6 +44,7 @@ from lpdt.methods.context.common import (
     expand_task,
     to_torch,
 )
+from lpdt.methods.context.config import corro_caveats
 from lpdt.methods.context.corro_model import (
     AttentionAggregator,
     TransitionCVAE,
@@ -51,6 +53,7 @@ from lpdt.methods.context.corro_model import (
     reward_randomisation_negatives,
 )
 from lpdt.methods.context.sac import TanhGaussianActor, TwinQ, sac_losses, soft_update
+from lpdt.runs import read_metrics
 
 if TYPE_CHECKING:
     pass
@@ -157,6 +160,8 @@ class CORROLearner(ContextLearner):
 
         run_stage("encoder", run_dir, model.encoder, enc_opt, c.encoder_steps, encoder_step, t.seed, t.ckpt_every,
                   c.stage_log_every, device, progress)
+        for caveat in corro_caveats(cfg, read_metrics(Path(run_dir) / "metrics.jsonl")):
+            print(f"warning: {run_dir}: {caveat}", file=sys.stderr, flush=True)
 
     def make_optimizer(self, model: nn.Module, cfg: Config) -> torch.optim.Optimizer:
         """One Adam over the actor, the critics and the aggregator (all at ``model.corro.lr``)."""

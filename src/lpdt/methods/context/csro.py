@@ -48,7 +48,7 @@ from lpdt.data.arrays import to_torch
 from lpdt.envs.rollout import run_batched
 from lpdt.errors import ConfigError
 from lpdt.learners.base import TestPrompts, Update
-from lpdt.methods.context.common import ContextLearner, expand_task
+from lpdt.methods.context.common import ActionMap, ContextLearner, expand_task
 from lpdt.methods.context.csro_model import (
     CLUB,
     CSROEncoder,
@@ -215,11 +215,13 @@ EXPLORE_SEED_OFFSET = 7_000_000
 
 class ExplorePolicy:
     """CSRO's exploration episode: uniform random actions while ``start + t < random_until``, then the actor's
-    stochastic actions on ``cat(s, z)``; it records every env's (s, a, r)."""
+    stochastic actions on ``cat(s, z)``; it records every env's (s, a, r), the actions in the networks' units
+    (the actor's box), and sends the env ``action_map.to_env`` of them (None: the same)."""
 
     def __init__(self, actor: TanhGaussianActor, z: torch.Tensor, start: int, random_until: float,
-                 seed: int, device: torch.device | str) -> None:
+                 seed: int, device: torch.device | str, action_map: ActionMap | None = None) -> None:
         self.actor, self.z, self.start, self.random_until = actor, z, int(start), float(random_until)
+        self.action_map = action_map
         self.rng = np.random.default_rng(seed)
         self.gen = torch.Generator(device=device).manual_seed(int(seed))
         self.device = torch.device(device)
@@ -244,7 +246,7 @@ class ExplorePolicy:
         a = self._choose(obs, t)
         self.obs.append(np.array(obs, np.float32))
         self.actions.append(a)
-        return a
+        return a if self.action_map is None else self.action_map.to_env(a)
 
     def observe(self, rewards: np.ndarray) -> None:
         self.rew.append(np.asarray(rewards, np.float32))
@@ -282,7 +284,8 @@ def explore_contexts(model: CSRO, fam: TaskFamily, tasks: list[int], ecfg: EvalC
     parts: list[dict[str, np.ndarray]] = []
     for j in range(1, iters):
         explore_seed = EXPLORE_SEED_OFFSET + seed * 1000 + j  # env resets apart from every evaluation seed's
-        pol = ExplorePolicy(model.actor, z, (j - 1) * L, 0.5 * S, explore_seed, device)
+        pol = ExplorePolicy(model.actor, z, (j - 1) * L, 0.5 * S, explore_seed, device,
+                            action_map=model.action_map)
         run_batched(fam, tasks, ecfg.episodes, pol, explore_seed, vector_env=ecfg.vector_env)
         parts.append(pol.transitions())
         if j >= E:
