@@ -40,6 +40,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "collect.backend": ("sb3", "ensemble", "multitask"),
     "collect.executor": ("process", "serial", "ray"),
     "collect.qualities": ("medium", "expert", "mixed", "replay"),
+    "collect.replay": ("last", "all"),
     "collect.matmul_precision": ("highest", "high", "medium"),
     "model.prompt_embed": ("learned", "text"),
     "model.reg": ("none", "classifier", "infonce"),
@@ -244,6 +245,13 @@ class CollectConfig(_Checked):
     resident; MuJoCo locomotion envs ~1 MiB (docs/results.md, "Meta-World Reach data")."""
     qualities: tuple[str, ...] = ("medium", "expert", "mixed")
     """Dataset qualities to write; any of medium, expert, mixed, replay."""
+    replay: str = "last"
+    """What the ``replay`` quality holds, of the SAC agent's own (stochastic, exploring) training episodes:
+    ``last`` — its last ``episodes`` episodes, in training order (a nearly trained agent's); ``all`` — every
+    episode it trained on, the random warm-up included (what PKU-RL/CORRO saves: the whole replay buffer of a
+    run whose 1e6 capacity never fills; a spread from random to expert), stored in a seeded random order so
+    that every ``train.ratio`` prefix spans the whole training run. ``all`` keeps every training episode in
+    the task's SAC checkpoint file (Cheetah at 100k steps: ~11 MB a task)."""
     tasks: tuple[int, ...] | None = None
     """Collect only these task ids (default: every task of the family)."""
     workers: int = 2

@@ -299,3 +299,39 @@ def test_two_collections_of_one_folder_take_turns(tmp_path: Path, monkeypatch: p
     assert any("skipping 3 finished task(s) 0-1, 46" in s for s in said)
     st.verify_checksums(tmp_path, FAM)
     assert (st.family_dir(tmp_path, FAM) / pipeline.LOCK_FILE).read_text().startswith("pid ")
+
+
+def test_replay_all_keeps_every_training_episode_in_a_seeded_order_and_is_its_own_collection(tmp_path: Path) -> None:
+    """collect.replay=all: every one of the SAC agent's training episodes (200 steps / 20 = 10 here, not the
+    last collect.episodes=4), stored in the task's seeded permutation so that a ratio prefix spans training;
+    collect.replay=last keeps the last 4 in training order; the two are different data settings."""
+    from lpdt.collect.jobs import replay_order, task_seed
+    from lpdt.collect.policy import load_task_checkpoints
+
+    base = [f"data_dir={tmp_path / 'all'}", "collect.tasks=[0,46]", "collect.executor=serial", *TINY,
+            "collect.sac_steps=200", "collect.qualities=[expert,replay]"]
+    cfg = make_config(overrides=[*base, "collect.replay=all"])
+    collect(cfg, progress=False)
+    for t in (0, 46):
+        kept = load_task_checkpoints(checkpoint_path(tmp_path / "all", FAM, t)).episodes
+        assert len(kept) == 10  # every training episode, the random warm-up's first
+        eps = st.load_episodes(tmp_path / "all", FAM, "replay", [t])[t]
+        order = replay_order(10, task_seed(0, t, "replay"))
+        assert sorted(order.tolist()) == list(range(10)) and order.tolist() != list(range(10))
+        for e, i in zip(eps, order, strict=True):
+            np.testing.assert_array_equal(e.actions, kept[int(i)].actions)
+            np.testing.assert_array_equal(e.rewards, kept[int(i)].rewards)
+        half = st.load_episodes(tmp_path / "all", FAM, "replay", [t], ratio=0.5)[t]
+        assert [h.actions.tobytes() for h in half] == [e.actions.tobytes() for e in eps[:5]]  # a nested prefix
+        info = st.dataset_info(tmp_path / "all", FAM, t, "replay")
+        assert info["replay"] == "all" and info["order"] == "seeded permutation"
+    last = make_config(overrides=[f"data_dir={tmp_path / 'last'}", *base[1:]])
+    collect(last, progress=False)
+    kept = load_task_checkpoints(checkpoint_path(tmp_path / "last", FAM, 0)).episodes
+    eps = st.load_episodes(tmp_path / "last", FAM, "replay", [0])[0]
+    assert len(kept) == 4 and [e.actions.tobytes() for e in eps] == [k.actions.tobytes() for k in kept]
+    assert st.dataset_info(tmp_path / "last", FAM, 0, "replay")["order"] == "training"
+    assert "replay" not in st.dataset_info(tmp_path / "last", FAM, 0, "expert")["fingerprint"]  # older data match
+    with pytest.raises((ConfigError, DataError), match="replay"):
+        collect(make_config(overrides=[f"data_dir={tmp_path / 'last'}", *base[1:], "collect.replay=all"]),
+                progress=False)

@@ -12,8 +12,9 @@ episodes per checkpoint):
 - ``mixed``: fresh stochastic episodes, ``round(episodes * mixed_expert_share)`` from the expert
   and the rest from the medium checkpoint, interleaved evenly so that every ratio prefix keeps
   about the same share;
-- ``replay``: the agent's own training episodes, the last ``episodes`` of them in training
-  order (all of them when training made fewer);
+- ``replay``: the agent's own training episodes: with ``collect.replay=last`` the last
+  ``episodes`` of them in training order (all of them when training made fewer); with ``all``
+  every one, in a seeded random order (:func:`replay_order`: every ratio prefix spans training);
 - ``prompt``: ``prompt_episodes`` expert episodes with their own rollout seed.
 """
 
@@ -35,12 +36,14 @@ from lpdt.utils import glibc
 
 #: CollectConfig keys that do not change a task's data (resume ignores them)
 NON_DATA_KEYS = ("tasks", "workers", "executor", "qualities", "references", "max_envs")
-_PURPOSE = {"eval": 1, "medium": 2, "expert": 3, "mixed-medium": 4, "mixed-expert": 5, PROMPT: 6, "train": 7}
+_PURPOSE = {"eval": 1, "medium": 2, "expert": 3, "mixed-medium": 4, "mixed-expert": 5, PROMPT: 6, "train": 7,
+            "replay": 8}
 
 
 #: keys added after data had been written with this format, and the value all that data was made
 #: with: at that value a key is left out of the fingerprint, so earlier datasets and checkpoints stay valid
-ADDED_KEYS: dict[str, Any] = {"rollout_noise": 1.0, "task_frame": False, "overlap_updates": False}
+ADDED_KEYS: dict[str, Any] = {"rollout_noise": 1.0, "task_frame": False, "overlap_updates": False,
+                              "replay": "last"}
 #: fingerprint keys that change only the rollouts, not SAC training: not part of a checkpoint's fingerprint
 ROLLOUT_ONLY_KEYS = ("rollout_noise",)
 
@@ -168,7 +171,9 @@ def _train(cfg: Any, fam: Any, tasks: list[int], steps: int, fp: dict[str, Any],
     from lpdt.utils import resolve_device
 
     c = cfg.collect
-    keep = c.episodes  # always kept (small), so adding the replay quality later needs no retraining
+    # always kept (small), so adding the replay quality later needs no retraining; replay=all keeps every one
+    # (an episode has at least one step, so ``steps`` bounds their count)
+    keep = max(int(steps), 1) if c.replay == "all" else c.episodes
     meta = {"fingerprint": fp, "backend": c.backend, "family": fam.name}
     with matmul_precision(c.matmul_precision):
         if c.backend in ("ensemble", "multitask"):
@@ -298,8 +303,23 @@ def roll_out(fam: Any, cks: dict[int, TaskCheckpoints], med: dict[int, int], exp
     for t in want["mixed"]:
         it_m, it_e = iter(mix_m[t]), iter(mix_e[t])
         got["mixed"][t] = [next(it_e) if is_e else next(it_m) for is_e in order]
-    got["replay"] = {t: cks[t].episodes[-n:] for t in want["replay"]}
+    got["replay"] = {t: replay_episodes(cks[t].episodes, c.replay, n, task_seed(c.seed, t, "replay"))
+                     for t in want["replay"]}
     return got
+
+
+def replay_order(n: int, seed: int) -> np.ndarray:
+    """The stored order of ``n`` training episodes under ``collect.replay=all``: a permutation seeded by
+    ``seed`` (the task's), so that each ``train.ratio`` prefix is a uniform sample of the whole training run
+    (nested: a smaller ratio's episodes are inside a larger one's)."""
+    return np.random.default_rng(int(seed)).permutation(int(n))
+
+
+def replay_episodes(episodes: Sequence[Episode], mode: str, n: int, seed: int) -> list[Episode]:
+    """The ``replay`` dataset of one task from its kept training episodes (module docstring)."""
+    if mode == "all":
+        return [episodes[int(i)] for i in replay_order(len(episodes), seed)]
+    return list(episodes[-n:])
 
 
 def write_datasets(cfg: Any, fam: Any, tasks: list[int], cks: dict[int, TaskCheckpoints],
@@ -319,7 +339,9 @@ def write_datasets(cfg: Any, fam: Any, tasks: list[int], cks: dict[int, TaskChec
             if t not in got[q]:
                 continue
             if q == "replay":
-                extra = {"source": "sac training episodes", "checkpoint_step": None}
+                extra = {"source": "sac training episodes", "checkpoint_step": None, "replay": c.replay,
+                         "order": "training" if c.replay == "last" else "seeded permutation",
+                         "rollout_seed": task_seed(c.seed, t, "replay") if c.replay == "all" else None}
             elif q == "mixed":
                 extra = {"checkpoint_step": [med[t], exp[t]], "expert_share": c.mixed_expert_share,
                          "rollout_seed": [task_seed(c.seed, t, "mixed-medium"), task_seed(c.seed, t, "mixed-expert")]}
