@@ -493,8 +493,8 @@ class TrainConfig(_Checked):
     """Mixed precision of the training steps: ``auto`` (bf16 autocast on CUDA, none on CPU), ``fast`` (bf16 where
     it is fast: CUDA, or a CPU whose flags have ``avx512_bf16`` / ``amx_bf16``; float32 elsewhere, where bf16 is
     emulated and ~20x slower), ``bf16`` or ``none``. The precision a run's steps use is decided when it starts,
-    recorded in run.json (``amp``) and kept when it is resumed, on any machine (sequence models; the context
-    learners train in float32)."""
+    recorded in run.json (``amp``) and kept when it is resumed, on any machine (sequence models: the whole step;
+    CSRO: its context encoder and CLUB only, its actor-critic stays float32; CORRO trains in float32)."""
     compile: bool = False
     """Wrap the model in ``torch.compile``."""
     eval_every: int = 0

@@ -42,6 +42,19 @@ def _record_inputs(module, calls):
     module.register_forward_pre_hook(lambda m, args: calls.append([a.detach().clone() for a in args]))
 
 
+def _on_actor_samples(actor, fn):
+    """Call ``fn((action, log_prob))`` on every action the actor draws (``sample``: its forward's and the lean
+    update's shared-trunk draws alike)."""
+    real = actor.sample
+
+    def spy(*args, **kwargs):
+        out = real(*args, **kwargs)
+        fn(out)
+        return out
+
+    actor.sample = spy
+
+
 def _flat(batch, key):
     """``batch[key] [T, B, d]`` -> ``[T * B, d]``."""
     return batch[key].reshape(-1, batch[key].shape[-1])
@@ -138,11 +151,11 @@ def test_csro_policy_terms_read_q_at_the_policys_actions(tmp_path, point_data):
         x = torch.cat([_flat(batch, "obs"), _per_row(model.task_vector(batch), batch)], -1)
     actions, q_calls = [], []
 
-    def record_action(module, args, out):
+    def record_action(out):
         if torch.is_grad_enabled():  # the actor's own sample (the dual critic's are drawn without gradient)
             actions.append(out[0].detach().clone())
 
-    model.actor.register_forward_hook(record_action)
+    _on_actor_samples(model.actor, record_action)
     _record_inputs(model.qf, q_calls)
     update(batch)
     assert len(actions) == 1 and len(q_calls) == 2
@@ -197,11 +210,11 @@ def test_csro_dual_step_raises_the_divergence_of_policy_from_data(tmp_path, poin
     a = _flat(batch, "act")
     policy_actions = []
 
-    def record_action(module, args, out):
+    def record_action(out):
         if not torch.is_grad_enabled():  # the dual critic's policy actions
             policy_actions.append(out[0].detach().clone())
 
-    model.actor.register_forward_hook(record_action)
+    _on_actor_samples(model.actor, record_action)
     dual0 = copy.deepcopy(model.dual)
     parts, _ = update(batch)
     [a_pi] = policy_actions
@@ -287,3 +300,53 @@ def test_the_critic_learns_each_tasks_reward_from_its_context(tmp_path, monkeypa
     update = learner.make_update(cfg, model, learner.make_optimizer(model, cfg), CPU)
     q_loss = [float(update(sampler.sample_torch())[0]["q_loss"]) for _ in range(updates)]
     assert np.mean(q_loss[:5]) > 1.0 and np.mean(q_loss[-10:]) < 0.2
+
+
+@pytest.mark.parametrize("brac", [True, False])
+def test_csro_lean_update_gives_the_losses_of_the_step_as_first_written(tmp_path, point_data, brac):
+    """The lean update (one actor trunk pass shared by the dual steps and the actor's loss; CLUB's q under
+    no_grad) draws the same noise in the same order as the step as first written (``lean=False``), so from one
+    model and one torch seed their losses agree to float rounding over several updates."""
+    cfg, sampler, model, _ = _setup(tmp_path, "csro", f"model.csro.brac={str(brac).lower()}")
+    learner = get_learner(cfg)
+    batches = [sampler.sample_torch() for _ in range(3)]
+    out = {}
+    for lean in (True, False):
+        m = copy.deepcopy(model)
+        update = learner.make_update(cfg, m, learner.make_optimizer(m, cfg), CPU, lean=lean)
+        torch.manual_seed(5)
+        out[lean] = [{k: float(v) for k, v in update(b)[0].items()} for b in batches]
+    for a, b in zip(out[True], out[False], strict=True):
+        assert a.keys() == b.keys()
+        for k in a:
+            assert a[k] == pytest.approx(b[k], rel=1e-5, abs=1e-6), k
+
+
+def test_csro_bf16_runs_the_context_networks_in_bf16_and_the_actor_critic_in_float32(tmp_path, point_data):
+    """train.amp=bf16: the encoder's and CLUB's matmuls in bf16, the actor's, Q's, V's and the dual critic's in
+    float32 (their inputs' dtype, seen by forward hooks on every Linear); the losses stay close to float32's."""
+    cfg, sampler, model, _ = _setup(tmp_path, "csro", "train.amp=bf16")
+    learner = get_learner(cfg)
+    seen = {}
+
+    def hook(name):
+        return lambda mod, args, out: seen.setdefault(name, set()).add(out.dtype)
+
+    for name in ("encoder", "club", "actor", "qf", "vf", "dual"):
+        for lin in getattr(model, name).modules():
+            if isinstance(lin, nn.Linear):
+                lin.register_forward_hook(hook(name))
+    batch = sampler.sample_torch()
+    m32 = copy.deepcopy(model)
+    update = learner.make_update(cfg, model, learner.make_optimizer(model, cfg), CPU)
+    torch.manual_seed(3)
+    parts = update(batch)[0]
+    assert seen["encoder"] == {torch.bfloat16} and seen["club"] == {torch.bfloat16}
+    assert all(seen[k] == {torch.float32} for k in ("actor", "qf", "vf", "dual"))
+    assert all(v.dtype == torch.float32 for v in parts.values())
+    cfg32 = loop.replace(cfg, **{"train.amp": "none"})
+    u32 = learner.make_update(cfg32, m32, learner.make_optimizer(m32, cfg32), CPU)
+    torch.manual_seed(3)
+    p32 = u32(batch)[0]
+    for k in ("q_loss", "v_loss", "club_loss", "focal_loss"):
+        assert float(parts[k]) == pytest.approx(float(p32[k]), rel=0.05, abs=1e-3), k

@@ -34,6 +34,7 @@ default initialisation; the actor's log-std clamped to [-20, 0] as the reference
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
@@ -62,6 +63,7 @@ from lpdt.methods.context.csro_model import (
     v_target,
 )
 from lpdt.methods.context.sac import TanhGaussianActor, TwinQ, ValueNet, soft_update
+from lpdt.utils import resolve_amp
 
 if TYPE_CHECKING:
     from lpdt.data.arrays import StateNorm
@@ -109,6 +111,14 @@ def _step(optimizer: torch.optim.Optimizer, loss: torch.Tensor, part: nn.Module)
     optimizer.step()
 
 
+def context_amp(cfg: Config, device: torch.device) -> Callable[[], Any]:
+    """A context-manager factory: bf16 autocast where ``train.amp`` resolves to bf16 on ``device``
+    (:func:`lpdt.utils.resolve_amp`), else a no-op."""
+    if resolve_amp(cfg.train.amp, device.type) == "bf16":
+        return lambda: torch.autocast(device.type, dtype=torch.bfloat16)
+    return contextlib.nullcontext
+
+
 class CSROLearner(ContextLearner):
     """CSRO: CLUB + FOCAL task encoder, BRAC (see the module docstring)."""
 
@@ -124,34 +134,55 @@ class CSROLearner(ContextLearner):
         return torch.optim.Adam(groups, lr=c.lr)
 
     def make_update(self, cfg: Config, model: nn.Module, optimizer: torch.optim.Optimizer,
-                    device: torch.device) -> Update:
+                    device: torch.device, lean: bool = True) -> Update:
+        """One CSRO update (module docstring). ``lean`` (the default) runs the actor's trunk once per update:
+        its ``(mean, log_std)`` on ``cat(s, z)`` serve the dual steps' policy actions (detached, fresh noise
+        each step, drawn in the same order) and the actor's own loss, since the actor does not change before
+        its step at the end. ``lean=False`` is the step as first written — a no-grad actor pass per dual step
+        and two more for the actor's loss — kept for ``benchmarks/csro_update.py``'s before / after and its
+        test: the same losses, up to float rounding.
+
+        Precision: where the run's ``train.amp`` is bf16 (``fast`` on a CPU with avx512_bf16, :func:`context_amp`),
+        the context networks — the encoder and CLUB, over ``meta_batch x context_batch`` rows, most of the
+        update's matmuls on Point-robot — run under bf16 autocast, their outputs (tanh-bounded) back in float32;
+        the actor-critic stays float32 (a bf16 output would quantise Q, ~-1,000 on Point-robot at reward scale
+        100, to steps of 4)."""
         c = cfg.model.csro
+        amp = context_amp(cfg, device)
 
         def update(batch: dict[str, torch.Tensor]) -> tuple[dict[str, torch.Tensor], None]:
             T, B = batch["obs"].shape[:2]
-            codes = model.codes(batch)  # [T, N, z]
+            with amp():
+                codes = model.codes(batch).float()  # [T, N, z]
             z = CSROEncoder.task_vector(codes, batch["ctx_mask"])  # [T, z]
             zt = expand_task(z.detach(), B)  # [T, B, z]
             x = torch.cat([batch["obs"], zt], -1).reshape(T * B, -1)
             x2 = torch.cat([batch["next_obs"], zt], -1).reshape(T * B, -1)
             a = batch["act"].reshape(T * B, -1)
             r, d = batch["rew"].reshape(T * B, 1), batch["done"].reshape(T * B, 1)
+            if lean:
+                mean, log_std = model.actor.params(x)  # [TB, act] each: the update's one trunk pass
             # 2. the dual-KL critic, then the divergence of the policy's actions (gradient into the actor)
             dual_loss = x.new_zeros(())
             if c.brac:
                 for _ in range(c.dual_steps):
                     with torch.no_grad():
-                        a_pi, _ = model.actor(x)
+                        a_pi, _ = model.actor.sample(mean.detach(), log_std.detach()) if lean else model.actor(x)
                     dual_loss = dual_critic_loss(model.dual, x, a, a_pi, c.gp_weight)
                     _step(optimizer, dual_loss, model.dual)
-            a_new, log_pi = model.actor(x)
-            mean, log_std = model.actor.params(x)
+            if lean:
+                a_new, log_pi = model.actor.sample(mean, log_std)
+            else:
+                a_new, log_pi = model.actor(x)
+                mean, log_std = model.actor.params(x)
             div = dual_divergence(model.dual, x, a, a_new) if c.brac else None
             # 3. CLUB's fit, 4. the encoder
             sa = torch.cat([batch["ctx_obs"], batch["ctx_act"]], -1)  # [T, N, obs + act]
-            club_loss = c.club_fit_weight * model.club.nll_loss(sa, codes.detach(), batch["ctx_mask"])
+            with amp():
+                club_loss = c.club_fit_weight * model.club.nll_loss(sa, codes.detach(), batch["ctx_mask"]).float()
             _step(optimizer, club_loss, model.club)
-            mi = model.club.upper_bound(sa, codes, batch["ctx_mask"])
+            with amp():
+                mi = model.club.upper_bound(sa, codes, batch["ctx_mask"]).float()
             focal = distance_metric_loss(z, batch["task"])
             _step(optimizer, c.club_weight * mi + c.focal_weight * focal, model.encoder)
             # 5. Q, V, the actor

@@ -162,9 +162,11 @@ class CLUB(nn.Module):
         over dims where CLUB's code sums and halves). ``detach_q``: q is a fixed critic here (the reference
         detaches its output); gradients reach ``z`` only.
         """
-        mu, var = self.gaussian(x)
         if detach_q:
-            mu, var = mu.detach(), var.detach()
+            with torch.no_grad():  # q is a fixed critic here: no graph through it
+                mu, var = self.gaussian(x)
+        else:
+            mu, var = self.gaussian(x)
         if mask is None:
             zbar = z.mean(dim=-2, keepdim=True)  # [..., 1, z]
             spread = ((z - zbar) ** 2).mean(dim=-2, keepdim=True)  # mean_j (z_j - zbar)^2

@@ -117,7 +117,12 @@ class TanhGaussianActor(nn.Module):
 
         ``log_prob = Σ_i [log N(u_i; mean_i, std_i) - log(1 - tanh(u_i)^2) - log scale_i]``.
         """
-        mean, log_std = self.params(x)
+        return self.sample(*self.params(x), deterministic=deterministic)
+
+    def sample(self, mean: torch.Tensor, log_std: torch.Tensor,
+               deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`forward` from given :meth:`params` (one trunk pass shared by several draws): ``action [..., act]``,
+        ``log_prob [..., 1]``; each call draws its own noise (``torch.randn_like``)."""
         eps = torch.zeros_like(mean) if deterministic else torch.randn_like(mean)
         u = mean + log_std.exp() * eps  # [..., act]: the reparameterised pre-tanh sample
         log_normal = -0.5 * eps.pow(2) - log_std - 0.5 * LOG_2PI  # log N(u; mean, std), per dim
