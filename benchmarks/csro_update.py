@@ -35,6 +35,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from roofline import cpu_info  # noqa: E402
 
 from lpdt.config import make_config, replace  # noqa: E402
 from lpdt.data.storage import Episode  # noqa: E402
@@ -42,7 +43,6 @@ from lpdt.envs import get_family  # noqa: E402
 from lpdt.registry import get_learner  # noqa: E402
 from lpdt.train import loop  # noqa: E402
 from lpdt.utils import atomic_write_json, cpu_has_fast_bf16  # noqa: E402
-from roofline import cpu_info  # noqa: E402
 
 
 def synthetic(family: str, n_eps: int) -> dict[int, list[Episode]]:
