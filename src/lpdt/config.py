@@ -41,6 +41,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "collect.executor": ("process", "serial", "ray"),
     "collect.qualities": ("medium", "expert", "mixed", "replay"),
     "collect.replay": ("last", "all"),
+    "train.amp_attention": ("autocast", "fp32"),
     "collect.matmul_precision": ("highest", "high", "medium"),
     "model.prompt_embed": ("learned", "text"),
     "model.reg": ("none", "classifier", "infonce"),
@@ -495,6 +496,12 @@ class TrainConfig(_Checked):
     emulated and ~20x slower), ``bf16`` or ``none``. The precision a run's steps use is decided when it starts,
     recorded in run.json (``amp``) and kept when it is resumed, on any machine (sequence models: the whole step;
     CSRO: its context encoder and CLUB only, its actor-critic stays float32; CORRO trains in float32)."""
+    amp_attention: str = "autocast"
+    """Precision of the sequence models' attention under bf16 autocast: ``autocast`` (bf16, as autocast runs
+    ``scaled_dot_product_attention``; the runs before this option) or ``fp32`` (float32 inside the bf16 step:
+    on a CPU torch's bf16 attention backward is several times slower than its float32 one, so this is faster
+    and more precise; ``lpdt.models.attention``, ``benchmarks/attention_precision.py``). No effect without
+    bf16 autocast."""
     compile: bool = False
     """Wrap the model in ``torch.compile``."""
     eval_every: int = 0
@@ -840,6 +847,7 @@ LEGACY_VALUES: dict[str, Any] = {
     "model.backbone.final_norm": "keep",
     "model.backbone.lm_dropout": None,
     "train.holdout": 0,
+    "train.amp_attention": "autocast",
     "eval.tasks": "test",
 }
 """Options added after runs were made (any depth: ``model.backbone.final_norm``), with the value that

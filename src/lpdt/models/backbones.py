@@ -43,6 +43,7 @@ from torch import Tensor, nn
 
 from lpdt.config import BackboneConfig
 from lpdt.errors import ConfigError, DataError, MissingDependency
+from lpdt.models import attention
 
 SMOLLM2_GGUF = "SmolLM2-135M-Instruct.Q4_1.gguf"
 SHORT_NAMES: dict[str, str] = {"gpt2": "gpt2", "qwen2.5-0.5b": "Qwen/Qwen2.5-0.5B", "smollm2-135m": ""}
@@ -473,8 +474,10 @@ def _build_pretrained(cfg: BackboneConfig) -> Backbone:
 def build_backbone(cfg: BackboneConfig) -> Backbone:
     """Build the backbone ``cfg`` describes (deterministic: same cfg -> same parameters).
 
-    Starts in training mode (dropout on), like any ``nn.Module``.
+    Starts in training mode (dropout on), like any ``nn.Module``. Its attention is transformers' ``sdpa``, through
+    :func:`lpdt.models.attention.sdpa` (the same function unless ``train.amp_attention=fp32`` asks otherwise).
     """
+    attention.install()
     if cfg.kind == "scratch":
         return _build_scratch(cfg)
     return _build_pretrained(cfg)

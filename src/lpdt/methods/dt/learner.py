@@ -29,6 +29,7 @@ from lpdt.methods.dt.prompt_dt import PromptDT
 from lpdt.methods.dt.prompt_selection import draw_candidates, select_prompts
 from lpdt.methods.dt.reinformer import PromptReinformer
 from lpdt.methods.dt.sampler import PromptBatchSampler
+from lpdt.models.attention import attention_fp32
 from lpdt.registry import get_learner
 from lpdt.utils import resolve_amp
 
@@ -92,14 +93,15 @@ def train_step(
     cfg: Config, fwd: Any, batch: dict[str, torch.Tensor], optimizer: torch.optim.Optimizer,
     trainable: list[torch.nn.Parameter], device: torch.device,
 ) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
-    """One optimiser step on ``batch`` (forward under ``train.amp``, loss, backward, clipping, AdamW).
+    """One optimiser step on ``batch`` (forward under ``train.amp`` and ``train.amp_attention``, loss, backward,
+    clipping, AdamW).
 
     ``fwd`` is the model or its ``torch.compile`` wrapper. Returns the loss parts and the gradient
     norm as detached 0-d tensors: nothing here waits for the device (the caller converts them when
     it logs). The learning-rate schedule is the caller's.
     """
     ctx = _autocast(cfg, device)
-    with ctx if ctx is not None else contextlib.nullcontext():
+    with ctx if ctx is not None else contextlib.nullcontext(), attention_fp32(cfg.train.amp_attention == "fp32"):
         out = fwd(batch)
     out = {k: v.float() for k, v in out.items()}  # the loss in float32 (autocast: bf16 outputs)
     loss, parts = total_loss(out, batch, cfg.model, as_tensors=True)
