@@ -97,6 +97,12 @@ def resolve_amp(amp: str, device_type: str) -> str:
     raise ConfigError(f"train.amp={amp!r} is not one of auto, fast, bf16, none")
 
 
+def bf16_autocast(amp: str, device_type: str) -> torch.autocast | None:
+    """bf16 autocast where ``train.amp=amp`` resolves to bf16 on ``device_type`` (:func:`resolve_amp`), else None:
+    the one rule every learner's training step follows (a fresh object per use)."""
+    return torch.autocast(device_type, dtype=torch.bfloat16) if resolve_amp(amp, device_type) == "bf16" else None
+
+
 def device_name(device: torch.device | str) -> str:
     """``cpu``, or ``cuda:0 (NVIDIA H100 80GB HBM3)``: the device and, for a GPU, its model (for reports)."""
     dev = torch.device(device)

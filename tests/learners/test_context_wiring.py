@@ -1,4 +1,4 @@
-"""CORRO's and CSRO's updates, wired as their methods say (issue 55, item 1).
+"""CORRO's and CSRO's updates, wired as their methods say.
 
 Each test pins one connection inside a learner's update or test protocol — what enters each network against the
 batch (spies), loss values computed by hand through ``make_update`` with constant networks, the direction of one

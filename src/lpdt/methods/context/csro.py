@@ -63,7 +63,7 @@ from lpdt.methods.context.csro_model import (
     v_target,
 )
 from lpdt.methods.context.sac import TanhGaussianActor, TwinQ, ValueNet, soft_update
-from lpdt.utils import resolve_amp
+from lpdt.utils import bf16_autocast
 
 if TYPE_CHECKING:
     from lpdt.data.arrays import StateNorm
@@ -112,10 +112,10 @@ def _step(optimizer: torch.optim.Optimizer, loss: torch.Tensor, part: nn.Module)
 
 
 def context_amp(cfg: Config, device: torch.device) -> Callable[[], Any]:
-    """A context-manager factory: bf16 autocast where ``train.amp`` resolves to bf16 on ``device``
-    (:func:`lpdt.utils.resolve_amp`), else a no-op."""
-    if resolve_amp(cfg.train.amp, device.type) == "bf16":
-        return lambda: torch.autocast(device.type, dtype=torch.bfloat16)
+    """A context-manager factory: :func:`lpdt.utils.bf16_autocast` (the rule every learner's step follows), else
+    a no-op."""
+    if bf16_autocast(cfg.train.amp, device.type) is not None:
+        return lambda: bf16_autocast(cfg.train.amp, device.type)
     return contextlib.nullcontext
 
 

@@ -31,7 +31,7 @@ from lpdt.methods.dt.reinformer import PromptReinformer
 from lpdt.methods.dt.sampler import PromptBatchSampler
 from lpdt.models.attention import attention_fp32
 from lpdt.registry import get_learner
-from lpdt.utils import resolve_amp
+from lpdt.utils import bf16_autocast
 
 if TYPE_CHECKING:
     from lpdt.data.storage import Episode
@@ -85,8 +85,7 @@ def warmup_schedule(optimizer: torch.optim.Optimizer, warmup_steps: int) -> torc
 def _autocast(cfg: Config, device: torch.device) -> torch.autocast | None:
     """bf16 autocast where ``train.amp`` resolves to bf16 on ``device`` (the loop passes a run's recorded
     precision as ``bf16`` / ``none``), else None."""
-    use = resolve_amp(cfg.train.amp, device.type) == "bf16"
-    return torch.autocast(device.type, dtype=torch.bfloat16) if use else None
+    return bf16_autocast(cfg.train.amp, device.type)
 
 
 def train_step(
