@@ -64,11 +64,12 @@ def test_context_sampler_draws_distinct_tasks_and_their_own_transitions():
     np.testing.assert_array_equal(s.sample()["obs"], again["obs"])
 
 
-@pytest.mark.parametrize("variant", ["corro", "csro"])
-def test_train_then_load_gives_identical_actions_and_eval_runs(tmp_path, point_data, variant):
+@pytest.mark.parametrize(("variant", "extra"),
+                         [("corro", ()), ("csro", ()), ("corro", ("model.corro.codes=standardised",))])
+def test_train_then_load_gives_identical_actions_and_eval_runs(tmp_path, point_data, variant, extra):
     from lpdt.eval.evaluate import evaluate_model
 
-    cfg = _cfg(tmp_path, variant)
+    cfg = _cfg(tmp_path, variant, *extra)
     run, model = loop.fit(cfg, progress=False)
     model.eval()
     recs = loop.read_metrics(run / "metrics.jsonl")
@@ -77,6 +78,8 @@ def test_train_then_load_gives_identical_actions_and_eval_runs(tmp_path, point_d
     params = json.loads((run / "params.json").read_text())
     assert params["transformer_trainable"] == 0 and params["trainable"] > 0 and params["actor"] > 0
     reloaded, saved_cfg, info = load_run(run)
+    if extra:  # the code statistics travel with the checkpoint
+        assert torch.equal(reloaded.code_std, model.code_std) and not torch.equal(model.code_std, torch.ones(5))
     ctx = [context_of([point_data[1][t][0]]) for t in (45, 46)]
     obs = np.random.default_rng(0).normal(0, 0.5, (2, 2)).astype(np.float32)
     acts = []

@@ -139,6 +139,37 @@ def test_corro_task_vector_ignores_the_padding_of_shorter_contexts(tmp_path, poi
     torch.testing.assert_close(z[1], alone[1])
 
 
+def test_corro_standardised_codes_are_scaled_by_the_training_tasks_mean_codes(tmp_path, point_data):
+    """codes=standardised: after the stages, the training tasks' mean codes (each task's transitions through the
+    frozen encoder, averaged) standardised by the model's code_mean / code_std have mean 0 and std 1 in every
+    dimension; the task vector is the aggregate of the standardised codes; a second prepare (a resume) sets the
+    same statistics. codes=unit (the default) has no such buffers: its checkpoints are the ones before the option."""
+    cfg = _cfg(tmp_path, "corro", "model.corro.codes=standardised", "model.corro.negatives=reward")
+    learner = get_learner(cfg)
+    sampler, info = loop.make_sampler(cfg)
+    model = learner.build_model(cfg, info)
+    run = tmp_path / "run"
+    run.mkdir()
+    learner.prepare(cfg, model, sampler, run, CPU, progress=False)
+    with torch.no_grad():
+        means = torch.stack([model.encoder(*(torch.from_numpy(d[k]) for k in ("obs", "act", "rew", "next_obs")))
+                             .mean(0) for d in sampler.table.data])  # [n_tasks, z]
+    scaled = (means - model.code_mean) / model.code_std
+    assert float(model.code_std.min()) < 0.5  # unit codes vary little between tasks: the scale is not 1
+    torch.testing.assert_close(scaled.mean(0), torch.zeros(means.shape[1]), atol=1e-5, rtol=0)
+    torch.testing.assert_close(scaled.std(0, unbiased=False), torch.ones(means.shape[1]), atol=1e-4, rtol=0)
+    batch = sampler.sample_torch()
+    with torch.no_grad():
+        codes = model.encoder(batch["ctx_obs"], batch["ctx_act"], batch["ctx_rew"], batch["ctx_next_obs"])
+        want = model.aggregator((codes - model.code_mean) / model.code_std, batch["ctx_mask"])
+        torch.testing.assert_close(model.task_vector(batch), want)
+    again = learner.build_model(cfg, info)
+    learner.prepare(cfg, again, sampler, run, CPU, progress=False)
+    assert torch.equal(again.code_mean, model.code_mean) and torch.equal(again.code_std, model.code_std)
+    plain = learner.build_model(_cfg(tmp_path, "corro"), info)
+    assert not any(k.startswith("code_") for k in plain.state_dict())
+
+
 # ---------------------------------------------------------------------------------------------------------- CSRO
 
 

@@ -17,6 +17,9 @@ from lpdt.errors import ConfigError
 ACTION_UNITS = ("unit", "env")
 """Values of ``actions`` (:class:`lpdt.methods.context.common.ActionMap`, which checks the same tuple)."""
 
+CODE_SCALES = ("unit", "standardised")
+"""Values of ``model.corro.codes``."""
+
 _COMMON_RANGES: dict[str, str] = {**{k: ">=1" for k in ("z_dim", "hidden", "meta_batch", "batch_size")},
                                   "lr": ">0", "gamma": "[0,1]", "tau": "(0,1]"}
 """Ranges of the actor-critic fields both sections have."""
@@ -28,8 +31,9 @@ class CORROConfig(Options, section="corro"):
     an attention aggregator and SAC on ``cat(state, task vector)``; defaults are PKU-RL/CORRO's (docs/fidelity.md).
     The offline-RL stage runs ``train.steps`` updates (the reference: 1000 iterations x 200 = 200k)."""
 
-    CHOICES: ClassVar[dict[str, tuple[str, ...]]] = {"negatives": ("generative", "reward"), "actions": ACTION_UNITS}
-    LEGACY: ClassVar[dict[str, Any]] = {"actions": "env"}
+    CHOICES: ClassVar[dict[str, tuple[str, ...]]] = {"negatives": ("generative", "reward"), "actions": ACTION_UNITS,
+                                                      "codes": CODE_SCALES}
+    LEGACY: ClassVar[dict[str, Any]] = {"actions": "env", "codes": "unit"}
     RANGES: ClassVar[dict[str, str]] = {
         **_COMMON_RANGES,
         **{k: ">=1" for k in ("encoder_hidden", "cvae_hidden", "cvae_latent", "cvae_steps", "cvae_batch_size",
@@ -43,6 +47,13 @@ class CORROConfig(Options, section="corro"):
     ``env`` — the env's own units (the runs made before this option). The same on a [-1, 1] box (MuJoCo)."""
     z_dim: int = 5
     """Size of a transition's code and of the task vector."""
+    codes: str = "unit"
+    """How the frozen encoder's codes enter the aggregator: ``unit`` — as the encoder gives them (unit vectors, the
+    reference's ``normalize_z``); ``standardised`` — each dimension shifted and scaled by the mean and the std over
+    the training tasks of the tasks' mean codes, computed once after the encoder stage and kept in the model
+    (``code_mean``, ``code_std``): the codes' task information at the scale of a task parameter. A deliberate
+    difference (docs/fidelity.md): on Point-robot's replay data the unit codes vary 0.03-0.19 a dimension from
+    task to task (the goal: 0.6) and SAC on them ends below the random policy (benchmarks/context_oracle.py)."""
     encoder_hidden: tuple[int, ...] = (64, 64)
     """Hidden widths of the transition encoder over (s, a, r, s')."""
     negatives: str = "generative"

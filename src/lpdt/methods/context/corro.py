@@ -11,7 +11,9 @@ The whole method, in the order a run trains it (reference: PKU-RL/CORRO at 210ad
    reward plus N(0, 0.5²)); then frozen;
 3. the main stage (``train.steps`` updates): SAC with twin Q and fixed α on ``cat(s, z_task)``; z_task is the
    attention aggregate of the frozen encoder's codes of one whole random episode of the task (the context);
-   the aggregator trains through the critics' TD loss only, the actor sees the inputs detached.
+   the aggregator trains through the critics' TD loss only, the actor sees the inputs detached. With
+   ``model.corro.codes=standardised`` the codes are standardised first, by statistics of the training tasks'
+   mean codes fixed after stage 2.
 
 Test time: the context is one random episode of the test task's prompt set (the few-shot information every
 lpdt method gets), encoded once; deterministic actions.
@@ -21,7 +23,7 @@ tasks only (the reference's trains on all 40 tasks, test tasks included); stage 
 steps (the reference: CVAE 100 epochs — it loads epoch 5 —, encoder 200k steps, RL 200k); every update draws
 its own meta-batch of tasks (the reference keeps one set of 16 for 200 updates); the actor's loss is taken
 against the critics before this update's step; PyTorch's default initialisation; raw (unnormalised)
-states, as the reference.
+states, as the reference; and, as an option (``codes=standardised``, off by default), standardised codes.
 """
 
 from __future__ import annotations
@@ -74,12 +76,29 @@ class CORRO(nn.Module):
         self.target_critic = TwinQ(obs_dim + c.z_dim, act_dim, c.hidden)
         self.target_critic.load_state_dict(self.critic.state_dict())
         self.target_critic.requires_grad_(False)
+        if c.codes == "standardised":  # set by the learner after the encoder stage; saved with the model
+            self.register_buffer("code_mean", torch.zeros(c.z_dim))  # [z]
+            self.register_buffer("code_std", torch.ones(c.z_dim))  # [z]
 
     def task_vector(self, batch: Mapping[str, torch.Tensor]) -> torch.Tensor:
         """Contexts ``ctx_* [T, N, ...]`` -> task vectors ``[T, z]``: frozen codes, trainable attention."""
         with torch.no_grad():
             z = self.encoder(batch["ctx_obs"], batch["ctx_act"], batch["ctx_rew"], batch["ctx_next_obs"])  # [T, N, z]
+            if self.cfg.codes == "standardised":
+                z = (z - self.code_mean) / self.code_std
         return self.aggregator(z, batch["ctx_mask"])
+
+    @torch.no_grad()
+    def set_code_scale(self, table: TransitionTable, device: torch.device) -> None:
+        """``code_mean``, ``code_std`` ``[z]``: the mean and the std over the training tasks of each task's mean
+        code (all of its transitions through the frozen encoder); a std under 1e-6 counts as 1e-6."""
+        means = []
+        for d in table.data:
+            b = to_torch({k: d[k] for k in ("obs", "act", "rew", "next_obs")}, device)
+            means.append(self.encoder(b["obs"], b["act"], b["rew"], b["next_obs"]).mean(0))  # [z]
+        m = torch.stack(means)  # [n_tasks, z]
+        self.code_mean.copy_(m.mean(0))
+        self.code_std.copy_(m.std(0, unbiased=False).clamp_min(1e-6))
 
     def parts(self) -> dict[str, nn.Module]:
         """The trained parts, for the parameter counts."""
@@ -162,6 +181,8 @@ class CORROLearner(ContextLearner):
                   c.stage_log_every, device, progress)
         for caveat in corro_caveats(cfg, read_metrics(Path(run_dir) / "metrics.jsonl")):
             print(f"warning: {run_dir}: {caveat}", file=sys.stderr, flush=True)
+        if c.codes == "standardised":
+            model.set_code_scale(table, device)
 
     def make_optimizer(self, model: nn.Module, cfg: Config) -> torch.optim.Optimizer:
         """One Adam over the actor, the critics and the aggregator (all at ``model.corro.lr``)."""
