@@ -8,6 +8,9 @@
 # (5 % of the reference's 200k; ~14 min at 11.9 updates/s); CSRO 2,000 updates (3 % of 65k) with its encoder and
 # CLUB in bf16 where the CPU has avx512_bf16 (train.amp=fast; ~0.6-0.8 s an update). train.steps is left out of a
 # run's name, so a longer budget continues the same cells where their curves (train.eval_every) still climb.
+# corro-std: CORRO with its codes standardised over the training tasks (model.corro.codes=standardised, a
+# deliberate difference from the reference: benchmarks/context_oracle.py measured the unit codes' small scale as
+# what keeps CORRO's SAC below the random policy on this data; docs/results.md).
 #   OMP_NUM_THREADS=1 lpdt sweep -c configs/sweeps/replay_point_robot_cpu.yaml --list
 #   OMP_NUM_THREADS=1 lpdt sweep -c configs/sweeps/replay_point_robot_cpu.yaml
 #   lpdt report --runs-dir results/point-robot-cpu-table1 results/point-robot-cpu-context results/replay-point-robot-cpu --table 1
@@ -32,11 +35,14 @@ methods:
   corro: [model.backbone.kind=scratch, model.variant=corro, model.reg=none, train.steps=10000, train.eval_every=1000,
           "model.corro.hidden=[64,64]", model.corro.cvae_steps=2000, model.corro.encoder_steps=20000,
           model.corro.stage_log_every=500]
+  corro-std: [model.backbone.kind=scratch, model.variant=corro, model.reg=none, train.steps=10000, train.eval_every=1000,
+              "model.corro.hidden=[64,64]", model.corro.cvae_steps=2000, model.corro.encoder_steps=20000,
+              model.corro.stage_log_every=500, model.corro.codes=standardised]
   csro: [model.backbone.kind=scratch, model.variant=csro, model.reg=none, train.steps=2000, train.eval_every=250,
          train.amp=fast, model.csro.club_weight=25, model.csro.brac=false, model.csro.reward_scale=100,
          model.csro.gamma=0.9, model.csro.context_batch=1024]
 grid:
   family: [point_robot]
   train.seed: [0, 1, 2]
-  method: [prompt-dt, lpdt-classifier, corro, csro]
+  method: [prompt-dt, lpdt-classifier, corro, corro-std, csro]
 sweep: {executor: process, workers: 2}
