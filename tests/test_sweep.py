@@ -102,9 +102,9 @@ def test_run_skip_resume_refuse(tmp_path, fake_data, monkeypatch):
     assert out[0]["state"] == "ran" and out[0]["resumed_from"] == 2 and out[1]["state"] == "skipped (done)"
     steps = [r["step"] for r in loop.read_metrics(run / "metrics.jsonl") if "loss" in r]
     assert steps == [1, 2, 3, 4]
-    # a cell whose saved config differs is refused, naming the key
-    with pytest.raises(ConfigError, match="train.steps: 4 -> 6"):
-        sw.run_sweep(sw.load_sweep(path, ["train.steps=6"]))
+    # a cell whose saved config differs is refused, naming the key (a shorter budget than it trained: another run)
+    with pytest.raises(ConfigError, match="train.steps: 4 -> 2"):
+        sw.run_sweep(sw.load_sweep(path, ["train.steps=2"]))
     # a key the saved config lacks (an option newer than the run) counts as its default: still done,
     # but refused where the cell sets it to something else
     saved_path = cells[1].run_dir / "config.yaml"
@@ -114,6 +114,37 @@ def test_run_skip_resume_refuse(tmp_path, fake_data, monkeypatch):
     assert sw.cell_state(sw.load_sweep(path).cells[1]) == "done"
     with pytest.raises(ConfigError, match="collect.rollout_noise: 1.0 -> 0.25"):
         sw.cell_state(sw.load_sweep(path, ["collect.rollout_noise=0.25"]).cells[1])
+
+
+def test_a_longer_budget_trains_a_finished_cell_on_and_evaluates_it_again(tmp_path, fake_data, monkeypatch):
+    """train.steps is not in a run's name: a sweep that asks a finished cell for more steps (and another logging
+    and evaluation cadence, which a resume may change) finds it ``stopped``, trains it on from its last
+    checkpoint — the steps before kept, not retrained — and replaces its evaluation with one of the new last step;
+    eval.steps evaluates the earlier checkpoint. The saved config then says the new budget, and the cell is done."""
+    import lpdt.eval.evaluate as ev
+    import lpdt.train.loop as loop
+
+    monkeypatch.setattr(ev, "load_prompts", fake_data.load_prompts)
+    path = write_sweep(tmp_path, grid={"method": ["prompt-dt"], "train.seed": [0]})
+    sw.run_sweep(sw.load_sweep(path))
+    [cell] = sw.load_sweep(path).cells
+    run = cell.run_dir
+    assert json.loads((run / "eval" / "last.json").read_text())["step"] == 4
+    first = [r for r in loop.read_metrics(run / "metrics.jsonl") if "loss" in r]
+    longer = ["train.steps=8", "train.log_every=2", "train.ckpt_every=4", "eval.steps=[4]"]
+    [cell] = sw.load_sweep(path, longer).cells
+    assert cell.run_dir == run and sw.cell_state(cell) == "stopped"
+    [out] = sw.run_sweep(sw.load_sweep(path, longer))
+    assert out["state"] == "ran" and out["resumed_from"] == 4
+    recs = [r for r in loop.read_metrics(run / "metrics.jsonl") if "loss" in r]
+    assert recs[: len(first)] == first  # the first budget's steps, as they were
+    assert [r["step"] for r in recs[len(first):]] == [6, 8]  # then the new cadence
+    assert json.loads((run / "eval" / "last.json").read_text())["step"] == 8
+    assert json.loads((run / "eval" / "4.json").read_text())["step"] == 4
+    assert yaml.safe_load((run / "config.yaml").read_text())["train"]["steps"] == 8
+    assert sw.cell_state(sw.load_sweep(path, longer).cells[0]) == "done"
+    with pytest.raises(ConfigError, match="train.steps: 8 -> 4"):  # and the shorter budget is now another run
+        sw.cell_state(sw.load_sweep(path).cells[0])
 
 
 def test_extends_takes_the_other_files_keys_under_its_own(tmp_path):

@@ -440,7 +440,10 @@ def cell_state(cell: Cell) -> str:
     """``done`` (evaluated), ``stopped`` (trained partly or fully, not evaluated) or ``new``.
 
     A saved config that differs from the cell's is a ConfigError naming the differences; keys the
-    saved config lacks (options newer than the run) count as their defaults (:func:`_with_defaults`).
+    saved config lacks (options newer than the run) count as their defaults (:func:`_with_defaults`). Keys a
+    resume may change (:func:`lpdt.train.loop.resume_may_change`, less ``collect.*``) are no mismatch: a run
+    saved with a shorter ``train.steps`` (not in a run's name) is ``stopped``, and :func:`run_cell` trains it on to the
+    sweep's budget and evaluates it again; a longer saved budget than the sweep's is a mismatch.
     """
     run = cell.run_dir
     saved_path = run / "config.yaml"
@@ -463,12 +466,21 @@ def cell_state(cell: Cell) -> str:
     for d in (want, have):  # a moved data or runs folder is the same experiment
         for k in PATH_KEYS:
             d.pop(k, None)
+    from lpdt.train.loop import resume_may_change
+
     diff = _differences(have, want)
-    if diff:
+    longer = int(want["train"]["steps"]) > int(have["train"]["steps"])
+    # what a resume may change (a longer train.steps, the logging and checkpoint cadence, eval.*) continues the
+    # cell under the sweep's config; anything else — a shorter budget, other data (collect.*) — is another experiment
+    hard = [d for d in diff if not resume_may_change(d.split(":")[0]) or d.startswith("collect.")
+            or (d.startswith("train.steps:") and not longer)]
+    if hard:
         raise CellMismatch(
-            f"sweep cell {run} was run with another config ({'; '.join(diff[:4])}); to run this config, give the "
+            f"sweep cell {run} was run with another config ({'; '.join(hard[:4])}); to run this config, give the "
             "sweep another name (or move that folder away)"
         )
+    if longer:  # trained (and evaluated) for a shorter budget: the sweep trains it on
+        return "stopped"
     ev = run / "eval" / f"{cell.config.eval.checkpoint}.json"
     learner = registry.get_learner(cell.config)  # eval.steps: done when each of those checkpoints is evaluated too
     ecfgs = [dataclasses.replace(cell.config.eval, checkpoint=str(s)) for s in cell.config.eval.steps]
@@ -663,10 +675,13 @@ def run_cell(config: dict[str, Any], progress: Any = None) -> dict[str, Any]:
         train(cfg, resume=(run / "config.yaml").is_file(), progress="lines")
     train_s = time.perf_counter() - tic
     own = run / "eval" / f"{result_label(cfg, cfg.eval)}.json"
-    if not own.is_file():
+    res = json.loads(own.read_text()) if own.is_file() else None
+    if res is not None and int(res.get("step", cfg.train.steps)) < cfg.train.steps:  # before a longer budget
+        res = None  # (eval.steps keeps the earlier steps' evaluations, from their checkpoints)
+    if res is None:
         print(f"{cfg.name}: evaluating ({len(cfg.eval.seeds)} seeds x {cfg.eval.episodes} episodes a task)",
               flush=True)
-    res = json.loads(own.read_text()) if own.is_file() else evaluate_run(run, cfg.eval, device=cfg.device)
+        res = evaluate_run(run, cfg.eval, device=cfg.device)
     evaluate_steps(run, cfg, device=cfg.device)  # eval.steps: the earlier checkpoints, return against budget
     return {"run": cfg.name, "mean": res["mean"], "std": res["std"], "resumed_from": steps_done,
             "train_s": train_s, "total_s": time.perf_counter() - tic, "threads": torch.get_num_threads()}

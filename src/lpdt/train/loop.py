@@ -143,7 +143,7 @@ def resume_config(run_dir: str | Path, overrides: list[str] | None = None) -> Co
     cfg = make_config(base=saved, overrides=overrides)
     if overrides:
         before, after = _flat(to_dict(make_config(base=saved))), _flat(to_dict(cfg))
-        changed = [k for k in after if after[k] != before.get(k) and not _resume_may_change(k)]
+        changed = [k for k in after if after[k] != before.get(k) and not resume_may_change(k)]
         if changed:
             what = "; ".join(f"{k}: {before.get(k)!r} -> {after[k]!r}" for k in changed[:4])
             raise ConfigError(
@@ -170,7 +170,8 @@ def resume_keys() -> tuple[str, ...]:
     return RESUME_KEYS + registry.resume_keys()
 
 
-def _resume_may_change(key: str) -> bool:
+def resume_may_change(key: str) -> bool:
+    """Whether a resume may change config key ``key`` (dotted): :func:`resume_keys`, ``eval.*``, ``collect.*``."""
     return key in resume_keys() or key.startswith(("eval.", "collect."))
 
 
@@ -319,7 +320,7 @@ def _update_saved_config(run_dir: Path, cfg: Config) -> None:
     a default, and an unchanged config is not rewritten."""
     raw = runs.read_saved_config(run_dir)  # complete, or a DataError before anything is written
     before, after = _flat(to_dict(runs.read_run_config(run_dir))), _flat(to_dict(cfg))
-    changed = {k: v for k, v in after.items() if v != before.get(k) and _resume_may_change(k)}
+    changed = {k: v for k, v in after.items() if v != before.get(k) and resume_may_change(k)}
     if not changed:
         return
     for key, value in changed.items():
