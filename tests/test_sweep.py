@@ -356,8 +356,8 @@ def test_every_committed_run_is_a_done_cell_of_its_sweep(tmp_path, monkeypatch):
 
 
 def _restore_committed(cells, study: str = "cheetah-cpu") -> int:
-    """Copy each cell's committed config and eval file from results/<study>/ into its run folder (as
-    ``benchmarks/cheetah_study.sh`` does); returns how many cells had them."""
+    """Copy each cell's committed config and eval files (its own and those of ``eval.steps``) from
+    results/<study>/ into its run folder (as ``benchmarks/cheetah_study.sh`` does); returns how many cells had them."""
     import shutil
 
     n = 0
@@ -368,7 +368,8 @@ def _restore_committed(cells, study: str = "cheetah-cpu") -> int:
         assert (src / "eval" / "last.json").is_file(), c.run_dir.name
         (c.run_dir / "eval").mkdir(parents=True)
         shutil.copy(src / "config.yaml", c.run_dir / "config.yaml")
-        shutil.copy(src / "eval" / "last.json", c.run_dir / "eval" / "last.json")
+        for ev in (src / "eval").glob("*.json"):
+            shutil.copy(ev, c.run_dir / "eval" / ev.name)
         n += 1
     return n
 

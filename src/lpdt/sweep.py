@@ -62,7 +62,7 @@ from lpdt.config import Config, config_from_dict, load_yaml, make_config, parse_
 from lpdt.errors import ConfigError, DataError
 from lpdt.executors import EXECUTORS, run_jobs
 from lpdt.methods import METHODS
-from lpdt.runs import config_hash, read_metrics, read_run_config, read_saved_config, stage_seconds
+from lpdt.runs import config_hash, read_metrics, read_run_config, read_saved_config, resume_may_change, stage_seconds
 from lpdt.tune import TuneSpec, parse_tune, picked_overrides, read_picks, selection_overrides, setting_overrides
 
 _SPEC_KEYS = ("name", "base", "extends", "overrides", "methods", "grid", "family_overrides", "collect", "sweep",
@@ -441,7 +441,7 @@ def cell_state(cell: Cell) -> str:
 
     A saved config that differs from the cell's is a ConfigError naming the differences; keys the
     saved config lacks (options newer than the run) count as their defaults (:func:`_with_defaults`). Keys a
-    resume may change (:func:`lpdt.train.loop.resume_may_change`, less ``collect.*``) are no mismatch: a run
+    resume may change (:func:`lpdt.runs.resume_may_change`, less ``collect.*``) are no mismatch: a run
     saved with a shorter ``train.steps`` (not in a run's name) is ``stopped``, and :func:`run_cell` trains it on to the
     sweep's budget and evaluates it again; a longer saved budget than the sweep's is a mismatch.
     """
@@ -466,8 +466,6 @@ def cell_state(cell: Cell) -> str:
     for d in (want, have):  # a moved data or runs folder is the same experiment
         for k in PATH_KEYS:
             d.pop(k, None)
-    from lpdt.train.loop import resume_may_change
-
     diff = _differences(have, want)
     longer = int(want["train"]["steps"]) > int(have["train"]["steps"])
     # what a resume may change (a longer train.steps, the logging and checkpoint cadence, eval.*) continues the

@@ -29,6 +29,7 @@ import yaml
 from lpdt.config import Config, config_from_dict, legacy_values, parse_yaml, saved_run_config, to_dict
 from lpdt.errors import DataError, LpdtError
 from lpdt.registry import foreign_sections, get_learner
+from lpdt.registry import resume_keys as _registry_resume_keys
 
 if TYPE_CHECKING:
     from torch import nn
@@ -76,6 +77,26 @@ UNKNOWN_DATA = "unknown"
 _NAME_HASH_SKIP = ("name", "method", "runs_dir", "device", "collect", "eval", "train.seed", "train.steps",
                    "train.log_every", "train.ckpt_every", "train.tensorboard", "train.wandb", "train.wandb_project",
                    "train.eval_every")
+
+
+RESUME_KEYS = ("train.steps", "train.log_every", "train.ckpt_every", "train.eval_every", "train.tensorboard",
+               "train.wandb", "train.wandb_project", "train.wandb_mode", "train.compile", "device", "data_dir")
+"""Config keys an override may change when a run is resumed (besides ``eval.*`` and ``collect.*``, which
+training does not read, and the keys each method registers as its ``resume_keys``: its stages' budgets and
+logging, :func:`resume_keys`): how long it trains, how it logs, where its data lives; nothing that changes
+what the steps already taken would have been. A stage's budget is checked by its stage (it refuses once the
+main stage has begun)."""
+
+
+def resume_keys() -> tuple[str, ...]:
+    """Every key a resume may change besides ``eval.*`` and ``collect.*``: :data:`RESUME_KEYS`, then each
+    registered method's (:func:`lpdt.registry.resume_keys`)."""
+    return RESUME_KEYS + _registry_resume_keys()
+
+
+def resume_may_change(key: str) -> bool:
+    """Whether a resume may change config key ``key`` (dotted): :func:`resume_keys`, ``eval.*``, ``collect.*``."""
+    return key in resume_keys() or key.startswith(("eval.", "collect."))
 
 
 def config_hash(cfg: Config, length: int = 6) -> str:

@@ -24,7 +24,7 @@ import torch
 from torch import nn
 from tqdm.auto import tqdm
 
-from lpdt import registry, runs
+from lpdt import runs
 from lpdt.config import Config, config_from_dict, make_config, replace, saved_run_config, to_dict
 from lpdt.data.arrays import StateNorm
 from lpdt.data.storage import check_task_params, episodes_digest, load_episodes, load_prompts
@@ -33,7 +33,7 @@ from lpdt.errors import ConfigError, DataError, MissingDependency
 from lpdt.eval.evaluate import evaluate_model
 from lpdt.learners.base import BatchSampler, TrainingData
 from lpdt.registry import get_learner
-from lpdt.runs import RunInfo, read_metrics, run_name
+from lpdt.runs import RunInfo, read_metrics, resume_keys, resume_may_change, run_name
 from lpdt.runs.checkpoint import (
     checkpoint_step,
     find_checkpoint,
@@ -153,26 +153,6 @@ def resume_config(run_dir: str | Path, overrides: list[str] | None = None) -> Co
                 "collect.*"
             )
     return config_from_dict({**to_dict(cfg), "name": Path(run_dir).name, "runs_dir": str(Path(run_dir).parent)})
-
-
-RESUME_KEYS = ("train.steps", "train.log_every", "train.ckpt_every", "train.eval_every", "train.tensorboard",
-               "train.wandb", "train.wandb_project", "train.wandb_mode", "train.compile", "device", "data_dir")
-"""Config keys an override may change when a run is resumed (besides ``eval.*`` and ``collect.*``, which
-training does not read, and the keys each method registers as its ``resume_keys``: its stages' budgets and
-logging, :func:`resume_keys`): how long it trains, how it logs, where its data lives; nothing that changes
-what the steps already taken would have been. A stage's budget is checked by its stage (it refuses once the
-main stage has begun)."""
-
-
-def resume_keys() -> tuple[str, ...]:
-    """Every key a resume may change besides ``eval.*`` and ``collect.*``: :data:`RESUME_KEYS`, then each
-    registered method's (:func:`lpdt.registry.resume_keys`)."""
-    return RESUME_KEYS + registry.resume_keys()
-
-
-def resume_may_change(key: str) -> bool:
-    """Whether a resume may change config key ``key`` (dotted): :func:`resume_keys`, ``eval.*``, ``collect.*``."""
-    return key in resume_keys() or key.startswith(("eval.", "collect."))
 
 
 def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
