@@ -175,15 +175,7 @@ def encoder_arm(run: Path, cfg, fam, train_tasks: list[int], episodes: int, seed
     table = TransitionTable(
         load_episodes(cfg.data_dir, fam, cfg.train.quality, train_tasks, cfg.train.ratio), train_tasks, amap
     )
-    with torch.no_grad():
-        zbar = np.stack(
-            [
-                model.encoder(*(torch.from_numpy(table.data[i][k]) for k in ("obs", "act", "rew", "next_obs")))
-                .mean(0)
-                .numpy()
-                for i in range(len(train_tasks))
-            ]
-        )  # [n_train, z]
+    zbar = model.task_mean_codes(table, torch.device("cpu")).numpy()  # [n_train, z]
     goal = np.stack([fam.sac_task_vector(t) for t in train_tasks])  # [n_train, task]
     design = np.c_[zbar, np.ones(len(zbar))]
     pred = np.zeros_like(goal)
@@ -313,13 +305,7 @@ def main(argv: list[str] | None = None) -> int:
 
             with torch.no_grad():
                 if arm in ("zfixed", "zfixed-std"):
-                    d = table.data
-                    vectors = np.stack(
-                        [
-                            enc(*(torch.from_numpy(d[i][k]) for k in ("obs", "act", "rew", "next_obs"))).mean(0).numpy()
-                            for i in range(len(data.tasks))
-                        ]
-                    )
+                    vectors = cell_model.task_mean_codes(table, torch.device("cpu")).numpy()  # [n_train, z]
                     eval_sets = {
                         name: np.repeat(
                             np.stack([code(amap.context_to_net(context_of(src[t]))).mean(0).numpy() for t in tasks]),

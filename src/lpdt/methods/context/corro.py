@@ -89,14 +89,20 @@ class CORRO(nn.Module):
         return self.aggregator(z, batch["ctx_mask"])
 
     @torch.no_grad()
-    def set_code_scale(self, table: TransitionTable, device: torch.device) -> None:
-        """``code_mean``, ``code_std`` ``[z]``: the mean and the std over the training tasks of each task's mean
-        code (all of its transitions through the frozen encoder); a std under 1e-6 counts as 1e-6."""
+    def task_mean_codes(self, table: TransitionTable, device: torch.device) -> torch.Tensor:
+        """Each task of ``table``'s mean code, all of its transitions through the encoder (unit codes, before any
+        standardisation): ``[n_tasks, z]``."""
         means = []
         for d in table.data:
             b = to_torch({k: d[k] for k in ("obs", "act", "rew", "next_obs")}, device)
             means.append(self.encoder(b["obs"], b["act"], b["rew"], b["next_obs"]).mean(0))  # [z]
-        m = torch.stack(means)  # [n_tasks, z]
+        return torch.stack(means)
+
+    @torch.no_grad()
+    def set_code_scale(self, table: TransitionTable, device: torch.device) -> None:
+        """``code_mean``, ``code_std`` ``[z]``: the mean and the std over the training tasks of
+        :meth:`task_mean_codes`; a std under 1e-6 counts as 1e-6."""
+        m = self.task_mean_codes(table, device)  # [n_tasks, z]
         self.code_mean.copy_(m.mean(0))
         self.code_std.copy_(m.std(0, unbiased=False).clamp_min(1e-6))
 
