@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from lpdt.report.budget import budget_curve, budget_table, run_points
+from lpdt.report.budget import budget_curve, budget_table, eval_labels, run_points
 from lpdt.report.cells import build_cells
 from lpdt.report.load import load_runs
 from tests.report.helpers import LPDT_CLS, make_run
@@ -59,6 +59,25 @@ def test_budget_table_has_a_column_per_step_and_marks_the_best_per_family_and_se
     assert rows["lpdt-classifier"][3].mean == 30.0 and rows["lpdt-classifier"][3].mark == "best"
     assert rows["prompt-dt"][3].mark == "second" and rows["lpdt-classifier"][4].few  # 2 seeds at step 5,000
     assert budget_table([]) is None
+
+
+def test_a_labelled_evaluation_of_the_same_checkpoints_is_its_own_table(tmp_path: Path) -> None:
+    cells = _cells(tmp_path)
+    assert eval_labels(list(cells.values())) == []  # last_target1500.json alone is no step evaluation
+    for s, r in enumerate(sorted(tmp_path.glob("pdt_*"))):
+        (r / "eval" / "2000_target1500.json").write_text(json.dumps({"mean": 50.0 + s}))
+        (r / "eval" / "5000_other.json").write_text(json.dumps({"mean": -1.0}))
+    r0 = sorted(tmp_path.glob("pdt_*"))[0]
+    assert run_points(r0, {"mean": -7.0}, 50000, "target1500") == {2000: 50.0, 50000: 99.0}
+    assert run_points(r0, {"mean": -7.0}, 50000) == {2000: 10.0, 5000: 20.0, 50000: -7.0}  # unlabelled as before
+    assert run_points(r0, {"mean": -7.0}, 50000, "other") == {5000: -1.0}  # no last_other.json: no last point
+    assert eval_labels(list(cells.values())) == ["other", "target1500"]
+    v = budget_curve(cells["prompt-dt@1"], label="target1500")
+    assert v["step"] == [2000, 50000] and v["mean"] == pytest.approx([51.0, 99.0])
+    assert budget_curve(cells["lpdt-classifier@1"], label="target1500") is None
+    t = budget_table(list(cells.values()), reps=200, label="target1500")
+    assert "eval.label=target1500" in t.title and [r[0].text for r in t.rows] == ["prompt-dt"]
+    assert t.header[3:] == ["step 2,000", "step 50,000"] and t.rows[0][3].mean == pytest.approx(51.0)
 
 
 def test_each_method_keeps_its_colour_in_every_plot() -> None:

@@ -7,6 +7,10 @@ with at least two such points the report gives a table (one row per cell, one co
 95 % bootstrap band over seeds, one line per method) and ``loss_<family>_<setting>.png`` (the training loss
 logged in ``metrics.jsonl``, the same bands; :func:`lpdt.report.plots.budget_plots`). Those are the curves that
 say whether a gap between methods closes, flips or stays as the budget grows.
+
+The same checkpoints evaluated again under another evaluation setting (``lpdt eval RUN eval.checkpoint=STEP
+eval.target=1500 eval.label=target1500`` writes ``eval/<STEP>_target1500.json``; ``eval/last_<label>.json`` for
+the last step) make one more table per label (:func:`eval_labels`, ``budget_table(cells, label=...)``).
 """
 
 from __future__ import annotations
@@ -24,29 +28,59 @@ from lpdt.report.stats import DEFAULT_REPS, DEFAULT_SEED, bootstrap_ci, mean_std
 from lpdt.report.tables import FEW_NOTE, Entry, Table, family_key, mark_best, method_key
 
 
-def run_points(path: Path, last: dict[str, Any], steps: int) -> dict[int, float]:
+def _split(stem: str) -> tuple[str, str | None]:
+    """``"2000"`` -> ("2000", None); ``"2000_target1500"`` / ``"last_target1500"`` -> (step, label)."""
+    head, _, label = stem.partition("_")
+    return head, (label or None)
+
+
+def eval_labels(cells: Sequence[Cell]) -> list[str]:
+    """The ``eval.label`` suffixes of the cells' labelled step evaluations (``eval/<step>_<label>.json``), sorted."""
+    out: set[str] = set()
+    for c in cells:
+        for r in c.runs:
+            ev = Path(r.path) / "eval"
+            for f in ev.glob("*_*.json") if ev.is_dir() else []:
+                head, label = _split(f.stem)
+                if label and head.isdigit():
+                    out.add(label)
+    return sorted(out)
+
+
+def _mean(f: Path) -> float | None:
+    try:
+        return float(json.loads(f.read_text())["mean"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def run_points(path: Path, last: dict[str, Any], steps: int, label: str | None = None) -> dict[int, float]:
     """``{step: mean return}`` of one run: its ``eval/<step>.json`` files (full evaluations of checkpoints) and
-    its own evaluation (``last``: at the step it records, else ``train.steps``). Unreadable files are skipped."""
+    its own evaluation (``last``: at the step it records, else ``train.steps``). With ``label``, the
+    ``eval/<step>_<label>.json`` files instead and ``eval/last_<label>.json`` at the last step (none there: no
+    point there). Unreadable files are skipped."""
     out: dict[int, float] = {}
     ev = Path(path) / "eval"
     for f in ev.glob("*.json") if ev.is_dir() else []:
-        if not f.stem.isdigit():
-            continue
-        try:
-            out[int(f.stem)] = float(json.loads(f.read_text())["mean"])
-        except (OSError, ValueError, KeyError, TypeError):
-            continue
-    step = last.get("step") if isinstance(last.get("step"), int) else steps
-    out[int(step)] = float(last["mean"])
+        head, lab = _split(f.stem)
+        if head.isdigit() and lab == label and (v := _mean(f)) is not None:
+            out[int(head)] = v
+    step = int(last.get("step") if isinstance(last.get("step"), int) else steps)
+    if label is None:
+        out[step] = float(last["mean"])
+    elif (v := _mean(ev / f"last_{label}.json")) is not None:
+        out[step] = v
     return dict(sorted(out.items()))
 
 
-def budget_curve(cell: Cell, reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED) -> dict[str, list[Any]] | None:
-    """Mean, std and 95 % CI over training seeds of the return at each evaluated step; None with fewer than 2
-    steps. A step some seeds lack is shown over the seeds that have it (``n``)."""
+def budget_curve(cell: Cell, reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED,
+                 label: str | None = None) -> dict[str, list[Any]] | None:
+    """Mean, std and 95 % CI over training seeds of the return at each evaluated step (with ``label``: of that
+    label's evaluations); None with fewer than 2 steps. A step some seeds lack is shown over the seeds that have
+    it (``n``)."""
     by_step: dict[int, list[float]] = defaultdict(list)
     for r in cell.runs:
-        for s, v in run_points(r.path, r.eval, r.cfg.train.steps).items():
+        for s, v in run_points(r.path, r.eval, r.cfg.train.steps, label).items():
             by_step[s].append(v)
     if len(by_step) < 2:
         return None
@@ -57,9 +91,11 @@ def budget_curve(cell: Cell, reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED)
             "hi": [c[1] for c in cis], "n": [len(by_step[s]) for s in steps]}
 
 
-def budget_table(cells: Sequence[Cell], reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED) -> Table | None:
-    """One row per cell with a budget curve, one column per evaluated step; None when no cell has one."""
-    curves = {id(c): budget_curve(c, reps, seed) for c in cells}
+def budget_table(cells: Sequence[Cell], reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED,
+                 label: str | None = None) -> Table | None:
+    """One row per cell with a budget curve, one column per evaluated step; None when no cell has one. With
+    ``label``: the table of that label's evaluations of the same checkpoints."""
+    curves = {id(c): budget_curve(c, reps, seed, label) for c in cells}
     have = [c for c in cells if curves[id(c)] is not None]
     if not have:
         return None
@@ -78,7 +114,11 @@ def budget_table(cells: Sequence[Cell], reps: int = DEFAULT_REPS, seed: int = DE
             groups[(c.family, c.quality, c.ratio)].append(row[j])
         for es in groups.values():
             mark_best(es)
-    t = Table("Return against training budget (full evaluations of the checkpoints in eval.steps)",
+    title = "Return against training budget (full evaluations of the checkpoints in eval.steps)"
+    if label is not None:
+        title = (f"Return against training budget, eval.label={label} (the same checkpoints evaluated again: "
+                 f"eval/<step>_{label}.json)")
+    t = Table(title,
               ["method", "family", "data, ratio", *(f"step {s:,}" for s in steps)], rows,
               ["mean ± std [95% CI] over training seeds of each run's full evaluation at that step; best and "
                "second best per step among the cells of one family and data setting"])

@@ -12,7 +12,7 @@ from lpdt.config import parse_yaml
 from lpdt.errors import ConfigError, DataError
 from lpdt.report import tables as T
 from lpdt.report.aggregate import Aggregates, aggregate
-from lpdt.report.budget import budget_table
+from lpdt.report.budget import budget_table, eval_labels
 from lpdt.report.cells import Cell, build_cells
 from lpdt.report.compute import ComputeRow, compute_rows, rows_to_json
 from lpdt.report.load import Loaded, load_runs
@@ -169,6 +169,7 @@ def tables_of(rep: Report, which: str = "all") -> list[T.Table]:
         bt = budget_table(rep.cells)
         if bt is not None:
             out.append(bt)
+            out += [t for lab in eval_labels(rep.cells) if (t := budget_table(rep.cells, label=lab)) is not None]
         elif which == "budget":
             rep.notes.append("return against budget: no cell has full evaluations at two or more steps (train with "
                              "eval.steps=[...], e.g. configs/sweeps/budget_cheetah_dir_cpu.yaml)")
