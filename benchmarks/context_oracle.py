@@ -27,6 +27,12 @@ goal, Cheetah-vel's velocity, ...), so whatever the arm cannot do, no encoder ca
   evaluated with z̄ of the test task's data (``return``) and of its prompt set (``return_prompt``);
 - ``zfixed-std``: the same with each of z̄'s dimensions standardised over the training tasks (mean 0, std 1; the
   test tasks' z̄ by the same statistics): the information of ``zfixed`` at the oracle's scale;
+- ``zfixed-std-cql``: ``zfixed-std`` with CQL(H) (``--cql-weight``): is what keeps it below the oracle the
+  critic's overrating (a conservative critic removes it) or the codes' information?
+- ``readout``: the oracle's SAC on the goal as the codes can tell it: a least-squares map (with a bias) from z̄ to
+  the task vector, fitted on the training tasks; each training task gets its leave-one-task-out prediction (the
+  error a test task's prediction has), the test tasks the map fitted on all training tasks. The information the
+  codes hold, in the oracle's units and scale: where it matches ``oracle``, the codes know enough;
 - ``zcontext``: CORRO's main stage again, in this loop: the cell's frozen encoder, a fresh attention aggregator
   trained through the critic, one random episode of the task as each update's context; evaluated with one data
   episode (``return``) and one prompt episode (``return_prompt``) of the test task as the context. Where it fails
@@ -59,7 +65,9 @@ from lpdt.methods.context.sac import TanhGaussianActor, TwinQ, sac_losses, soft_
 from lpdt.runs import load_run, read_run_config
 from lpdt.train.loop import load_training_data
 
-ARMS = ("oracle", "oracle-cql", "bc", "encoder", "zfixed", "zfixed-std", "zcontext")
+ARMS = ("oracle", "oracle-cql", "bc", "encoder", "zfixed", "zfixed-std", "zfixed-std-cql", "readout", "zcontext")
+MEAN_CODE_ARMS = ("zfixed", "zfixed-std", "zfixed-std-cql", "readout")  # one fixed vector a task, from its mean code
+CQL_ARMS = ("oracle-cql", "zfixed-std-cql")
 
 
 class OraclePolicy:
@@ -208,6 +216,24 @@ def encoder_arm(run: Path, cfg, fam, train_tasks: list[int], episodes: int, seed
     return out
 
 
+def readout(codes: np.ndarray, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, object]]:
+    """Least squares ``[z, 1] @ W ≈ goal`` over the training tasks (``codes`` [n, z], ``goals`` [n, g]): each task's
+    leave-one-task-out prediction [n, g], ``W`` fitted on all [z + 1, g], and the fit's R² per goal dimension
+    (in-sample and leave-one-out)."""
+    x = np.c_[codes, np.ones(len(codes))].astype(np.float64)
+    y = goals.astype(np.float64)
+    w = np.linalg.lstsq(x, y, rcond=None)[0]
+    loo = np.stack(
+        [x[i] @ np.linalg.lstsq(np.delete(x, i, 0), np.delete(y, i, 0), rcond=None)[0] for i in range(len(x))]
+    )
+    ss = ((y - y.mean(0)) ** 2).sum(0)
+    r2 = {
+        "in_sample": (1 - ((y - x @ w) ** 2).sum(0) / ss).round(3).tolist(),
+        "leave_one_out": (1 - ((y - loo) ** 2).sum(0) / ss).round(3).tolist(),
+    }
+    return loo.astype(np.float32), w, r2
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("run", help="a trained CORRO or CSRO cell (its config.yaml and eval/last.json)")
@@ -275,7 +301,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     eval_data = (
         load_episodes(cfg.data_dir, fam, cfg.train.quality, tasks, cfg.train.ratio)
-        if any(arm in ("zfixed", "zfixed-std", "zcontext") for arm in a.arms)
+        if any(arm in (*MEAN_CODE_ARMS, "zcontext") for arm in a.arms)
         else {}
     )
     eval_prompts = load_prompts(cfg.data_dir, fam, tasks) if eval_data else {}
@@ -287,10 +313,10 @@ def main(argv: list[str] | None = None) -> int:
         extra: list[torch.nn.Parameter] = []
         vectors, in_dim = train_vec, fam.obs_dim + train_vec.shape[1]
         eval_sets = {"return": eval_vec}
-        if arm in ("zfixed", "zfixed-std", "zcontext"):
+        if arm in (*MEAN_CODE_ARMS, "zcontext"):
             cell_model, _, _ = load_run(run)
             enc = cell_model.encoder.requires_grad_(False)
-            in_dim = fam.obs_dim + int(c.z_dim)
+            in_dim = fam.obs_dim + (train_vec.shape[1] if arm == "readout" else int(c.z_dim))
 
             def code(ctx: dict[str, np.ndarray], enc=enc) -> torch.Tensor:  # [N, z] codes (net-unit actions)
                 return enc(
@@ -304,7 +330,7 @@ def main(argv: list[str] | None = None) -> int:
                 return amap.context_to_net(context_of([e]))
 
             with torch.no_grad():
-                if arm in ("zfixed", "zfixed-std"):
+                if arm in MEAN_CODE_ARMS:
                     vectors = cell_model.task_mean_codes(table, torch.device("cpu")).numpy()  # [n_train, z]
                     eval_sets = {
                         name: np.repeat(
@@ -314,10 +340,14 @@ def main(argv: list[str] | None = None) -> int:
                         )
                         for name, src in (("return", eval_data), ("return_prompt", eval_prompts))
                     }
-                    if arm == "zfixed-std":
+                    if arm in ("zfixed-std", "zfixed-std-cql"):
                         mu, sd = vectors.mean(0), vectors.std(0) + 1e-8
                         vectors = (vectors - mu) / sd
                         eval_sets = {k: (v - mu) / sd for k, v in eval_sets.items()}
+                    elif arm == "readout":
+                        vectors, w, fit = readout(vectors, train_vec)
+                        eval_sets = {k: np.c_[v, np.ones(len(v))] @ w for k, v in eval_sets.items()}
+                        results["readout"] = fit
             if arm == "zcontext":
                 from lpdt.methods.context.corro_model import AttentionAggregator
 
@@ -371,7 +401,7 @@ def main(argv: list[str] | None = None) -> int:
                     b["done"],
                     gamma=gamma,
                     alpha=alpha,
-                    cql_weight=a.cql_weight if arm == "oracle-cql" else 0.0,
+                    cql_weight=a.cql_weight if arm in CQL_ARMS else 0.0,
                 )
                 loss = out["q_loss"] + out["actor_loss"]
                 parts = {"q_loss": float(out["q_loss"].detach()), "q_mean": float(out["q_mean"])}
