@@ -1,9 +1,9 @@
-# lpdt run config: 173 keys, names 5c4343818b728a9b (a file with fewer is damaged)
+# lpdt run config: 174 keys, names e9c5472be929577c (a file with fewer is damaged)
 family: cheetah_dir
 family_tasks: ''
 data_dir: data/cpu-study
-runs_dir: runs/amp-check-cpu
-name: lpdt-classifier_cheetah_dir_expert-r0.1_9945df_s0
+runs_dir: runs/budget-cheetah-dir-cpu
+name: lpdt-classifier_cheetah_dir_expert-r0.1_9945df_s2
 method: lpdt-classifier
 device: auto
 collect:
@@ -74,6 +74,7 @@ model:
   corro:
     actions: unit
     z_dim: 5
+    codes: unit
     encoder_hidden:
     - 64
     - 64
@@ -145,7 +146,7 @@ model:
     final_norm: keep
     lm_dropout: null
     init: pretrained
-    init_seed: 0
+    init_seed: 2
     position_embeddings: false
     finetune: lora
     lora_r: 64
@@ -163,7 +164,7 @@ train:
   weight_decay: 0.0001
   warmup_steps: 200
   grad_clip: 0.25
-  seed: 0
+  seed: 2
   holdout: 0
   log_every: 50
   ckpt_every: 500
