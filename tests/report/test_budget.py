@@ -91,3 +91,23 @@ def test_each_method_keeps_its_colour_in_every_plot() -> None:
     corro, csro = method_style("corro"), method_style("csro")  # coinciding lines stay apart by marker and dash
     assert corro["marker"] != csro["marker"] and corro["linestyle"] != csro["linestyle"]
     assert method_style("prompt-dt") == method_style("prompt-dt (train.lr=0.001)")
+
+
+CSRO_OWN = ["model.backbone.kind=scratch", "model.variant=csro", "model.reg=none", "eval.csro_context=own"]
+
+
+def test_a_methods_own_file_suffix_is_not_read_as_an_eval_label(tmp_path: Path) -> None:
+    # CSRO evaluated from its own online episodes names its files <checkpoint>_own[_<label>] (its learner's
+    # result_label): "own" is no eval.label, and 2000.json (the demonstrations' context) is not this run's curve
+    r = make_run(tmp_path, "csro_0", {"45": -1.0}, *CSRO_OWN)
+    for stem, mean in {"2000_own": 1.0, "2000": 5.0, "2000_own_target1500": 2.0, "last_own_target1500": 3.0,
+                       "last_target1500": 9.0}.items():
+        (r / "eval" / f"{stem}.json").write_text(json.dumps({"mean": mean}))
+    cells = build_cells(load_runs([tmp_path]).runs, reps=200)
+    cfg = cells[0].runs[0].cfg
+    assert run_points(r, {"mean": -1.0}, 4000, cfg=cfg) == {2000: 1.0, 4000: -1.0}
+    assert run_points(r, {"mean": -1.0}, 4000, "target1500", cfg) == {2000: 2.0, 4000: 3.0}
+    assert run_points(r, {"mean": -1.0}, 4000) == {2000: 5.0, 4000: -1.0}  # without the config: the plain names
+    assert eval_labels(cells) == ["target1500"]
+    (r / "eval" / "2000_own_target1500.json").unlink()
+    assert eval_labels(cells) == []

@@ -18,20 +18,37 @@ from __future__ import annotations
 import json
 from collections import defaultdict
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from lpdt.config import Config
+from lpdt.learners import get_learner
 from lpdt.report.cells import Cell
 from lpdt.report.stats import DEFAULT_REPS, DEFAULT_SEED, bootstrap_ci, mean_std
 from lpdt.report.tables import FEW_NOTE, Entry, Table, family_key, mark_best, method_key
 
 
-def _split(stem: str) -> tuple[str, str | None]:
-    """``"2000"`` -> ("2000", None); ``"2000_target1500"`` / ``"last_target1500"`` -> (step, label)."""
-    head, _, label = stem.partition("_")
-    return head, (label or None)
+def _parse(stem: str, cfg: Config | None) -> tuple[int, str | None] | None:
+    """A step evaluation's file name -> (step, ``eval.label`` or None); None for any other file. The run's learner
+    names its files (:meth:`~lpdt.learners.base.Learner.result_label`: ``2000``, ``2000_own`` for an evaluation
+    from its own online episodes, ``2000_target1500`` for a labelled one), so a method's suffix is never read as a
+    label; without ``cfg`` the plain names (``<step>[_<label>]``)."""
+    head = stem.partition("_")[0]
+    if not head.isdigit():
+        return None
+    base = head if cfg is None else get_learner(cfg).result_label(cfg, replace(cfg.eval, checkpoint=head, label=""))
+    if stem == base:
+        return int(head), None
+    return (int(head), stem[len(base) + 1:]) if stem.startswith(base + "_") else None
+
+
+def _last_name(cfg: Config | None, label: str) -> str:
+    """The file name of the last step's evaluation under ``label`` (``last_<label>``, ``last_own_<label>``)."""
+    return f"last_{label}" if cfg is None else get_learner(cfg).result_label(
+        cfg, replace(cfg.eval, checkpoint="last", label=label))
 
 
 def eval_labels(cells: Sequence[Cell]) -> list[str]:
@@ -41,9 +58,8 @@ def eval_labels(cells: Sequence[Cell]) -> list[str]:
         for r in c.runs:
             ev = Path(r.path) / "eval"
             for f in ev.glob("*_*.json") if ev.is_dir() else []:
-                head, label = _split(f.stem)
-                if label and head.isdigit():
-                    out.add(label)
+                if (got := _parse(f.stem, r.cfg)) is not None and got[1]:
+                    out.add(got[1])
     return sorted(out)
 
 
@@ -54,21 +70,23 @@ def _mean(f: Path) -> float | None:
         return None
 
 
-def run_points(path: Path, last: dict[str, Any], steps: int, label: str | None = None) -> dict[int, float]:
+def run_points(path: Path, last: dict[str, Any], steps: int, label: str | None = None,
+               cfg: Config | None = None) -> dict[int, float]:
     """``{step: mean return}`` of one run: its ``eval/<step>.json`` files (full evaluations of checkpoints) and
     its own evaluation (``last``: at the step it records, else ``train.steps``). With ``label``, the
     ``eval/<step>_<label>.json`` files instead and ``eval/last_<label>.json`` at the last step (none there: no
-    point there). Unreadable files are skipped."""
+    point there). ``cfg`` (the run's config) names the files as its learner does (:func:`_parse`). Unreadable
+    files are skipped."""
     out: dict[int, float] = {}
     ev = Path(path) / "eval"
     for f in ev.glob("*.json") if ev.is_dir() else []:
-        head, lab = _split(f.stem)
-        if head.isdigit() and lab == label and (v := _mean(f)) is not None:
-            out[int(head)] = v
+        got = _parse(f.stem, cfg)
+        if got is not None and got[1] == label and (v := _mean(f)) is not None:
+            out[got[0]] = v
     step = int(last.get("step") if isinstance(last.get("step"), int) else steps)
     if label is None:
         out[step] = float(last["mean"])
-    elif (v := _mean(ev / f"last_{label}.json")) is not None:
+    elif (v := _mean(ev / f"{_last_name(cfg, label)}.json")) is not None:
         out[step] = v
     return dict(sorted(out.items()))
 
@@ -80,7 +98,7 @@ def budget_curve(cell: Cell, reps: int = DEFAULT_REPS, seed: int = DEFAULT_SEED,
     it (``n``)."""
     by_step: dict[int, list[float]] = defaultdict(list)
     for r in cell.runs:
-        for s, v in run_points(r.path, r.eval, r.cfg.train.steps, label).items():
+        for s, v in run_points(r.path, r.eval, r.cfg.train.steps, label, r.cfg).items():
             by_step[s].append(v)
     if len(by_step) < 2:
         return None
