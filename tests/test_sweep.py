@@ -45,6 +45,50 @@ def test_grid_names_and_precedence(tmp_path):
     assert len(stems) == 2
 
 
+def test_cell_threads_follow_sweep_threads_then_omp_num_threads_then_the_cores_per_cell(tmp_path, monkeypatch):
+    """Two one-thread sweeps side by side on 2 cores: a pool whose last cell runs alone must not take both
+    cores (it did: cpu_count // 1 overrode OMP_NUM_THREADS=1 and the two cells ran 4 threads on 2 cores)."""
+    import os
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 8)
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    opts = sw.SweepOptions
+    assert sw.cell_threads(opts(executor="process", workers=2), 2) == 4  # the cores shared among the cells
+    assert sw.cell_threads(opts(executor="process", workers=2), 1) == 8  # one cell left: all of them
+    assert sw.cell_threads(opts(executor="ray"), 1) == 1 and sw.cell_threads(opts(executor="serial"), 1) is None
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    assert sw.cell_threads(opts(executor="process", workers=2), 1) == 1  # the user's setting wins
+    assert sw.cell_threads(opts(executor="serial"), 1) == 1 and sw.cell_threads(opts(executor="ray"), 1) == 1
+    assert sw.cell_threads(opts(executor="process", workers=2, threads=3), 1) == 3  # sweep.threads over both
+    monkeypatch.setenv("OMP_NUM_THREADS", "junk")
+    assert sw.cell_threads(opts(executor="process", workers=2), 2) == 4
+    s = sw.load_sweep(write_sweep(tmp_path), ["sweep.threads=2"])
+    assert s.options.threads == 2
+    for bad in ("sweep.threads=-1", "sweep.threads=1.5"):
+        with pytest.raises(ConfigError, match="sweep.threads"):
+            sw.load_sweep(write_sweep(tmp_path), [bad])
+
+
+def test_a_serial_sweep_sets_the_threads_it_is_given_and_the_pool_passes_them_to_its_workers(tmp_path,
+                                                                                            monkeypatch):
+    import torch
+
+    seen: dict[str, object] = {}
+    monkeypatch.setattr(sw, "run_jobs", lambda fn, jobs, ex, w, on_result=None, initializer=None, **k:
+                        seen.update(initializer=initializer, threads=torch.get_num_threads()))
+    monkeypatch.setattr(sw, "cell_state", lambda c: "new")
+    before = torch.get_num_threads()
+    try:
+        sw.run_sweep(sw.load_sweep(write_sweep(tmp_path), ["sweep.threads=1"]), progress=False)
+        assert seen["threads"] == 1 and seen["initializer"] is None  # serial: set in this process
+        torch.set_num_threads(before)
+        sw.run_sweep(sw.load_sweep(write_sweep(tmp_path), ["sweep.executor=process", "sweep.workers=2",
+                                                           "sweep.threads=3"]), progress=False)
+        assert seen["threads"] == before and seen["initializer"].args == (3,)  # the workers set it, not this one
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_precedence_when_the_layers_set_the_same_key(tmp_path):
     """overrides < family_overrides < the method's overrides < the grid < the command line, key by key."""
     spec = write_sweep(
@@ -466,6 +510,7 @@ def test_sweep_runs_its_cells_in_a_process_pool_with_a_share_of_the_cores_each(t
 
     _cells_on_fake_data(monkeypatch)
     monkeypatch.setattr(os, "cpu_count", lambda: 6)
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)  # (set, it would be each cell's threads)
     path = write_sweep(tmp_path, overrides=corro_cells(tmp_path),
                        grid={"method": ["corro"], "train.seed": [0, 1]},
                        sweep={"executor": "process", "workers": 2})

@@ -204,7 +204,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "mismatch). data_dir= and runs_dir= move where cells read data and write runs, without "
                        "renaming a cell. A sweep file with include: [A.yaml, ...] is a sweep of other sweeps' "
                        "cells, each in its own study's folder (configs/sweeps/table1_cpu.yaml). "
-                       "sweep.executor=process|serial|ray, sweep.workers=N, "
+                       "sweep.executor=process|serial|ray, sweep.workers=N, sweep.threads=N (torch threads a cell; "
+                       "default OMP_NUM_THREADS, else the cores shared among the cells at once), "
                        "sweep.ray_address=ADDR set how cells run, sweep.only=KEY=VALUE[|VALUE][,KEY=VALUE] runs "
                        "(or --lists) just the matching cells; other KEY=VALUE apply to every cell. "
                        "Sweep files: configs/sweeps/.", epilog=keys_help("sweep"),

@@ -70,7 +70,7 @@ _SPEC_KEYS = ("name", "base", "extends", "overrides", "methods", "grid", "family
 _CELL_KEYS = ("base", "overrides", "methods", "grid", "family_overrides", "tune", "tuned")
 """What makes cells; a sweep of other sweeps (``include``) takes none of them (``collect: false`` it may take:
 then none of its cells collects)."""
-_SWEEP_KEYS = ("executor", "workers", "ray_address", "only")
+_SWEEP_KEYS = ("executor", "workers", "threads", "ray_address", "only")
 PATH_KEYS = ("data_dir", "runs_dir")
 """Where a cell's data and run live: not part of what the cell is (its saved config may differ in them)."""
 
@@ -83,6 +83,10 @@ class SweepOptions:
     """``process`` (a local pool of ``workers`` processes), ``serial`` (this process) or ``ray``."""
     workers: int = 1
     """Cells run at once (process pool size; Ray runs as many as the cluster's CPUs allow)."""
+    threads: int = 0
+    """Torch threads per cell. 0: ``OMP_NUM_THREADS`` when it is set, else the machine's cores shared among the
+    cells that run at once (``executor=ray``: 1; ``serial``: torch's default). Set it (or ``OMP_NUM_THREADS``)
+    when other jobs share the machine: a pool whose last cell runs alone would otherwise take every core."""
     ray_address: str | None = None
     """``executor=ray``: the cluster to join (``auto``, ``ray://host:10001``); None starts a local one."""
     only: str | None = None
@@ -152,6 +156,9 @@ def _options(d: dict[str, Any]) -> SweepOptions:
         raise ConfigError(f"sweep.executor={opts.executor!r} is not one of {', '.join(EXECUTORS)}")
     if not isinstance(opts.workers, int) or opts.workers < 1:
         raise ConfigError(f"sweep.workers={opts.workers!r} must be an integer >= 1")
+    if not isinstance(opts.threads, int) or isinstance(opts.threads, bool) or opts.threads < 0:
+        raise ConfigError(f"sweep.threads={opts.threads!r} must be an integer >= 0 (0: OMP_NUM_THREADS, else the "
+                          "cores shared among the cells that run at once)")
     if opts.only is not None:
         _parse_only(opts.only)
     return opts
@@ -685,6 +692,22 @@ def run_cell(config: dict[str, Any], progress: Any = None) -> dict[str, Any]:
             "train_s": train_s, "total_s": time.perf_counter() - tic, "threads": torch.get_num_threads()}
 
 
+def cell_threads(o: SweepOptions, parallel: int) -> int | None:
+    """Torch threads for each of ``parallel`` cells run at once: ``sweep.threads``, else ``OMP_NUM_THREADS``
+    (what a user who sets it means, though a pool worker's torch would be told otherwise), else the cores shared
+    among the cells (Ray: 1, one CPU a task). None: leave torch's default (a serial sweep without either)."""
+    if o.threads:
+        return o.threads
+    env = os.environ.get("OMP_NUM_THREADS", "").strip()
+    if o.executor != "ray" and env.isdigit() and int(env) > 0:
+        return int(env)
+    if o.executor == "ray":
+        return 1
+    if o.executor == "serial":
+        return None
+    return max(1, (os.cpu_count() or 1) // max(1, parallel))
+
+
 def _worker_setup(threads: int = 1) -> None:
     """Cells in pool/Ray workers: a share of the cores each, so parallel cells do not oversubscribe."""
     import torch
@@ -727,9 +750,11 @@ def run_sweep(sweep: Sweep, progress: bool = True) -> list[dict[str, Any]]:
               f"(train {res['train_s']:.0f} s{resumed})", flush=True)
 
     o = sweep.options
-    threads = 1 if o.executor == "ray" else max(1, (os.cpu_count() or 1) // max(1, min(o.workers, len(todo) or 1)))
+    threads = cell_threads(o, min(o.workers, len(todo) or 1))
+    if o.executor == "serial" and threads is not None:
+        _worker_setup(threads)  # the cells run in this process
     run_jobs(run_cell, [(to_dict(c.config),) for c in todo], o.executor, o.workers, on_result=on_result,
-             initializer=None if o.executor == "serial" else partial(_worker_setup, threads),
+             initializer=None if o.executor == "serial" else partial(_worker_setup, threads or 1),
              ray_address=o.ray_address)
     out = []
     for c in sweep.cells:

@@ -147,6 +147,18 @@ def test_resume_continues_the_same_loss_curve(tmp_path, fake_data):
     assert find_checkpoint(part).name == "step_00000006"
 
 
+def test_each_training_record_says_how_many_torch_threads_made_its_rate(tmp_path, fake_data):
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        run = loop.train(tiny_cfg(tmp_path, "name=t1"), progress=False)
+    finally:
+        torch.set_num_threads(before)
+    recs = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    rated = [r for r in recs if "steps_per_s" in r]
+    assert rated and all(r["threads"] == 1 for r in rated)
+
+
 def test_a_run_killed_before_its_first_checkpoint_restarts_cleanly(tmp_path, fake_data):
     full = loop.train(tiny_cfg(tmp_path, "name=full"), progress=False)
     dead = tmp_path / "runs" / "dead"

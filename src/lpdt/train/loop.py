@@ -374,6 +374,7 @@ def train_steps(
                 rate = len(window) / max(time.perf_counter() - tic, 1e-9)
                 log_record({"step": step, **{k: float(v) for k, v in parts.items()},
                             **({"grad_norm": float(gnorm)} if gnorm is not None else {}), "steps_per_s": rate,
+                            "threads": torch.get_num_threads(),
                             **{f"lr_{g.get('name', i)}": g["lr"] for i, g in enumerate(optimizer.param_groups)}})
                 bar.set_postfix(loss=f"{float(torch.stack(window).mean()):.4f}", refresh=False)
                 tic, window = time.perf_counter(), []
