@@ -84,9 +84,10 @@ class SweepOptions:
     workers: int = 1
     """Cells run at once (process pool size; Ray runs as many as the cluster's CPUs allow)."""
     threads: int = 0
-    """Torch threads per cell. 0: ``OMP_NUM_THREADS`` when it is set, else the machine's cores shared among the
-    cells that run at once (``executor=ray``: 1; ``serial``: torch's default). Set it (or ``OMP_NUM_THREADS``)
-    when other jobs share the machine: a pool whose last cell runs alone would otherwise take every core."""
+    """Torch threads per cell. 0: ``executor=ray``, 1 (one CPU a task); else ``OMP_NUM_THREADS`` when it is set,
+    else the machine's cores shared among the cells that run at once (``serial``: torch's default). Set it (or
+    ``OMP_NUM_THREADS``) when other jobs share the machine: a pool whose last cell runs alone would otherwise
+    take every core."""
     ray_address: str | None = None
     """``executor=ray``: the cluster to join (``auto``, ``ray://host:10001``); None starts a local one."""
     only: str | None = None
@@ -698,14 +699,12 @@ def cell_threads(o: SweepOptions, parallel: int) -> int | None:
     among the cells (Ray: 1, one CPU a task). None: leave torch's default (a serial sweep without either)."""
     if o.threads:
         return o.threads
-    env = os.environ.get("OMP_NUM_THREADS", "").strip()
-    if o.executor != "ray" and env.isdigit() and int(env) > 0:
-        return int(env)
     if o.executor == "ray":
         return 1
-    if o.executor == "serial":
-        return None
-    return max(1, (os.cpu_count() or 1) // max(1, parallel))
+    env = os.environ.get("OMP_NUM_THREADS", "").strip()
+    if env.isdigit() and int(env) > 0:
+        return int(env)
+    return None if o.executor == "serial" else max(1, (os.cpu_count() or 1) // max(1, parallel))
 
 
 def _worker_setup(threads: int = 1) -> None:
@@ -754,7 +753,7 @@ def run_sweep(sweep: Sweep, progress: bool = True) -> list[dict[str, Any]]:
     if o.executor == "serial" and threads is not None:
         _worker_setup(threads)  # the cells run in this process
     run_jobs(run_cell, [(to_dict(c.config),) for c in todo], o.executor, o.workers, on_result=on_result,
-             initializer=None if o.executor == "serial" else partial(_worker_setup, threads or 1),
+             initializer=None if o.executor == "serial" else partial(_worker_setup, threads),
              ray_address=o.ray_address)
     out = []
     for c in sweep.cells:
