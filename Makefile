@@ -8,7 +8,7 @@ demo: setup
 	.venv/bin/lpdt demo
 
 test: setup
-	.venv/bin/python -m pytest
+	.venv/bin/python -m pytest -n auto
 
 lint: setup
 	.venv/bin/ruff check src tests benchmarks

@@ -10,6 +10,16 @@ import pytest
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
+
+def pytest_configure(config):
+    """Under pytest-xdist (`make test` runs `-n auto`), one torch thread a worker: n workers at torch's default of
+    one thread per core would put n threads on each core, the oversubscription that made two two-thread sweep cells
+    on 2 cores 4-5x slower than one-thread ones (docs/results.md, Speed)."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        import torch
+
+        torch.set_num_threads(1)
+
 from lpdt.data.storage import Episode  # noqa: E402
 
 
