@@ -33,6 +33,22 @@ def test_export_copies_the_small_files_of_evaluated_runs_only(tmp_path: Path) ->
     assert bad.returncode == 2 and "no runs folder" in bad.stderr
 
 
+def test_export_skips_a_run_training_on_to_a_longer_budget(tmp_path: Path) -> None:
+    """A sweep that continues a cell to a longer train.steps rewrites its config.yaml before its new evaluation: the
+    old eval/last.json beside the new budget is not a result (the commit would pair 2,000 updates' return with a
+    4,000-update config and a half-written curve)."""
+    runs = tmp_path / "runs"
+    cfg = "model:\n  variant: csro\n  steps: 9\ntrain:\n  quality: replay\n  steps: {}\n  lr: 0.001\neval:\n  steps: 1\n"
+    for name, budget, step in (("on_s0", 4000, 2000), ("done_s0", 4000, 4000), ("old_s0", 2000, None)):
+        (runs / name / "eval").mkdir(parents=True)
+        (runs / name / "config.yaml").write_text(cfg.format(budget))
+        (runs / name / "eval" / "last.json").write_text("{}" if step is None else f'{{"step": {step}, "mean": 1}}')
+    out = subprocess.run(["bash", str(ROOT / "scripts" / "export_results.sh"), str(runs), str(tmp_path / "res")],
+                         capture_output=True, text=True, check=True).stdout
+    assert "2 evaluated run(s)" in out and "1 training on to a longer budget" in out
+    assert sorted(p.name for p in (tmp_path / "res").iterdir()) == ["done_s0", "old_s0"]
+
+
 def test_gpu_scripts_parse_and_the_gpu_study_runs_the_cpu_studys_cells(tmp_path: Path) -> None:
     """gpu_check.sh / gpu_study.sh are valid bash; gpu_study.py's two cells are the CPU study's (r2, Cheetah-dir,
     ratio 1.0, seed 0) but for what a GPU changes: device, bf16, all 30 SmolLM2 layers, the step budget."""
