@@ -1,7 +1,7 @@
 # One Table 1 per data quality: the replay-data cells (docs/fidelity.md, "replay"; collect.replay=all) of
-# Point-robot (Prompt-DT, LPDT-Classifier, CORRO, CSRO), Cheetah-dir (the same four) and Cheetah-vel (CORRO, CSRO),
-# 3 training seeds each; the expert-data Table 1 is configs/sweeps/table1_cpu.yaml. The report's Table 1 has one
-# table per data quality, so both read side by side:
+# Point-robot (Prompt-DT, LPDT-Classifier, CORRO, CORRO with standardised codes, CSRO), Cheetah-dir (Prompt-DT,
+# LPDT-Classifier, CORRO, CSRO) and Cheetah-vel (CORRO, CSRO), 3 training seeds each; the expert-data Table 1 is
+# configs/sweeps/table1_cpu.yaml. The report's Table 1 has one table per data quality, so both read side by side:
 #   OMP_NUM_THREADS=1 lpdt sweep -c configs/sweeps/replay_cpu.yaml --list      # done / left, estimated cost
 #   OMP_NUM_THREADS=1 lpdt sweep -c configs/sweeps/replay_cpu.yaml
 #   lpdt report --runs-dir results/table1-cpu results/replay-point-robot-cpu results/replay-cheetah-cpu --table 1

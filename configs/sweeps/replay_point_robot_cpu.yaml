@@ -5,9 +5,10 @@
 # Prompt-DT and LPDT-Classifier at point_robot_cpu_table1.yaml's settings; CORRO and CSRO at their references'
 # Point-robot values with actions in [-1, 1] (the default units) and larger budgets than Table 1's: CORRO's encoder
 # 20,000 contrastive steps (its loss left chance on no Ant-dir cell at 2,000; ~2 min here), 10,000 SAC updates
-# (5 % of the reference's 200k; ~14 min at 11.9 updates/s); CSRO 2,000 updates (3 % of 65k) with its encoder and
-# CLUB in bf16 where the CPU has avx512_bf16 (train.amp=fast; ~0.6-0.8 s an update). train.steps is left out of a
-# run's name, so a longer budget continues the same cells where their curves (train.eval_every) still climb.
+# (5 % of the reference's 200k; ~14 min at 11.9 updates/s); CSRO 4,000 updates (6 % of 65k) with its encoder and
+# CLUB in bf16 where the CPU has avx512_bf16 (train.amp=fast; ~0.4-0.5 s an update). train.steps is left out of a
+# run's name, so a longer budget continues the same cells where their curves (train.eval_every) still climb: CSRO's
+# cells ran 2,000 updates first and were trained on to 4,000 (their curves still climbed; docs/results.md).
 # corro-std: CORRO with its codes standardised over the training tasks (model.corro.codes=standardised, a
 # deliberate difference from the reference: benchmarks/context_oracle.py measured the unit codes' small scale as
 # what keeps CORRO's SAC below the random policy on this data; docs/results.md).
@@ -38,7 +39,7 @@ methods:
   corro-std: [model.backbone.kind=scratch, model.variant=corro, model.reg=none, train.steps=10000, train.eval_every=1000,
               "model.corro.hidden=[64,64]", model.corro.cvae_steps=2000, model.corro.encoder_steps=20000,
               model.corro.stage_log_every=500, model.corro.codes=standardised]
-  csro: [model.backbone.kind=scratch, model.variant=csro, model.reg=none, train.steps=2000, train.eval_every=250,
+  csro: [model.backbone.kind=scratch, model.variant=csro, model.reg=none, train.steps=4000, train.eval_every=250,
          train.amp=fast, model.csro.club_weight=25, model.csro.brac=false, model.csro.reward_scale=100,
          model.csro.gamma=0.9, model.csro.context_batch=1024]
 grid:

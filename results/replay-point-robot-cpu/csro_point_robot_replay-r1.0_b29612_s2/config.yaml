@@ -155,7 +155,7 @@ model:
 train:
   quality: replay
   ratio: 1.0
-  steps: 2000
+  steps: 4000
   batch_per_task: 1
   lr: 0.001
   lm_lr: null
