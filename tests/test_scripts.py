@@ -38,7 +38,7 @@ def test_export_skips_a_run_training_on_to_a_longer_budget(tmp_path: Path) -> No
     old eval/last.json beside the new budget is not a result (the commit would pair 2,000 updates' return with a
     4,000-update config and a half-written curve)."""
     runs = tmp_path / "runs"
-    cfg = "model:\n  variant: csro\n  steps: 9\ntrain:\n  quality: replay\n  steps: {}\n  lr: 0.001\neval:\n  steps: 1\n"
+    cfg = "model:\n  variant: csro\n  steps: 9\ntrain:\n  quality: replay\n  steps: {}\neval:\n  steps: 1\n"
     for name, budget, step in (("on_s0", 4000, 2000), ("done_s0", 4000, 4000), ("old_s0", 2000, None)):
         (runs / name / "eval").mkdir(parents=True)
         (runs / name / "config.yaml").write_text(cfg.format(budget))
