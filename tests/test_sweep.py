@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import shutil
 from functools import partial
 from pathlib import Path
 
@@ -189,6 +190,18 @@ def test_a_longer_budget_trains_a_finished_cell_on_and_evaluates_it_again(tmp_pa
     assert sw.cell_state(sw.load_sweep(path, longer).cells[0]) == "done"
     with pytest.raises(ConfigError, match="train.steps: 8 -> 4"):  # and the shorter budget is now another run
         sw.cell_state(sw.load_sweep(path).cells[0])
+    # a continuation stopped after the resume wrote the longer budget, before the new evaluation: not done, and the
+    # report says so (without checkpoints too, as under results/); the sweep evaluates it again
+    earlier = {**json.loads((run / "eval" / "4.json").read_text()), "checkpoint": "last"}  # last.json at step 4
+    (run / "eval" / "last.json").write_text(json.dumps(earlier))
+    assert sw.cell_state(sw.load_sweep(path, longer).cells[0]) == "stopped"
+    from lpdt.report.load import load_run
+
+    shutil.copytree(run, tmp_path / "copy", ignore=shutil.ignore_patterns("checkpoints"))
+    _, notes = load_run(tmp_path / "copy")
+    assert any("evaluates step 4 of the run's train.steps 8" in n for n in notes)
+    [out] = sw.run_sweep(sw.load_sweep(path, longer))
+    assert out["state"] == "ran" and json.loads((run / "eval" / "last.json").read_text())["step"] == 8
 
 
 def test_extends_takes_the_other_files_keys_under_its_own(tmp_path):

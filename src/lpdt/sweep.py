@@ -62,7 +62,15 @@ from lpdt.config import Config, config_from_dict, load_yaml, make_config, parse_
 from lpdt.errors import ConfigError, DataError
 from lpdt.executors import EXECUTORS, run_jobs
 from lpdt.methods import METHODS
-from lpdt.runs import config_hash, read_metrics, read_run_config, read_saved_config, resume_may_change, stage_seconds
+from lpdt.runs import (
+    config_hash,
+    evaluated_short_of_budget,
+    read_metrics,
+    read_run_config,
+    read_saved_config,
+    resume_may_change,
+    stage_seconds,
+)
 from lpdt.tune import TuneSpec, parse_tune, picked_overrides, read_picks, selection_overrides, setting_overrides
 
 _SPEC_KEYS = ("name", "base", "extends", "overrides", "methods", "grid", "family_overrides", "collect", "sweep",
@@ -493,13 +501,14 @@ def cell_state(cell: Cell) -> str:
     steps = [run / "eval" / f"{learner.result_label(cell.config, e)}.json" for e in ecfgs]
     if ev.is_file() and all(p.is_file() for p in steps):
         try:
-            ok = isinstance(json.loads(ev.read_text()), dict)
+            got = json.loads(ev.read_text())
         except (json.JSONDecodeError, UnicodeDecodeError, OSError):
-            ok = False
-        if not ok:
+            got = None
+        if not isinstance(got, dict):
             raise DataError(f"{ev} is damaged (not a JSON object); delete it and re-run the sweep to evaluate the "
                             "cell again (its training is kept)")
-        return "done"
+        if evaluated_short_of_budget(got, cell.config.train.steps) is None:
+            return "done"  # else: trained on to a longer budget and stopped before its new evaluation
     if (run / "checkpoints" / "last.json").is_file():  # a damaged pointer: said now, not after other cells ran
         from lpdt.runs.checkpoint import checkpoint_step
 

@@ -21,7 +21,14 @@ import yaml
 from lpdt.config import Config, config_from_dict, parse_yaml, saved_run_config, to_dict
 from lpdt.errors import DataError, LpdtError
 from lpdt.report.stats import task_means
-from lpdt.runs import PARAMS_FILE, UNKNOWN_DATA, check_complete_config, read_metrics, read_run_info
+from lpdt.runs import (
+    PARAMS_FILE,
+    UNKNOWN_DATA,
+    check_complete_config,
+    evaluated_short_of_budget,
+    read_metrics,
+    read_run_info,
+)
 
 
 @dataclass
@@ -180,6 +187,9 @@ def load_run(run_dir: Path, checkpoint: str = "last") -> tuple[RunRecord, list[s
     if newer is not None:
         notes.append(f"{ev_path}: evaluates step {data['step']}, but the run has trained on to step {newer} since; "
                      f"evaluate it again: lpdt eval {run_dir}")
+    elif (short := evaluated_short_of_budget(data, cfg.train.steps)) is not None:
+        notes.append(f"{ev_path}: evaluates step {short} of the run's train.steps {cfg.train.steps} (trained on to a "
+                     f"longer budget and not evaluated since): finish it, e.g. re-run its sweep")
     rec = RunRecord(
         name=run_dir.name, path=run_dir, eval_path=ev_path, cfg=cfg, eval=data, per_task=per_task,
         score=float(sum(per_task.values()) / len(per_task)),

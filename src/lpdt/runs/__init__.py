@@ -154,6 +154,18 @@ def stage_seconds(records: list[dict[str, Any]]) -> float:
     return sum(stages.values())
 
 
+def evaluated_short_of_budget(ev: dict[str, Any], train_steps: int) -> int | None:
+    """The step an eval file (of ``last``) evaluated where it is short of the run's ``train.steps``; None where it is
+    not, or where the file records no step (older eval files). A sweep that trains a cell on to a longer budget
+    writes the longer ``train.steps`` into its config at resume, before the new evaluation exists: until then the
+    old file is of the shorter budget, so the cell is not done (``lpdt.sweep.cell_state``), the report notes it, and
+    ``scripts/export_results.sh`` skips it."""
+    step = ev.get("step")
+    if str(ev.get("checkpoint", "last")) != "last" or not isinstance(step, int) or isinstance(step, bool):
+        return None
+    return step if step < int(train_steps) else None
+
+
 def read_metrics(path: str | Path) -> list[dict[str, Any]]:
     """The records of a ``metrics.jsonl``; a torn or garbled line (a kill mid-write) is skipped."""
     out = []
