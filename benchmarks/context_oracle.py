@@ -16,12 +16,15 @@ goal, Cheetah-vel's velocity, ...), so whatever the arm cannot do, no encoder ca
 - ``bc``: behaviour cloning (the actor's log-likelihood of the data's actions, its entropy term at the same α):
   what copying the data's average policy gets;
 - ``encoder``: no training — the cell's own trained networks (``RUN_DIR`` must hold its checkpoints), evaluated
-  with three contexts: a test task's prompt episode (the few-shot protocol the cell reports), one of the test
-  task's own ``train.quality`` episodes (the data the encoder was trained on: CORRO's in-distribution test), and a
-  training task's (the first five): where does the learned policy fail? Beside it the task vectors themselves:
+  with three contexts (each task's episode returns, sorted, beside their mean): a test task's prompt episode (the
+  few-shot protocol the cell reports), one of the test task's own ``train.quality`` episodes (the data the encoder
+  was trained on: CORRO's in-distribution test), and a training task's (the first five): where does the learned
+  policy fail? Beside it the task vectors themselves:
   for each test task, z of each of its prompt episodes and of 20 of its data episodes; the spread of z within a
   task against the distance between tasks' mean z, and the distance from a task's prompt-mean z to its own
-  data-mean z against the distance to the nearest other task's;
+  data-mean z against the distance to the nearest other task's; and the training tasks' mean codes against their
+  true task vectors (CORRO: the mean code over every data transition; CSRO: the mean task vector of up to 20 of
+  the task's episodes);
 - ``zfixed``: a fresh SAC on ``cat(s, z̄_task)``, z̄_task the mean of the cell's frozen encoder's codes over all of
   the task's data transitions — one fixed vector a task, the encoder's information without a context's noise;
   evaluated with z̄ of the test task's data (``return``) and of its prompt set (``return_prompt``);
@@ -33,6 +36,11 @@ goal, Cheetah-vel's velocity, ...), so whatever the arm cannot do, no encoder ca
   the task vector, fitted on the training tasks; each training task gets its leave-one-task-out prediction (the
   error a test task's prediction has), the test tasks the map fitted on all training tasks. The information the
   codes hold, in the oracle's units and scale: where it matches ``oracle``, the codes know enough;
+- ``csro-oracle`` (a CSRO cell only): CSRO's own update (``CSROLearner.make_update`` at the cell's
+  ``model.csro.*``: BRAC's dual-KL critic and its penalty α, Q, V and its target, the reward scale, the cell's
+  sampler and context size) with the true task vector as every context transition's code, so the task vector is
+  the true task exactly (the encoder and CLUB steps still run and change nothing the actor-critic reads). Where it
+  reaches what the cell does not, the encoder is what holds CSRO back; where it does not, its offline RL;
 - ``zcontext``: CORRO's main stage again, in this loop: the cell's frozen encoder, a fresh attention aggregator
   trained through the critic, one random episode of the task as each update's context; evaluated with one data
   episode (``return``) and one prompt episode (``return_prompt``) of the test task as the context. Where it fails
@@ -52,6 +60,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -60,12 +69,21 @@ import torch
 from lpdt.config import make_config, to_dict
 from lpdt.data.storage import load_episodes, load_prompts
 from lpdt.envs.rollout import run_batched
-from lpdt.methods.context.common import ActionMap, ContextPolicy, TransitionTable, context_of, stack_contexts
+from lpdt.methods.context.common import (
+    ActionMap,
+    ContextPolicy,
+    ContextSampler,
+    TransitionTable,
+    context_of,
+    stack_contexts,
+)
+from lpdt.methods.context.csro import CSRO, CSROLearner
 from lpdt.methods.context.sac import TanhGaussianActor, TwinQ, sac_losses, soft_update
 from lpdt.runs import load_run, read_run_config
 from lpdt.train.loop import load_training_data
 
-ARMS = ("oracle", "oracle-cql", "bc", "encoder", "zfixed", "zfixed-std", "zfixed-std-cql", "readout", "zcontext")
+ARMS = ("oracle", "oracle-cql", "bc", "encoder", "zfixed", "zfixed-std", "zfixed-std-cql", "readout", "zcontext",
+        "csro-oracle")
 MEAN_CODE_ARMS = ("zfixed", "zfixed-std", "zfixed-std-cql", "readout")  # one fixed vector a task, from its mean code
 CQL_ARMS = ("oracle-cql", "zfixed-std-cql")
 
@@ -74,9 +92,17 @@ class OraclePolicy:
     """Deterministic actions of ``actor`` on ``cat(s, task_vector)``; records what the value check needs."""
 
     def __init__(
-        self, actor: TanhGaussianActor, critic: TwinQ | None, vectors: np.ndarray, amap: ActionMap, gamma: float
+        self,
+        actor: TanhGaussianActor,
+        critic: TwinQ | None,
+        vectors: np.ndarray,
+        amap: ActionMap,
+        gamma: float,
+        q_scale: float = 1.0,
     ) -> None:
-        self.actor, self.critic, self.amap, self.gamma = actor, critic, amap, gamma
+        """``q_scale``: the critic's reward scale (CSRO's ``reward_scale``): its values are divided by it, so the
+        value check reads in the env's reward units."""
+        self.actor, self.critic, self.amap, self.gamma, self.q_scale = actor, critic, amap, gamma, q_scale
         self.vectors = torch.as_tensor(vectors, dtype=torch.float32)  # [N, task]
         self.q0: np.ndarray | None = None
         self.last_obs: np.ndarray | None = None
@@ -88,7 +114,7 @@ class OraclePolicy:
 
     def _q(self, x: torch.Tensor, a: torch.Tensor) -> np.ndarray:
         q1, q2 = self.critic(x, a)
-        return torch.min(q1, q2).squeeze(-1).numpy()
+        return torch.min(q1, q2).squeeze(-1).numpy() / self.q_scale
 
     @torch.inference_mode()
     def act(self, obs: np.ndarray, t: int) -> np.ndarray:
@@ -151,6 +177,7 @@ def encoder_arm(run: Path, cfg, fam, train_tasks: list[int], episodes: int, seed
         out[name] = {
             "return": res.score,
             "per_task": {str(k): v for k, v in res.per_task().items()},
+            "episode_returns": {str(t): np.sort(r).round(1).tolist() for t, r in zip(tasks, res.returns, strict=True)},
             "tasks": tasks,
             "data_mean_return": data_mean,
         }
@@ -183,7 +210,11 @@ def encoder_arm(run: Path, cfg, fam, train_tasks: list[int], episodes: int, seed
     table = TransitionTable(
         load_episodes(cfg.data_dir, fam, cfg.train.quality, train_tasks, cfg.train.ratio), train_tasks, amap
     )
-    zbar = model.task_mean_codes(table, torch.device("cpu")).numpy()  # [n_train, z]
+    if hasattr(model, "task_mean_codes"):  # CORRO: the mean code over every data transition of the task
+        zbar = model.task_mean_codes(table, torch.device("cpu")).numpy()  # [n_train, z]
+    else:  # CSRO (no such method): the mean of the task vectors of up to 20 of the task's episodes
+        train_data = load_episodes(cfg.data_dir, fam, cfg.train.quality, train_tasks, cfg.train.ratio)
+        zbar = np.stack([codes(train_data[t][:20]).mean(0) for t in train_tasks])
     goal = np.stack([fam.sac_task_vector(t) for t in train_tasks])  # [n_train, task]
     design = np.c_[zbar, np.ones(len(zbar))]
     pred = np.zeros_like(goal)
@@ -214,6 +245,46 @@ def encoder_arm(run: Path, cfg, fam, train_tasks: list[int], episodes: int, seed
         flush=True,
     )
     return out
+
+
+class OracleCSRO(CSRO):
+    """CSRO's networks whose encoder's codes are the true task vector of each context's task (``vectors[task]``,
+    ``task`` the batch's indices into the training tasks); ``0 x`` the encoder's parameters keeps its step's graph
+    whole, so the update runs unchanged and its encoder step moves nothing (a zero gradient)."""
+
+    def __init__(self, vectors: np.ndarray, *args) -> None:
+        super().__init__(*args)
+        self.register_buffer("vectors", torch.as_tensor(vectors, dtype=torch.float32))  # [n_train, task]
+
+    def codes(self, batch):
+        T, N = batch["ctx_mask"].shape
+        anchor = 0.0 * sum(p.sum() for p in self.encoder.parameters())
+        return self.vectors[batch["task"]].unsqueeze(1).expand(T, N, -1) + anchor  # [T, N, task]
+
+
+def csro_oracle_arm(cfg, fam, table: TransitionTable, train_vec: np.ndarray, eval_vec: np.ndarray, tasks, a):
+    """CSRO's own update with the true task as its task vector (the module docstring); its curve."""
+    c = cfg.model.csro
+    amap = ActionMap(*fam.action_bounds(), units=c.actions)
+    low, high = (torch.from_numpy(b.copy()) for b in amap.net_box)
+    torch.manual_seed(cfg.train.seed)
+    model = OracleCSRO(train_vec, replace(c, z_dim=train_vec.shape[1]), fam.obs_dim, fam.act_dim, low, high)
+    learner = CSROLearner()
+    update = learner.make_update(cfg, model, learner.make_optimizer(model, cfg), torch.device("cpu"))
+    sampler = ContextSampler(table, c.meta_batch, c.batch_size, "uniform", c.context_batch, seed=cfg.train.seed)
+    curve, t0 = [], time.perf_counter()
+    for step in range(1, a.updates + 1):
+        parts, _ = update(sampler.sample_torch())
+        if step % a.eval_every == 0 or step == a.updates:
+            policy = OraclePolicy(model.actor, model.qf, eval_vec, amap, float(c.gamma), q_scale=float(c.reward_scale))
+            ev = evaluate(fam, tasks, a.episodes, a.seed, policy)
+            row = {"step": step, **{k: float(v) for k, v in parts.items()}, **ev}
+            row["elapsed_s"] = round(time.perf_counter() - t0, 1)
+            curve.append(row)
+            print(f"csro-oracle {step:>6}: " + ", ".join(
+                f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items() if k != "step"),
+                flush=True)
+    return {"curve": curve, "final": curve[-1] if curve else None}
 
 
 def readout(codes: np.ndarray, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, object]]:
@@ -308,6 +379,13 @@ def main(argv: list[str] | None = None) -> int:
     for arm in a.arms:
         if arm == "encoder":
             results["arms"][arm] = encoder_arm(run, cfg, fam, data.tasks, a.episodes, a.seed)
+            write(results, a.json)
+            continue
+        if arm == "csro-oracle":
+            if section != "csro":
+                print(f"error: the csro-oracle arm needs a CSRO cell; {run} is {section!r}", file=sys.stderr)
+                return 2
+            results["arms"][arm] = csro_oracle_arm(cfg, fam, table, train_vec, eval_vec, tasks, a)
             write(results, a.json)
             continue
         extra: list[torch.nn.Parameter] = []

@@ -234,3 +234,49 @@ def test_fair_test_script_evaluates_every_step_at_target_1500_once_and_exports(t
     bad = subprocess.run(["bash", str(ROOT / "benchmarks" / "fair_test.sh"), "nope"], env=env, capture_output=True,
                          text=True)
     assert bad.returncode == 2 and "unknown piece nope" in bad.stderr
+
+
+def test_the_csro_oracle_arm_runs_csros_own_update_on_the_true_task_vector(tmp_path: Path, point_data) -> None:
+    """benchmarks/context_oracle.py's ``csro-oracle`` arm: every context's task vector is its task's true vector
+    (what enters the actor and the critics is ``cat(s, vectors[task])``), the encoder's step moves nothing, and the
+    value check reads Q in reward units (divided by the reward scale)."""
+    import dataclasses
+    import importlib.util
+
+    import numpy as np
+    import torch
+
+    import lpdt.train.loop as loop
+    from lpdt.learners import get_learner
+    from tests.learners.test_context_learners import _cfg
+
+    spec = importlib.util.spec_from_file_location("context_oracle", ROOT / "benchmarks" / "context_oracle.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    cfg = _cfg(tmp_path, "csro")
+    learner = get_learner(cfg)
+    sampler, info = loop.make_sampler(cfg)
+    n_tasks = len(sampler.table.tasks)
+    vectors = np.arange(n_tasks * 2, dtype=np.float32).reshape(n_tasks, 2) * 0.5 + 0.25  # [n_train, 2]
+    c = dataclasses.replace(cfg.model.csro, z_dim=2)
+    low, high = (torch.from_numpy(b.copy()) for b in learner.run_action_map(cfg, info, "csro").net_box)
+    model = mod.OracleCSRO(vectors, c, info.obs_dim, info.act_dim, low, high)
+    batch = sampler.sample_torch()
+    torch.testing.assert_close(model.task_vector(batch), torch.from_numpy(vectors)[batch["task"]])
+    seen = []
+    model.qf.register_forward_pre_hook(lambda m, args: seen.append(args[0].detach().clone()))
+    encoder_before = {k: v.clone() for k, v in model.encoder.state_dict().items()}
+    update = learner.make_update(cfg, model, learner.make_optimizer(model, cfg), torch.device("cpu"))
+    parts, _ = update(batch)
+    assert np.isfinite(float(parts["loss"]))
+    T, B = batch["obs"].shape[:2]
+    want = torch.cat([batch["obs"], torch.from_numpy(vectors)[batch["task"]].unsqueeze(1).expand(T, B, 2)], -1)
+    torch.testing.assert_close(seen[0], want.reshape(T * B, -1))
+    for k, v in model.encoder.state_dict().items():
+        torch.testing.assert_close(v, encoder_before[k], rtol=0, atol=0)
+    x = want.reshape(T * B, -1)[:3]
+    a = torch.zeros(3, info.act_dim)
+    plain = mod.OraclePolicy(model.actor, model.qf, vectors[:3], None, 0.99)
+    scaled = mod.OraclePolicy(model.actor, model.qf, vectors[:3], None, 0.99, q_scale=5.0)
+    with torch.no_grad():
+        np.testing.assert_allclose(scaled._q(x, a), plain._q(x, a) / 5.0, rtol=1e-6)
