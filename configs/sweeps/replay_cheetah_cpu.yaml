@@ -4,8 +4,11 @@
 # Cheetah-dir at the round-two settings (cheetah_cpu_r2.yaml), CORRO and CSRO on both families at the Cheetah-vel
 # reference values of cheetah_dir_cpu_context.yaml with actions in [-1, 1] (the default; the same on this box)
 # and larger budgets: CORRO's encoder 20,000 steps (~2 min at ~167 steps/s; 2,000 left it at chance on most
-# Cheetah-vel cells), CVAE 5,000, 10,000 SAC updates (5 % of 200k; ~17 min at 9.8 updates/s); CSRO 3,000 updates
-# (3 % of 105k; ~25 min at 2.2 updates/s). train.steps is not in a run's name: a longer budget continues a cell.
+# Cheetah-vel cells), CVAE 5,000, 10,000 SAC updates (5 % of 200k; ~17 min at 9.8 updates/s); CSRO 10,000 updates
+# (10 % of 105k; Cheetah-dir ~30 min at ~5.5 updates/s, Cheetah-vel ~2.8 h at ~1 update/s). The Cheetah-dir CSRO
+# cells ran 3,000 first and were trained on to 10,000 once its own update given the true task reached 300 only
+# there (benchmarks/context_oracle.py --arms csro-oracle; docs/results.md). train.steps is not in a run's name: a
+# longer budget continues a cell.
 #   OMP_NUM_THREADS=1 lpdt sweep -c configs/sweeps/replay_cheetah_cpu.yaml --list
 #   (run it through configs/sweeps/replay_cpu.yaml, which leaves out Prompt-DT and LPDT on Cheetah-vel)
 extends: cheetah_cpu_r2.yaml
@@ -35,7 +38,7 @@ family_overrides:   # cheetah_cpu.yaml's collections, writing the replay quality
 methods:
   corro: [model.backbone.kind=scratch, model.variant=corro, model.reg=none, train.steps=10000, train.eval_every=1000,
           model.corro.cvae_steps=5000, model.corro.encoder_steps=20000, model.corro.stage_log_every=500]
-  csro: [model.backbone.kind=scratch, model.variant=csro, model.reg=none, train.steps=3000, train.eval_every=500]
+  csro: [model.backbone.kind=scratch, model.variant=csro, model.reg=none, train.steps=10000, train.eval_every=500]
 grid:   # every method on both families; configs/sweeps/replay_cpu.yaml takes Prompt-DT and LPDT on Cheetah-dir only
   family: [cheetah_dir, cheetah_vel]
   train.seed: [0, 1, 2]

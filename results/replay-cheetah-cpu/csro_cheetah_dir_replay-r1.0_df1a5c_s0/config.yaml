@@ -157,7 +157,7 @@ model:
 train:
   quality: replay
   ratio: 1.0
-  steps: 3000
+  steps: 10000
   batch_per_task: 8
   lr: 0.001
   lm_lr: null
