@@ -207,14 +207,11 @@ def encoder_arm(run: Path, cfg, fam, train_tasks: list[int], episodes: int, seed
     hits = int(sum(min(test, key=lambda u: np.linalg.norm(mp[t] - md[u])) == t for t in test))
     # The training tasks' mean codes against their true task vectors: how much of the task they hold (a linear
     # read-out, leave-one-task-out R² per task-vector dimension) and at what scale (std over tasks, per dimension).
-    table = TransitionTable(
-        load_episodes(cfg.data_dir, fam, cfg.train.quality, train_tasks, cfg.train.ratio), train_tasks, amap
-    )
+    train_data = load_episodes(cfg.data_dir, fam, cfg.train.quality, train_tasks, cfg.train.ratio)
     if hasattr(model, "task_mean_codes"):  # CORRO: the mean code over every data transition of the task
-        zbar = model.task_mean_codes(table, torch.device("cpu")).numpy()  # [n_train, z]
+        zbar = model.task_mean_codes(TransitionTable(train_data, train_tasks, amap), torch.device("cpu")).numpy()
     else:  # CSRO (no such method): the mean of the task vectors of up to 20 of the task's episodes
-        train_data = load_episodes(cfg.data_dir, fam, cfg.train.quality, train_tasks, cfg.train.ratio)
-        zbar = np.stack([codes(train_data[t][:20]).mean(0) for t in train_tasks])
+        zbar = np.stack([codes(train_data[t][:20]).mean(0) for t in train_tasks])  # [n_train, z]
     goal = np.stack([fam.sac_task_vector(t) for t in train_tasks])  # [n_train, task]
     design = np.c_[zbar, np.ones(len(zbar))]
     pred = np.zeros_like(goal)
@@ -262,10 +259,10 @@ class OracleCSRO(CSRO):
         return self.vectors[batch["task"]].unsqueeze(1).expand(T, N, -1) + anchor  # [T, N, task]
 
 
-def csro_oracle_arm(cfg, fam, table: TransitionTable, train_vec: np.ndarray, eval_vec: np.ndarray, tasks, a):
+def csro_oracle_arm(cfg, fam, amap: ActionMap, table: TransitionTable, train_vec: np.ndarray, eval_vec: np.ndarray,
+                    tasks, a):
     """CSRO's own update with the true task as its task vector (the module docstring); its curve."""
     c = cfg.model.csro
-    amap = ActionMap(*fam.action_bounds(), units=c.actions)
     low, high = (torch.from_numpy(b.copy()) for b in amap.net_box)
     torch.manual_seed(cfg.train.seed)
     model = OracleCSRO(train_vec, replace(c, z_dim=train_vec.shape[1]), fam.obs_dim, fam.act_dim, low, high)
@@ -385,7 +382,7 @@ def main(argv: list[str] | None = None) -> int:
             if section != "csro":
                 print(f"error: the csro-oracle arm needs a CSRO cell; {run} is {section!r}", file=sys.stderr)
                 return 2
-            results["arms"][arm] = csro_oracle_arm(cfg, fam, table, train_vec, eval_vec, tasks, a)
+            results["arms"][arm] = csro_oracle_arm(cfg, fam, amap, table, train_vec, eval_vec, tasks, a)
             write(results, a.json)
             continue
         extra: list[torch.nn.Parameter] = []
