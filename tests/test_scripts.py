@@ -280,3 +280,95 @@ def test_the_csro_oracle_arm_runs_csros_own_update_on_the_true_task_vector(tmp_p
     scaled = mod.OraclePolicy(model.actor, model.qf, vectors[:3], None, 0.99, q_scale=5.0)
     with torch.no_grad():
         np.testing.assert_allclose(scaled._q(x, a), plain._q(x, a) / 5.0, rtol=1e-6)
+
+
+def _corro_negatives():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("corro_negatives", ROOT / "benchmarks" / "corro_negatives.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("family", ["point_robot", "cheetah_vel", "cheetah_dir"])
+def test_corro_negatives_relabels_a_transition_to_the_reward_another_task_gives_it(family: str) -> None:
+    """benchmarks/corro_negatives.py's ``relabel_rewards``: the same actions from the same reset in two tasks' envs
+    (the dynamics do not depend on the task) give the same (s, a, s'), and each env's reward is the relabelled
+    reward under its task's vector."""
+    import numpy as np
+
+    from lpdt.envs import get_family
+
+    mod = _corro_negatives()
+    fam = get_family(family)
+    tasks = list(fam.train_tasks)[:2] if family != "cheetah_dir" else [0, 1]
+    vectors = np.stack([fam.sac_task_vector(t) for t in tasks]).astype(np.float64)
+    low, high = fam.action_bounds()
+    acts = np.random.default_rng(0).uniform(low, high, (6, len(low)))
+    rows = {}
+    for t in tasks:
+        env = fam.make_env(t)
+        s, _ = env.reset(seed=3)
+        rows[t] = []
+        for a in acts:
+            s2, r, *_ = env.step(a)
+            rows[t].append((s, a, s2, r))
+            s = s2
+        env.close()
+    obs, act, nxt = (np.array([row[i] for row in rows[tasks[0]]]) for i in range(3))
+    np.testing.assert_allclose(np.array([row[2] for row in rows[tasks[1]]]), nxt)  # the same dynamics
+    rel = mod.relabel_rewards(family, obs, act, nxt, vectors)  # [6, 2]
+    for j, t in enumerate(tasks):
+        np.testing.assert_allclose(rel[:, j], [row[3] for row in rows[t]], rtol=1e-5, atol=1e-5)
+    assert not np.allclose(rel[:, 0], rel[:, 1])
+    with pytest.raises(ValueError, match="ant_dir"):
+        mod.relabel_rewards("ant_dir", obs, act, nxt, vectors)
+
+
+def test_corro_negatives_relabel_negatives_never_take_the_querys_own_task() -> None:
+    """The ``relabel`` arm's negatives: the query's own (s', a's reward under other tasks only: with three
+    Point-robot goals and every query of task 1, each negative's reward is task 0's or task 2's at that s')."""
+    import numpy as np
+    import torch
+
+    from lpdt.methods.context.common import ActionMap
+
+    mod = _corro_negatives()
+    goals = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]])
+    nxt = torch.tensor([[0.2, 0.3], [0.5, -0.1]])
+    q = {"obs": torch.zeros(2, 2), "act": torch.zeros(2, 2), "next_obs": nxt}
+    amap = ActionMap([-0.1, -0.1], [0.1, 0.1], units="unit")
+    r, s2 = mod.relabel_negatives("point_robot", amap, goals, q, np.array([1, 1]), 64, torch.Generator().manual_seed(0))
+    assert r.shape == (2, 64, 1) and torch.equal(s2, nxt.unsqueeze(1).expand(-1, 64, -1))
+    d = -np.linalg.norm(nxt.numpy()[:, None] - goals[None], axis=-1)  # [2, 3]
+    for i in range(2):
+        got = r[i, :, 0].numpy()
+        near = np.isclose(got[:, None], d[i][None], atol=1e-5)  # [64, 3]: which task's reward each negative is
+        assert near.any(1).all() and not near[:, 1].any() and near[:, 0].any() and near[:, 2].any()
+
+
+def test_corro_negatives_script_measures_a_tiny_cell(tmp_path: Path, point_data) -> None:
+    """The script end to end on a tiny trained CORRO cell: the data measures, the cell's CVAE and encoder read from
+    its checkpoint, and each arm's curve, final loss against ln(1 + negatives_n) and code accuracy."""
+    import json
+    import math
+
+    import lpdt.train.loop as loop
+    from tests.learners.test_context_learners import _cfg
+
+    mod = _corro_negatives()
+    cfg = _cfg(tmp_path, "corro")
+    run = loop.train(cfg, progress=False)
+    out = tmp_path / "neg.json"
+    assert mod.main([str(run), "--steps", "4", "--log-every", "2", "--arms", "cvae", "relabel", "relabel-std",
+                     "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["chance"] == pytest.approx(math.log(1 + cfg.model.corro.negatives_n))
+    assert res["data"]["relabel_own_task_max_abs_error"] > 0.1  # these test rewards are not Point-robot's
+    assert len(res["data"]["cvae_kl_per_latent"]) == cfg.model.corro.cvae_latent
+    assert 0.0 <= res["cell_encoder"]["pre_norm_share_along_mean_direction"] <= 1.0 + 1e-6
+    assert set(res["arms"]) == {"cvae", "relabel", "relabel-std"}
+    for arm in res["arms"].values():
+        assert [p["step"] for p in arm["curve"]] == [2, 4] and math.isfinite(arm["final_loss"])
+        assert 0.0 <= arm["task_accuracy"] <= 1.0 and arm["chance_accuracy"] == pytest.approx(1 / 45)

@@ -125,6 +125,32 @@ def test_corro_contrastive_positive_is_another_transition_of_the_querys_task(tmp
     assert not torch.equal(s_p, s_q)  # another transition, not the query again
 
 
+def test_corro_contrastive_negatives_fn_gets_each_querys_task_and_its_negatives_enter_the_encoder(tmp_path,
+                                                                                                  point_data):
+    """``contrastive_step(negatives_fn=...)`` (the benchmark's hook): the function gets the queries' tensors, each
+    query's own task index (rewards mark the task here), ``negatives_n`` and a generator, and what it returns is the
+    encoder's third input, at the query's own (s, a)."""
+    cfg = _cfg(tmp_path, "corro", "model.corro.negatives=reward", "model.corro.encoder_batch_size=16")
+    _, info = loop.make_sampler(cfg)
+    model = get_learner(cfg).build_model(cfg, info)
+    table = TransitionTable(_reward_marked(8), list(range(8)))
+    seen, calls = [], []
+
+    def negatives(q, task, n, gen):
+        seen.append((q["rew"].clone(), np.asarray(task).copy(), n, gen))
+        r = torch.full((len(task), n, 1), -7.0)
+        return r, q["next_obs"].unsqueeze(1).expand(-1, n, -1) + 1.0
+
+    _record_inputs(model.encoder, calls)
+    contrastive_step(model, table, cfg.model.corro, np.random.default_rng(0), CPU, negatives_fn=negatives)
+    [(r_q, task, n, gen)] = seen
+    assert n == cfg.model.corro.negatives_n and isinstance(gen, torch.Generator)
+    np.testing.assert_array_equal(r_q[:, 0].numpy(), task)  # each query's task index is its own
+    (s_q, a_q, _, s2_q), _, (s_n, a_n, r_n, s2_n) = calls
+    assert (r_n == -7.0).all() and torch.equal(s2_n, s2_q.unsqueeze(1).expand(-1, n, -1) + 1.0)
+    assert torch.equal(s_n, s_q.unsqueeze(1).expand(-1, n, -1)) and torch.equal(a_n, a_q.unsqueeze(1).expand(-1, n, -1))
+
+
 def test_corro_task_vector_ignores_the_padding_of_shorter_contexts(tmp_path, point_data):
     """Contexts of different lengths stacked into one padded batch (the evaluation policy's case) give each the
     task vector it has alone: the padding gets no attention weight."""

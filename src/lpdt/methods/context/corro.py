@@ -29,9 +29,9 @@ states, as the reference; and, as an option (``codes=standardised``, off by defa
 from __future__ import annotations
 
 import sys
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import torch
@@ -57,8 +57,9 @@ from lpdt.methods.context.corro_model import (
 from lpdt.methods.context.sac import TanhGaussianActor, TwinQ, sac_losses, soft_update
 from lpdt.runs import read_metrics
 
-if TYPE_CHECKING:
-    pass
+NegativesFn = Callable[[dict[str, torch.Tensor], np.ndarray, int, torch.Generator],
+                      tuple[torch.Tensor, torch.Tensor]]
+"""``(query, task, n, generator) -> (r_neg [B, n, 1], s2_neg [B, n, obs])``: a contrastive batch's negatives."""
 
 
 class CORRO(nn.Module):
@@ -116,9 +117,14 @@ class CORRO(nn.Module):
 
 
 def contrastive_step(model: CORRO, table: TransitionTable, c: Any, rng: np.random.Generator,
-                     device: torch.device) -> torch.Tensor:
+                     device: torch.device, negatives_fn: NegativesFn | None = None) -> torch.Tensor:
     """One contrastive batch's loss: ``encoder_batch_size`` queries, each with a positive of its task and
-    ``negatives_n`` negatives at its own (s, a)."""
+    ``negatives_n`` negatives at its own (s, a).
+
+    ``negatives_fn(query, task, n, generator) -> (r_neg [B, n, 1], s2_neg [B, n, obs])`` replaces the configured
+    negatives (``query``: the batch's tensors, ``task [B]``: each query's task index in ``table``); None (every
+    run) takes ``c.negatives``. ``benchmarks/corro_negatives.py`` uses it to train the same step on other
+    negatives."""
     n_tasks = len(table.tasks)
     task = rng.integers(n_tasks, size=c.encoder_batch_size)
     q = {k: [] for k in ("obs", "act", "rew", "next_obs")}
@@ -131,7 +137,9 @@ def contrastive_step(model: CORRO, table: TransitionTable, c: Any, rng: np.rando
     qt = to_torch({k: np.stack(v) for k, v in q.items()}, device)
     pt = to_torch({k: np.stack(v) for k, v in p.items()}, device)
     gen = torch.Generator(device=device).manual_seed(int(rng.integers(2**62)))
-    if c.negatives == "generative":
+    if negatives_fn is not None:
+        r_neg, s2_neg = negatives_fn(qt, task, c.negatives_n, gen)
+    elif c.negatives == "generative":
         r_neg, s2_neg = model.cvae.sample(qt["obs"], qt["act"], c.negatives_n, generator=gen)  # [B, n, 1], [B, n, obs]
     else:
         r_neg, s2_neg = reward_randomisation_negatives(qt["obs"], qt["act"], qt["rew"], qt["next_obs"], c.negatives_n,
