@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 
 import numpy as np
@@ -143,3 +144,20 @@ def point_data(monkeypatch):
     monkeypatch.setattr(ev, "load_prompts", lambda d, f, ts: {int(t): prompts[int(t)] for t in ts})
     monkeypatch.setattr(ev, "check_task_params", lambda *a, **k: None)
     return eps, prompts
+
+
+@contextlib.contextmanager
+def lock_held_elsewhere(path):
+    """Hold :func:`lpdt.utils.exclusive_lock` on ``path`` from another process for the block."""
+    import subprocess
+    import sys
+
+    code = ("import sys, time; from lpdt.utils import exclusive_lock\n"
+            "with exclusive_lock(sys.argv[1]):\n    print('held', flush=True); time.sleep(120)\n")
+    p = subprocess.Popen([sys.executable, "-c", code, str(path)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline().strip() == "held"
+        yield p.pid
+    finally:
+        p.kill()
+        p.wait()

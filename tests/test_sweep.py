@@ -1034,3 +1034,20 @@ def test_a_sweep_cell_says_what_it_does_as_it_goes(tmp_path, fake_data, monkeypa
     name = cell.config.name
     assert f"{name}: training steps 1-4" in out and f"{name}: step 4/4 (" in out
     assert f"{name}: evaluating (1 seeds x 1 episodes a task)" in out
+
+
+def test_a_cell_another_process_is_training_is_skipped_and_the_sweep_goes_on(tmp_path, monkeypatch, capsys):
+    """run_cell on a run folder whose training lock another process holds: nothing is trained or written, the
+    summary says busy and who holds it (so the sweep's other cells still run)."""
+    import lpdt.train.loop as loop
+    from lpdt.config import make_config, to_dict
+    from tests.conftest import lock_held_elsewhere
+
+    monkeypatch.setattr(loop, "train", lambda *a, **k: pytest.fail("a busy cell must not train"))
+    cfg = make_config(overrides=[f"runs_dir={tmp_path}/runs", "name=busy"])
+    run = tmp_path / "runs" / "busy"
+    with lock_held_elsewhere(run / loop.RUN_LOCK) as pid:
+        res = sw.run_cell(to_dict(cfg))
+    assert res["run"] == "busy" and f"pid {pid}" in res["busy"]
+    assert sorted(p.name for p in run.iterdir()) == [loop.RUN_LOCK]
+    assert "busy: skipped, run" in capsys.readouterr().out

@@ -53,3 +53,39 @@ def test_atomic_writes_respect_the_umask_as_open_and_mkdir_would(tmp_path: Path,
 
     assert mode(tmp_path / "a.json") == mode(tmp_path / "b.txt") == mode(tmp_path / "plain.txt") == 0o666 & ~umask
     assert mode(tmp_path / "d") == mode(tmp_path / "plain_dir") == 0o777 & ~umask
+
+
+def test_exclusive_lock_refuses_or_waits_for_another_holder_and_is_reentrant_in_a_thread(tmp_path: Path) -> None:
+    """Held by another process: ``wait=False`` raises LockHeld naming its pid; once that process is gone the lock is
+    free (the kernel drops it). In one thread a nested lock of the same path passes through; another thread of the
+    same process is refused as another process is."""
+    import os
+    import threading
+
+    from lpdt.utils import LockHeld, exclusive_lock
+    from tests.conftest import lock_held_elsewhere
+
+    path = tmp_path / "x.lock"
+    with lock_held_elsewhere(path) as pid:
+        with pytest.raises(LockHeld, match=f"pid {pid} on "):
+            with exclusive_lock(path, wait=False):
+                pass
+    with exclusive_lock(path, wait=False):  # the holder was killed: free
+        assert path.read_text().startswith(f"pid {os.getpid()} on ")
+        with exclusive_lock(path, wait=False):  # re-entrant in this thread
+            pass
+        seen: list[BaseException] = []
+
+        def other() -> None:
+            try:
+                with exclusive_lock(path, wait=False):
+                    pass
+            except LockHeld as e:
+                seen.append(e)
+
+        t = threading.Thread(target=other)
+        t.start()
+        t.join(30)
+        assert len(seen) == 1
+    with exclusive_lock(path, wait=False):  # released by the outer block
+        pass

@@ -22,3 +22,7 @@ class DataError(LpdtError, FileNotFoundError):
 
 class MissingDependency(LpdtError, ImportError):
     """An optional extra is not installed; the message gives the pip command."""
+
+
+class RunBusy(LpdtError, RuntimeError):
+    """A run folder is being trained (or evaluated by a sweep) by another process right now."""

@@ -672,15 +672,29 @@ def estimate_costs(cells: list[Cell], states: dict[Path, str], neighbours: list[
 
 
 def run_cell(config: dict[str, Any], progress: Any = None) -> dict[str, Any]:
-    """Train (or resume) and evaluate one cell; a picklable job for every executor."""
+    """Train (or resume) and evaluate one cell; a picklable job for every executor. A cell whose run folder
+    another process is training now (:func:`lpdt.train.loop.run_lock`) is skipped: its summary says ``busy``
+    and who holds it, and the sweep goes on with the other cells."""
+    from lpdt.errors import RunBusy
+    from lpdt.train.loop import run_lock
+
+    cfg = config_from_dict(config)
+    run = Path(cfg.runs_dir) / cfg.name
+    try:
+        with run_lock(run):
+            return _run_cell(cfg, run)
+    except RunBusy as e:
+        print(f"{cfg.name}: skipped, {e}", flush=True)
+        return {"run": cfg.name, "busy": str(e)}
+
+
+def _run_cell(cfg: Config, run: Path) -> dict[str, Any]:
     import torch
 
     from lpdt.eval.evaluate import evaluate_run, evaluate_steps, result_label
     from lpdt.runs.checkpoint import find_checkpoint
     from lpdt.train.loop import train
 
-    cfg = config_from_dict(config)
-    run = Path(cfg.runs_dir) / cfg.name
     tic = time.perf_counter()
     steps_done = 0
     if (run / "checkpoints" / "last.json").is_file():
@@ -753,6 +767,10 @@ def run_sweep(sweep: Sweep, progress: bool = True) -> list[dict[str, Any]]:
 
     def on_result(i: int, res: dict[str, Any]) -> None:
         summaries[todo[i].run_dir] = res
+        if "busy" in res:
+            print(f"  [{len(summaries)}/{len(todo)}] {res['run']}: skipped (another process is training it)",
+                  flush=True)
+            return
         resumed = f", resumed at step {res['resumed_from']}" if res["resumed_from"] else ""
         print(f"  [{len(summaries)}/{len(todo)}] {res['run']}: return {res['mean']:.2f} ± {res['std']:.2f} "
               f"(train {res['train_s']:.0f} s{resumed})", flush=True)
@@ -767,7 +785,8 @@ def run_sweep(sweep: Sweep, progress: bool = True) -> list[dict[str, Any]]:
     out = []
     for c in sweep.cells:
         if c.run_dir in summaries:
-            out.append({"method": c.method, **c.values, **summaries[c.run_dir], "state": "ran"})
+            state = "skipped (busy)" if "busy" in summaries[c.run_dir] else "ran"
+            out.append({"method": c.method, **c.values, **summaries[c.run_dir], "state": state})
         elif c.run_dir not in states:
             out.append({"method": c.method, **c.values, "run": c.config.name, "state": "not selected"})
         else:
@@ -777,6 +796,8 @@ def run_sweep(sweep: Sweep, progress: bool = True) -> list[dict[str, Any]]:
     runs_dirs = sorted({str(Path(c.config.runs_dir).parent) for c in sweep.cells})
     hint = f"lpdt report --sweep {sweep.path}" + (f" runs_dir={runs_dirs[0]}"
                                                   if len(runs_dirs) == 1 and runs_dirs != ["runs"] else "")
-    print(f"sweep {sweep.name}: {len(summaries)} cell(s) run, {n_done} already done; results under {where} "
-          f"({hint})", flush=True)
+    busy = sum("busy" in r for r in summaries.values())
+    busy_note = f", {busy} skipped (another process was training them: run the sweep again later)" if busy else ""
+    print(f"sweep {sweep.name}: {len(summaries) - busy} cell(s) run{busy_note}, {n_done} already done; results "
+          f"under {where} ({hint})", flush=True)
     return out

@@ -7,8 +7,11 @@ import json
 import os
 import random
 import shutil
+import socket
 import subprocess
 import tempfile
+import threading
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -157,6 +160,65 @@ def atomic_write_text(path: str | Path, text: str) -> None:
 def atomic_write_json(path: str | Path, obj: Any) -> None:
     """Write ``obj`` as indented, key-sorted JSON (plus a newline) atomically."""
     atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
+
+
+class LockHeld(RuntimeError):
+    """:func:`exclusive_lock` with ``wait=False`` found the lock held; ``holder`` says by whom (pid, host, since)."""
+
+    def __init__(self, path: Path, holder: str) -> None:
+        super().__init__(f"{path} is held by {holder}")
+        self.path, self.holder = path, holder
+
+
+_HELD_LOCKS = threading.local()
+"""``.paths``: the lock files this thread holds now (:func:`exclusive_lock` is re-entrant within a thread)."""
+
+
+@contextmanager
+def exclusive_lock(path: str | Path, wait: bool = True,
+                   on_wait: Callable[[str], None] | None = None) -> Iterator[None]:
+    """Hold an exclusive lock on the file ``path`` (``fcntl.flock``) for the block; the file says who holds it.
+
+    Held by another process: ``wait=True`` calls ``on_wait(holder)`` and blocks until it is free; ``wait=False``
+    raises :class:`LockHeld`. Re-entrant within one thread (a nested lock of a path this thread holds passes
+    through), so a sweep's cell and the training it calls can both take a run's lock; another thread of the
+    same process waits (or raises) as another process does. Written by hand because
+    the standard library's ``flock`` is all it needs and the kernel drops the lock when its holder dies, so a
+    killed process never leaves a stale one. Where ``fcntl`` is missing (Windows) there is no lock.
+    """
+    path = Path(path)
+    key = str(path.resolve())
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows
+        yield
+        return
+    held: set[str] = _HELD_LOCKS.__dict__.setdefault("paths", set())
+    if key in held:
+        yield
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a+") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            holder = f.read().strip() or "another process"
+            if not wait:
+                raise LockHeld(path, holder) from None
+            if on_wait is not None:
+                on_wait(holder)
+            fcntl.flock(f, fcntl.LOCK_EX)
+        held.add(key)
+        try:
+            f.seek(0)
+            f.truncate()
+            f.write(f"pid {os.getpid()} on {socket.gethostname()}, since {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+            f.flush()
+            yield
+        finally:
+            held.discard(key)
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 @contextmanager

@@ -577,3 +577,27 @@ def test_progress_lines_say_each_tenth_of_the_steps_with_the_time_left(tmp_path,
     assert all("steps/s" in ln and " left)" in ln for ln in lines)
     b = loop.train(tiny_cfg(tmp_path, "name=b", "train.steps=20", "train.ckpt_every=10"), progress=False)
     assert _losses(a) == _losses(b)  # the lines change nothing
+
+
+def test_a_run_another_process_is_training_is_refused_and_left_alone(tmp_path, fake_data, monkeypatch):
+    """Two trainings of one run folder at once would interleave checkpoints and logs: the second gets RunBusy naming
+    the holder and changes nothing; a run that fails before its first file leaves no folder (not even the lock)."""
+    from lpdt.errors import RunBusy
+    from tests.conftest import lock_held_elsewhere
+
+    run = loop.train(tiny_cfg(tmp_path), progress=False)
+    before = {p.relative_to(run): p.read_bytes() for p in run.rglob("*") if p.is_file() and p.name != loop.RUN_LOCK}
+    with lock_held_elsewhere(run / loop.RUN_LOCK) as pid:
+        with pytest.raises(RunBusy, match=f"being trained by pid {pid} on .*lpdt train --resume"):
+            loop.train(loop.resume_config(run), resume=True, progress=False)
+        with pytest.raises(RunBusy):
+            loop.train(tiny_cfg(tmp_path, "train.steps=9"), progress=False)
+    after = {p.relative_to(run): p.read_bytes() for p in run.rglob("*") if p.is_file() and p.name != loop.RUN_LOCK}
+    assert after == before
+    def no_data(cfg):
+        raise DataError("no data")
+
+    monkeypatch.setattr(loop, "make_sampler", no_data)
+    with pytest.raises(DataError, match="no data"):
+        loop.train(tiny_cfg(tmp_path, "name=nodata"), progress=False)
+    assert not (tmp_path / "runs" / "nodata").exists()

@@ -23,9 +23,7 @@ waits for the first, then resumes from what it wrote: usually nothing is left to
 from __future__ import annotations
 
 import contextlib
-import os
 import shutil
-import socket
 import sys
 import time
 from collections.abc import Iterator
@@ -40,6 +38,7 @@ from lpdt.data.references import REFERENCE_EPISODES, REFERENCE_SEEDS, reference_
 from lpdt.data.storage import PROMPT, TMP_PREFIX, collect_command, dataset_info, family_dir, write_manifest
 from lpdt.errors import ConfigError, DataError
 from lpdt.executors import run_jobs
+from lpdt.utils import exclusive_lock
 
 
 def _validate(cfg: Config, fam: Any) -> list[int]:
@@ -102,38 +101,20 @@ LOCK_FILE = ".collect.lock"
 
 @contextlib.contextmanager
 def family_lock(fdir: Path) -> Iterator[None]:
-    """Hold the exclusive collection lock of one family folder (``fcntl.flock``) for the block.
-
-    Blocks while another process (or another open of the file) holds it, after saying who holds it. Written
-    by hand because the lock guards a whole pipeline (SAC checkpoints, datasets, the manifest), not one file,
-    and the standard library's ``fcntl.flock`` is all it needs; the kernel drops the lock when its holder
-    dies, so an interrupted collection never leaves a stale one. Where ``fcntl`` is missing (Windows) there
-    is no lock: run one collection of a folder at a time there. On a shared network folder it locks only as
-    far as that file system honours ``flock``.
+    """Hold the exclusive collection lock of one family folder (:func:`lpdt.utils.exclusive_lock` on its
+    ``.collect.lock``) for the block: the lock guards a whole pipeline (SAC checkpoints, datasets, the manifest),
+    not one file. Blocks while another process holds it, after saying who holds it; an interrupted collection
+    never leaves a stale lock. Where ``fcntl`` is missing (Windows) there is no lock: run one collection of a
+    folder at a time there. On a shared network folder it locks only as far as that file system honours
+    ``flock``.
     """
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover - Windows
-        yield
-        return
+    def waiting(holder: str) -> None:
+        print(f"another collection is writing {fdir} ({holder}); waiting for it to finish, then resuming "
+              "from what it wrote", flush=True)
+
     fdir.mkdir(parents=True, exist_ok=True)
-    with open(fdir / LOCK_FILE, "a+") as f:
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            f.seek(0)
-            holder = f.read().strip() or "another process"
-            print(f"another collection is writing {fdir} ({holder}); waiting for it to finish, then resuming "
-                  "from what it wrote", flush=True)
-            fcntl.flock(f, fcntl.LOCK_EX)
-        try:
-            f.seek(0)
-            f.truncate()
-            f.write(f"pid {os.getpid()} on {socket.gethostname()}, since {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
-            f.flush()
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
+    with exclusive_lock(fdir / LOCK_FILE, wait=True, on_wait=waiting):
+        yield
 
 
 def collect(cfg: Config, progress: bool = True) -> Path:

@@ -14,9 +14,11 @@ the uninterrupted run would have had. The run folder's layout and readers are ``
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +31,7 @@ from lpdt.config import Config, config_from_dict, make_config, replace, saved_ru
 from lpdt.data.arrays import StateNorm
 from lpdt.data.storage import check_task_params, episodes_digest, load_episodes, load_prompts
 from lpdt.envs import family_from_config
-from lpdt.errors import ConfigError, DataError, MissingDependency
+from lpdt.errors import ConfigError, DataError, MissingDependency, RunBusy
 from lpdt.eval.evaluate import evaluate_model
 from lpdt.learners.base import BatchSampler, TrainingData
 from lpdt.registry import get_learner
@@ -44,9 +46,11 @@ from lpdt.runs.checkpoint import (
     saved_steps,
 )
 from lpdt.utils import (
+    LockHeld,
     atomic_write_json,
     atomic_write_text,
     device_name,
+    exclusive_lock,
     resolve_amp,
     resolve_device,
     seed_everything,
@@ -219,10 +223,42 @@ def train(cfg: Config, resume: bool = False, progress: bool | str = True) -> Pat
     return fit(cfg, resume, progress)[0]
 
 
+RUN_LOCK = ".train.lock"
+"""The file in a run folder that :func:`run_lock` locks while a process trains it."""
+
+
+@contextlib.contextmanager
+def run_lock(run_dir: Path) -> Iterator[None]:
+    """Hold ``run_dir``'s training lock (:func:`lpdt.utils.exclusive_lock` on its ``.train.lock``) for the block.
+
+    A second process that trains (or a sweep that runs) the same folder at once would interleave checkpoints and
+    metrics; it gets :class:`~lpdt.errors.RunBusy` naming the holder instead. Re-entrant in one process (a
+    sweep's cell holds it through training and evaluation). A folder the lock itself created is removed again
+    when the block leaves nothing else in it (a run that failed before its first file)."""
+    created = not run_dir.exists()
+    try:
+        with exclusive_lock(run_dir / RUN_LOCK, wait=False):
+            try:
+                yield
+            finally:
+                if created and [p.name for p in run_dir.iterdir()] == [RUN_LOCK]:
+                    (run_dir / RUN_LOCK).unlink()
+                    run_dir.rmdir()
+    except LockHeld as e:
+        raise RunBusy(f"run {str(run_dir)!r} is being trained by {e.holder}; wait for it to finish (or stop it: "
+                      f"its checkpoints resume with `lpdt train --resume {run_dir}`)") from None
+
+
 def fit(cfg: Config, resume: bool = False, progress: bool | str = True) -> tuple[Path, nn.Module]:
-    """:func:`train`, also returning the trained model as it is in memory (in training mode)."""
-    learner = get_learner(cfg)
+    """:func:`train`, also returning the trained model as it is in memory (in training mode). Holds the run's
+    :func:`run_lock` while it trains."""
     run_dir = Path(cfg.runs_dir) / run_name(cfg)
+    with run_lock(run_dir):
+        return _fit(cfg, run_dir, resume, progress)
+
+
+def _fit(cfg: Config, run_dir: Path, resume: bool, progress: bool | str) -> tuple[Path, nn.Module]:
+    learner = get_learner(cfg)
     if resume:
         if not (run_dir / "config.yaml").is_file():
             raise DataError(f"cannot resume {str(run_dir)!r}: it has no config.yaml (was it ever started?)")
