@@ -28,9 +28,10 @@ number of negatives). Three things are measured:
    - ``reward``: reward randomisation, r + N(0, ``model.corro.reward_std``²) (the reference's other option);
    - ``relabel``: the query's own (s, a, s') with the rewards of ``negatives_n`` other training tasks drawn
      uniformly (the negatives a perfect CVAE would draw: the oracle);
-   - ``cvae-std``, ``relabel-std``: the same with every encoder input standardised per dimension by the
-     training data's mean and std (a fixed affine map before the first layer): the reference feeds raw states,
-     and a Cheetah observation holds the torso's x position (up to tens of metres) beside rewards of about 1.
+   - ``cvae-std``, ``reward-std``, ``relabel-std``: the same with every encoder input standardised per dimension by the
+     training data's mean and std (``model.corro.inputs=standardised``: the encoder's own buffers, set as the
+     learner sets them): the reference feeds raw states, and a Cheetah observation holds the torso's x position
+     (metres from the start) and joint velocities of several units beside rewards of about 1.
 
    Each arm records the loss every ``--log-every`` steps, its mean over the last 10 % against ln(1 + n), and
    what its codes know: each held transition (20 a task) assigned to the training task whose mean code is
@@ -56,13 +57,13 @@ from lpdt.config import make_config, to_dict
 from lpdt.data.arrays import to_torch
 from lpdt.envs.cheetah import CTRL_COST
 from lpdt.methods.context.common import ActionMap, TransitionTable
-from lpdt.methods.context.corro import contrastive_step
+from lpdt.methods.context.corro import contrastive_step, transition_scale
 from lpdt.methods.context.corro_model import TransitionCVAE, TransitionEncoder, reward_randomisation_negatives
 from lpdt.runs import load_run, read_metrics, read_run_config
 from lpdt.train.loop import load_training_data
 from lpdt.utils import atomic_write_text
 
-ARMS = ("cvae", "reward", "relabel", "cvae-std", "relabel-std")
+ARMS = ("cvae", "reward", "relabel", "cvae-std", "reward-std", "relabel-std")
 CHEETAH_X = 17  # the torso's x position in a Cheetah observation (lpdt.envs.cheetah: qpos[1:], qvel, torso xpos)
 CHEETAH_DT = 0.05  # 5 MuJoCo steps of 0.01 s: v = (x' - x) / dt is the velocity the reward saw
 
@@ -100,22 +101,6 @@ def relabel_negatives(family: str, amap: ActionMap, vectors: np.ndarray, q: dict
                           vectors)  # [B, K]
     r = torch.as_tensor(rel).gather(1, other).to(q["obs"].dtype).unsqueeze(-1)  # [B, n, 1]
     return r, q["next_obs"].unsqueeze(1).expand(-1, n, -1)
-
-
-class Standardised(torch.nn.Module):
-    """An encoder behind a fixed per-dimension standardisation of each of its inputs (s, a, r, s')."""
-
-    def __init__(self, encoder: TransitionEncoder, stats: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:
-        super().__init__()
-        self.encoder = encoder
-        for k, (m, s) in stats.items():
-            self.register_buffer(f"{k}_mean", torch.as_tensor(m, dtype=torch.float32))
-            self.register_buffer(f"{k}_std", torch.as_tensor(np.maximum(s, 1e-6), dtype=torch.float32))
-
-    def forward(self, s, a, r, s2):
-        r = r if r.dim() == s.dim() else r.unsqueeze(-1)
-        return self.encoder((s - self.obs_mean) / self.obs_std, (a - self.act_mean) / self.act_std,
-                            (r - self.rew_mean) / self.rew_std, (s2 - self.obs_mean) / self.obs_std)
 
 
 def code_knowledge(encoder, table: TransitionTable, rng: np.random.Generator, per_task: int = 20) -> dict[str, float]:
@@ -191,13 +176,13 @@ def cell_encoder_measures(encoder: TransitionEncoder, table: TransitionTable, rn
 
 
 def train_arm(arm: str, cfg, fam, table: TransitionTable, amap: ActionMap, vectors: np.ndarray,
-              cvae: TransitionCVAE | None, stats: dict, steps: int, log_every: int) -> dict[str, object]:
+              cvae: TransitionCVAE | None, steps: int, log_every: int) -> dict[str, object]:
     """A fresh encoder trained ``steps`` by CORRO's contrastive step on the arm's negatives."""
     c = cfg.model.corro
     torch.manual_seed(cfg.train.seed)
-    enc: torch.nn.Module = TransitionEncoder(fam.obs_dim, fam.act_dim, c.encoder_hidden, c.z_dim)
-    if arm.endswith("-std"):
-        enc = Standardised(enc, stats)
+    enc = TransitionEncoder(fam.obs_dim, fam.act_dim, c.encoder_hidden, c.z_dim, standardise=arm.endswith("-std"))
+    if enc.standardise:  # model.corro.inputs=standardised: the same buffers, set as its learner sets them
+        enc.set_input_scale(*(torch.from_numpy(x) for x in transition_scale(table)))
     kind = arm.removesuffix("-std")
     if kind == "cvae" and cvae is None:
         raise SystemExit(f"error: the {arm} arm needs a generative cell (model.corro.negatives=generative)")
@@ -259,8 +244,6 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as e:  # a cell without checkpoints: the cvae arms and the cell's encoder are skipped
         print(f"note: no checkpoint read from {run} ({e}); the cell's CVAE and encoder are not measured")
     cvae = cell_model.cvae if cell_model is not None else None
-    flat = {k: np.concatenate([d[k].reshape(len(d[k]), -1) for d in table.data]) for k in ("obs", "act", "rew")}
-    stats = {k: (v.mean(0), v.std(0)) for k, v in flat.items()}
     enc_curve = [m["contrastive_loss"] for m in read_metrics(run / "metrics.jsonl") if "contrastive_loss" in m]
     results: dict[str, object] = {
         "run": str(run), "family": fam.name, "training_tasks": len(data.tasks),
@@ -279,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
         if arm.startswith("cvae") and cvae is None:
             print(f"skip {arm}: no CVAE in {run}", flush=True)
             continue
-        results["arms"][arm] = train_arm(arm, cfg, fam, table, amap, vectors, cvae, stats, a.steps, a.log_every)
+        results["arms"][arm] = train_arm(arm, cfg, fam, table, amap, vectors, cvae, a.steps, a.log_every)
         r = results["arms"][arm]
         print(f"{arm}: final loss {r['final_loss']:.4f} (chance {r['chance']:.4f}), task accuracy "
               f"{r['task_accuracy']:.3f} (chance {r['chance_accuracy']:.3f})", flush=True)

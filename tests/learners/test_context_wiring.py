@@ -19,8 +19,9 @@ import lpdt.train.loop as loop
 from lpdt.data.arrays import to_torch
 from lpdt.learners import get_learner
 from lpdt.methods.context.common import TransitionTable, context_of, stack_contexts
-from lpdt.methods.context.corro import contrastive_step
+from lpdt.methods.context.corro import contrastive_step, transition_scale
 from lpdt.methods.context.csro_model import distance_metric_loss, dual_divergence
+from lpdt.runs import load_run
 from tests.conftest import point_episodes
 from tests.learners.test_context_learners import _cfg
 
@@ -194,6 +195,48 @@ def test_corro_standardised_codes_are_scaled_by_the_training_tasks_mean_codes(tm
     assert torch.equal(again.code_mean, model.code_mean) and torch.equal(again.code_std, model.code_std)
     plain = learner.build_model(_cfg(tmp_path, "corro"), info)
     assert not any(k.startswith("code_") for k in plain.state_dict())
+
+
+
+def test_corro_standardised_inputs_enter_the_encoders_first_layer_at_zero_mean_and_unit_std(tmp_path, point_data):
+    """inputs=standardised: prepare sets the encoder's input_mean / input_std to the per-column mean and std of
+    cat(s, a, r, s') over every training transition (by hand here), a constant column counts std 1, the first
+    layer sees (x - mean) / std in the contrastive stage and in the task vector alike, a save -> load keeps
+    them, and inputs=raw (the default) has no such buffers and feeds x as it is."""
+    cfg = _cfg(tmp_path, "corro", "model.corro.inputs=standardised", "model.corro.negatives=reward")
+    learner = get_learner(cfg)
+    sampler, info = loop.make_sampler(cfg)
+    table = sampler.table
+    for d in table.data:
+        d["obs"][:, 1] = d["next_obs"][:, 1] = 0.25  # a constant input column (Cheetah's torso y)
+    model = learner.build_model(cfg, info)
+    run = tmp_path / "run"
+    run.mkdir()
+    learner.prepare(cfg, model, sampler, run, CPU, progress=False)
+    x = np.concatenate([np.concatenate([d[k].reshape(len(d["rew"]), -1) for k in ("obs", "act", "rew", "next_obs")],
+                                       1) for d in table.data]).astype(np.float64)
+    want_std = x.std(0)
+    want_std[1] = want_std[info.obs_dim + info.act_dim + 1 + 1] = 1.0  # the constant column, in s and in s'
+    np.testing.assert_allclose(model.encoder.input_mean.numpy(), x.mean(0), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(model.encoder.input_std.numpy(), want_std, rtol=1e-5, atol=1e-6)
+    seen = []
+    _record_inputs(model.encoder.net[0], seen)
+    batch = sampler.sample_torch()
+    with torch.no_grad():
+        model.task_vector(batch)
+    raw = torch.cat([batch["ctx_obs"], batch["ctx_act"], batch["ctx_rew"], batch["ctx_next_obs"]], -1)
+    torch.testing.assert_close(seen[-1][0], (raw - model.encoder.input_mean) / model.encoder.input_std)
+    contrastive_step(model, table, cfg.model.corro, np.random.default_rng(0), CPU)
+    for (inp,) in seen[1:]:  # the queries, the positives, the negatives: every one standardised
+        assert float(inp.reshape(-1, inp.shape[-1]).mean(0).abs().max()) < 3.0
+    trained = loop.fit(cfg, progress=False)[1]  # on the data as loaded (no constant column)
+    loaded, _, _ = load_run(tmp_path / "runs" / cfg.name)
+    mean, std = transition_scale(loop.make_sampler(cfg)[0].table)
+    np.testing.assert_allclose(loaded.encoder.input_mean.numpy(), mean, rtol=1e-5, atol=1e-6)
+    assert torch.equal(loaded.encoder.input_mean, trained.encoder.input_mean)
+    assert torch.equal(loaded.encoder.input_std, trained.encoder.input_std)
+    plain = learner.build_model(_cfg(tmp_path, "corro"), info)
+    assert not any(k.startswith("encoder.input_") for k in plain.state_dict()) and not plain.encoder.standardise
 
 
 # ---------------------------------------------------------------------------------------------------------- CSRO

@@ -20,6 +20,9 @@ ACTION_UNITS = ("unit", "env")
 CODE_SCALES = ("unit", "standardised")
 """Values of ``model.corro.codes``."""
 
+INPUT_SCALES = ("raw", "standardised")
+"""Values of ``model.corro.inputs``."""
+
 _COMMON_RANGES: dict[str, str] = {**{k: ">=1" for k in ("z_dim", "hidden", "meta_batch", "batch_size")},
                                   "lr": ">0", "gamma": "[0,1]", "tau": "(0,1]"}
 """Ranges of the actor-critic fields both sections have."""
@@ -32,8 +35,8 @@ class CORROConfig(Options, section="corro"):
     The offline-RL stage runs ``train.steps`` updates (the reference: 1000 iterations x 200 = 200k)."""
 
     CHOICES: ClassVar[dict[str, tuple[str, ...]]] = {"negatives": ("generative", "reward"), "actions": ACTION_UNITS,
-                                                      "codes": CODE_SCALES}
-    LEGACY: ClassVar[dict[str, Any]] = {"actions": "env", "codes": "unit"}
+                                                      "codes": CODE_SCALES, "inputs": INPUT_SCALES}
+    LEGACY: ClassVar[dict[str, Any]] = {"actions": "env", "codes": "unit", "inputs": "raw"}
     RANGES: ClassVar[dict[str, str]] = {
         **_COMMON_RANGES,
         **{k: ">=1" for k in ("encoder_hidden", "cvae_hidden", "cvae_latent", "cvae_steps", "cvae_batch_size",
@@ -54,6 +57,14 @@ class CORROConfig(Options, section="corro"):
     (``code_mean``, ``code_std``): the codes' task information at the scale of a task parameter. A deliberate
     difference (docs/fidelity.md): on Point-robot's replay data the unit codes vary 0.03-0.19 a dimension from
     task to task (the goal: 0.6) and SAC on them ends below the random policy (benchmarks/context_oracle.py)."""
+    inputs: str = "raw"
+    """What the transition encoder reads: ``raw`` — (s, a, r, s') as stored (the reference); ``standardised`` —
+    each of those input dimensions shifted and scaled by its mean and std over every training transition, computed
+    once before the stages and kept in the model (the encoder's ``input_mean``, ``input_std``; the CVAE stays on
+    raw values). A deliberate difference (docs/fidelity.md): on Cheetah-vel's replay data an encoder on raw inputs
+    stays at chance even with the true other-task rewards as its negatives, and leaves it standardised
+    (benchmarks/corro_negatives.py). With ``negatives=generative`` a standardised encoder tells the CVAE's
+    decoded s' from real ones instead of tasks (its loss falls to ~0): pair it with ``negatives=reward``."""
     encoder_hidden: tuple[int, ...] = (64, 64)
     """Hidden widths of the transition encoder over (s, a, r, s')."""
     negatives: str = "generative"

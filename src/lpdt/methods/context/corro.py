@@ -23,7 +23,8 @@ tasks only (the reference's trains on all 40 tasks, test tasks included); stage 
 steps (the reference: CVAE 100 epochs — it loads epoch 5 —, encoder 200k steps, RL 200k); every update draws
 its own meta-batch of tasks (the reference keeps one set of 16 for 200 updates); the actor's loss is taken
 against the critics before this update's step; PyTorch's default initialisation; raw (unnormalised)
-states, as the reference; and, as an option (``codes=standardised``, off by default), standardised codes.
+states, as the reference; and, as options (off by default), standardised codes (``codes=standardised``) and
+standardised encoder inputs (``inputs=standardised``).
 """
 
 from __future__ import annotations
@@ -68,7 +69,8 @@ class CORRO(nn.Module):
     def __init__(self, c: Any, obs_dim: int, act_dim: int, action_low: torch.Tensor, action_high: torch.Tensor) -> None:
         super().__init__()
         self.cfg = c
-        self.encoder = TransitionEncoder(obs_dim, act_dim, c.encoder_hidden, c.z_dim)
+        self.encoder = TransitionEncoder(obs_dim, act_dim, c.encoder_hidden, c.z_dim,
+                                         standardise=c.inputs == "standardised")
         self.aggregator = AttentionAggregator(c.z_dim)
         self.cvae = TransitionCVAE(obs_dim, act_dim, c.cvae_hidden, c.cvae_latent) if c.negatives == "generative" \
             else None
@@ -114,6 +116,18 @@ class CORRO(nn.Module):
         if self.cvae is not None:
             out["cvae"] = self.cvae
         return out
+
+
+def transition_scale(table: TransitionTable) -> tuple[np.ndarray, np.ndarray]:
+    """The per-column mean and population std ``[2·obs + act + 1]`` of ``cat(s, a, r, s')`` over every training
+    transition of ``table`` (float64 sums task by task: no copy of the whole table)."""
+    n, total, sq = 0, 0.0, 0.0
+    for d in table.data:
+        x = np.concatenate([d[k].reshape(len(d["rew"]), -1) for k in ("obs", "act", "rew", "next_obs")], 1)
+        x = x.astype(np.float64)
+        n, total, sq = n + len(x), total + x.sum(0), sq + np.square(x).sum(0)
+    mean = total / n
+    return mean, np.sqrt(np.maximum(sq / n - np.square(mean), 0.0))
 
 
 def contrastive_step(model: CORRO, table: TransitionTable, c: Any, rng: np.random.Generator,
@@ -167,6 +181,8 @@ class CORROLearner(ContextLearner):
         """Stage ``cvae`` (generative negatives), then stage ``encoder``; both frozen after."""
         c, t = cfg.model.corro, cfg.train
         table: TransitionTable = sampler.table
+        if model.encoder.standardise:  # from the data alone: a resume sets the same values
+            model.encoder.set_input_scale(*(torch.from_numpy(x) for x in transition_scale(table)))
         if model.cvae is not None:
             cvae = model.cvae
             opt = torch.optim.Adam(cvae.parameters(), lr=c.cvae_lr)

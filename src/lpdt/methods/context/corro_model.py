@@ -53,19 +53,41 @@ def _reward(r: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
 
 
 class TransitionEncoder(nn.Module):
-    """One transition -> a task vector: ``z = normalize(MLP(cat(s, a, r, s')))`` ``[..., z_dim]``."""
+    """One transition -> a task vector: ``z = normalize(MLP(cat(s, a, r, s')))`` ``[..., z_dim]``.
+
+    ``standardise=True`` (``model.corro.inputs=standardised``, not the reference's): ``cat(s, a, r, s')`` is
+    standardised per dimension by the buffers ``input_mean``, ``input_std`` ``[2·obs + act + 1]`` first (set by
+    :meth:`set_input_scale`; identity until then).
+    """
 
     def __init__(
-        self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (64, 64), z_dim: int = 5, normalize: bool = True
+        self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (64, 64), z_dim: int = 5, normalize: bool = True,
+        standardise: bool = False,
     ) -> None:
         super().__init__()
         self.z_dim = int(z_dim)
         self.normalize = bool(normalize)
-        self.net = mlp(2 * obs_dim + act_dim + 1, hidden, self.z_dim)
+        in_dim = 2 * obs_dim + act_dim + 1
+        self.net = mlp(in_dim, hidden, self.z_dim)
+        self.standardise = bool(standardise)
+        if self.standardise:  # only then, so checkpoints made before the option load as they are
+            self.register_buffer("input_mean", torch.zeros(in_dim))  # [in]
+            self.register_buffer("input_std", torch.ones(in_dim))  # [in]
+
+    @torch.no_grad()
+    def set_input_scale(self, mean: torch.Tensor, std: torch.Tensor) -> None:
+        """``input_mean``, ``input_std`` ``[2·obs + act + 1]`` (per column of ``cat(s, a, r, s')``); a std under
+        1e-6 counts as 1 (a constant input, e.g. Cheetah's torso y, stays 0 after its mean is taken off)."""
+        std = std.to(self.input_std)
+        self.input_mean.copy_(mean.to(self.input_mean))
+        self.input_std.copy_(torch.where(std < 1e-6, torch.ones_like(std), std))
 
     def forward(self, s: torch.Tensor, a: torch.Tensor, r: torch.Tensor, s2: torch.Tensor) -> torch.Tensor:
         """``s, s2 [..., obs]``, ``a [..., act]``, ``r [..., 1]`` (or ``[...]``) -> ``z [..., z_dim]``, unit L2 norm."""
-        z = self.net(torch.cat([s, a, _reward(r, s), s2], dim=-1))
+        x = torch.cat([s, a, _reward(r, s), s2], dim=-1)
+        if self.standardise:
+            x = (x - self.input_mean) / self.input_std
+        z = self.net(x)
         return F.normalize(z, dim=-1) if self.normalize else z
 
 
