@@ -64,7 +64,8 @@ class CORROConfig(Options, section="corro"):
     raw values). A deliberate difference (docs/fidelity.md): on Cheetah-vel's replay data an encoder on raw inputs
     stays at chance even with the true other-task rewards as its negatives, and leaves it standardised
     (benchmarks/corro_negatives.py). With ``negatives=generative`` a standardised encoder tells the CVAE's
-    decoded s' from real ones instead of tasks (its loss falls to ~0): pair it with ``negatives=reward``."""
+    decoded s' from real ones more than it tells tasks (on Cheetah-vel its loss falls to 0.22 while its codes
+    find a transition's task 2.5x as often as chance; the true-reward negatives: 5.4x)."""
     encoder_hidden: tuple[int, ...] = (64, 64)
     """Hidden widths of the transition encoder over (s, a, r, s')."""
     negatives: str = "generative"
