@@ -219,7 +219,10 @@ def corro_caveats(cfg: Any, metrics: list[dict[str, Any]]) -> list[str]:
     chance = math.log(1 + int(c.negatives_n))
     if final is None or final < (1 - CHANCE_MARGIN) * chance:
         return []
+    fix = "raise model.corro.encoder_steps"
+    if getattr(c, "inputs", "raw") == "raw":  # measured: raw Cheetah inputs keep any negatives at chance
+        fix += ("; on inputs of several units (MuJoCo states) try model.corro.inputs=standardised with "
+                "model.corro.negatives=reward (benchmarks/corro_negatives.py)")
     return [f"CORRO's encoder ended at chance: contrastive loss {final:.3f} over its last "
             f"{TAIL_FRACTION:.0%} of model.corro.encoder_steps={c.encoder_steps} against ln(1 + "
-            f"{c.negatives_n}) = {chance:.3f}, so its task vector tells no task apart (raise "
-            f"model.corro.encoder_steps)"]
+            f"{c.negatives_n}) = {chance:.3f}, so its task vector tells no task apart ({fix})"]
