@@ -65,7 +65,8 @@ class CORROConfig(Options, section="corro"):
     stays at chance even with the true other-task rewards as its negatives, and leaves it standardised
     (benchmarks/corro_negatives.py). With ``negatives=generative`` a standardised encoder tells the CVAE's
     decoded s' from real ones more than it tells tasks (on Cheetah-vel its loss falls to 0.22 while its codes
-    find a transition's task 2.5x as often as chance; the true-reward negatives: 5.4x)."""
+    find a transition's task 2.5x as often as chance; the true-reward negatives: 5.4x). With
+    ``negatives=reward`` the replay cells on Cheetah-vel return -104.4 over 3 seeds, against -252.8 raw."""
     encoder_hidden: tuple[int, ...] = (64, 64)
     """Hidden widths of the transition encoder over (s, a, r, s')."""
     negatives: str = "generative"

@@ -1,0 +1,202 @@
+# lpdt run config: 175 keys, names 96079531fb0cf982 (a file with fewer is damaged)
+family: cheetah_vel
+family_tasks: ''
+data_dir: data/cpu-replay
+runs_dir: runs/replay-cheetah-cpu
+name: corro-inputs-std_cheetah_vel_replay-r1.0_b57767_s1
+method: corro-inputs-std
+device: auto
+collect:
+  sac_steps: 150000
+  backend: multitask
+  task_frame: false
+  overlap_updates: false
+  learning_starts: 2000
+  batch_size: 256
+  lr: 0.0003
+  gamma: 0.99
+  tau: 0.005
+  ent_coef: 0.2
+  hidden: 256
+  checkpoint_every: 15000
+  checkpoint_eval_episodes: 3
+  episodes: 100
+  prompt_episodes: 5
+  medium_fraction: 0.5
+  mixed_expert_share: 0.3
+  rollout_noise: 0.25
+  max_envs: 128
+  qualities:
+  - expert
+  - replay
+  replay: all
+  tasks: null
+  workers: 2
+  executor: process
+  seed: 0
+  buffer_size: 1000000
+  matmul_precision: highest
+  references: true
+model:
+  variant: corro
+  context_len: 20
+  prompt_len: 5
+  embed_dropout: 0.1
+  reg: none
+  reg_weight: 0.1
+  reg_hidden: null
+  reg_arch: reference
+  reg_head_trainable: true
+  infonce_temperature: 0.1
+  infonce_pairs: per_task
+  prompt_rtg: auto
+  prompt_window: auto
+  expectile: 0.99
+  return_weight: 1.0
+  prompt_embed: learned
+  text_lm: smollm2-135m
+  text_lm_layers: null
+  metadt:
+    context_dim: 16
+    context_hidden: 128
+    horizon: 4
+    wm_steps: 2000
+    wm_batch_size: 256
+    wm_lr: 0.001
+    wm_grad_clip: 1.0
+    wm_log_every: 100
+    state_weight: 1.0
+    prompt: complementary
+    select: max
+    no_prompt_steps: 0
+  corro:
+    actions: unit
+    z_dim: 5
+    codes: unit
+    inputs: standardised
+    encoder_hidden:
+    - 64
+    - 64
+    negatives: reward
+    negatives_n: 16
+    reward_std: 0.5
+    temperature: 0.1
+    cvae_hidden: 64
+    cvae_latent: 5
+    cvae_beta: 0.2
+    cvae_steps: 2000
+    cvae_batch_size: 128
+    cvae_lr: 0.0003
+    encoder_steps: 20000
+    encoder_batch_size: 64
+    encoder_lr: 0.0003
+    stage_log_every: 500
+    hidden:
+    - 256
+    - 256
+    lr: 0.0003
+    gamma: 0.99
+    tau: 0.005
+    alpha: 0.2
+    meta_batch: 16
+    batch_size: 256
+    cql_weight: 0.0
+  csro:
+    actions: unit
+    z_dim: 20
+    encoder_hidden:
+    - 200
+    - 200
+    - 200
+    club_hidden:
+    - 200
+    - 200
+    - 200
+    club_weight: 10.0
+    club_fit_weight: 10.0
+    focal_weight: 10.0
+    brac: true
+    penalty_init: 50.0
+    penalty_max: 2000.0
+    penalty_target: 0.05
+    penalty_lr: 1.0
+    dual_steps: 3
+    dual_lr: 0.0001
+    gp_weight: 5.0
+    hidden:
+    - 256
+    - 256
+    - 256
+    lr: 0.0003
+    reward_scale: 5.0
+    gamma: 0.99
+    tau: 0.005
+    meta_batch: 16
+    batch_size: 256
+    context_batch: 100
+  backbone:
+    kind: scratch
+    n_layer: 3
+    n_head: 1
+    hidden: 128
+    dropout: 0.1
+    lm: smollm2-135m
+    n_layers_keep: null
+    final_norm: keep
+    lm_dropout: null
+    init: pretrained
+    init_seed: null
+    position_embeddings: false
+    finetune: lora
+    lora_r: 16
+    lora_alpha: 32
+    lora_dropout: 0.1
+    lora_bias: true
+    dtype: float32
+train:
+  quality: replay
+  ratio: 1.0
+  steps: 10000
+  batch_per_task: 1
+  lr: 0.001
+  lm_lr: null
+  weight_decay: 0.0001
+  warmup_steps: 200
+  grad_clip: 0.25
+  seed: 1
+  holdout: 0
+  log_every: 50
+  ckpt_every: 500
+  tensorboard: false
+  amp: auto
+  amp_attention: autocast
+  compile: false
+  eval_every: 1000
+  wandb: false
+  wandb_project: lpdt
+  wandb_mode: offline
+eval:
+  episodes: 20
+  curve_episodes: 5
+  seeds:
+  - 0
+  - 1
+  - 2
+  target: null
+  prompt: random
+  select_candidates: 4
+  select_episodes: 2
+  rein_inference: predicted
+  edt_lengths: []
+  edt_length_step: 2
+  checkpoint: last
+  steps: []
+  tasks: test
+  label: ''
+  metadt_prompt_source: demos
+  metadt_own_episodes: 3
+  csro_context: demos
+  csro_own_steps: 600
+  csro_explore_trajs: 2
+  vector_env: sync
+  fast: true
