@@ -192,8 +192,9 @@ def test_table1_cost_adds_up_a_cells_parts_and_the_committed_table(tmp_path: Pat
     assert mod.cell_seconds(run) is None  # no throughput records: not costed
 
     res = mod.sweep_costs(str(ROOT / "configs" / "sweeps" / "table1_cpu.yaml"), [f"runs_dir={ROOT / 'results'}"])
-    assert res["cells_costed"] + res["cells_left"] == 135 and res["cells_costed"] >= 100  # 30 LPDT-Rein cells left
-    assert res["cells_left"] == 30 and res["cells_costed"] == 105  # the seven committed rows complete, each costed
+    assert res["cells_costed"] + res["cells_left"] == 135 and res["cells_costed"] >= 105  # every done cell costed
+    seven = sum(r["cells"] for r in res["rows"] if not r["method"].startswith("lpdt-rein"))
+    assert seven == 105 and res["cells_left"] <= 30  # the seven rows before LPDT-Rein complete; Rein cells come in
     assert res["total_hours"] == pytest.approx(sum(r["hours"] for r in res["rows"]))
     for r in res["rows"]:
         assert r["hours"] == pytest.approx(sum(r["parts_hours"].values())) and r["hours"] > 0
