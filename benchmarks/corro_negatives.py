@@ -49,6 +49,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import torch
@@ -195,7 +196,7 @@ def train_arm(arm: str, cfg, fam, table: TransitionTable, amap: ActionMap, vecto
                                                   generator=gen)
         return relabel_negatives(fam.name, amap, vectors, q, task, n, gen)
 
-    model = type("Probe", (), {"encoder": enc, "cvae": cvae})()
+    model = SimpleNamespace(encoder=enc, cvae=cvae)  # what contrastive_step reads of a CORRO model
     opt = torch.optim.Adam(enc.parameters(), lr=c.encoder_lr)
     rng = np.random.default_rng(cfg.train.seed)
     curve, losses = [], []

@@ -221,7 +221,7 @@ def corro_caveats(cfg: Any, metrics: list[dict[str, Any]]) -> list[str]:
     if final is None or final < (1 - CHANCE_MARGIN) * chance:
         return []
     fix = "raise model.corro.encoder_steps"
-    if getattr(c, "inputs", "raw") == "raw":  # measured: raw Cheetah inputs keep any negatives at chance
+    if c.inputs == "raw":  # measured: raw Cheetah inputs keep any negatives at chance
         fix += ("; on inputs of several units (MuJoCo states) try model.corro.inputs=standardised with "
                 "model.corro.negatives=reward (benchmarks/corro_negatives.py)")
     return [f"CORRO's encoder ended at chance: contrastive loss {final:.3f} over its last "
